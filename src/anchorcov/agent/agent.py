@@ -1,0 +1,180 @@
+"""One robot's brain: ``observe → exchange (consensus rounds) → act``.
+
+DESIGN invariant 1: this module sees only what the robot could know (its
+:class:`~anchorcov.agent.observation.Observation` and its neighbours' messages). The same class
+runs in the simulator, in a process of its own over the network, and on a robot.
+
+Per control step (Algorithm ``algo:aoc``):
+1. ``observe(obs)``: odometry pose, anchor estimate ``ⁱp_AP`` (σ_AP), heading in the common
+   reference, density in its own frame.
+2. For each consensus round: ``message(round)`` → transport → ``receive(messages)``. The boundary
+   ``b_i = (r_i, θ_i)`` is updated by the chosen consensus (NOTES §1–2); every message also
+   carries the robot's anchor-relative position ``o_i``.
+3. ``act()``: rebuild the team in its own frame (eq. ``eq: anchor_oriented_voronoi``), build
+   ``ⁱQ`` from its anchor estimate and the agreed ``(r*, θ*)`` (eq. ``eq:square``), compute its own
+   cell and centroid (eq. ``eq:centroid``) and command ``ṗ = k(C − p)`` (NOTES §5).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import Square, cell_moments_packed, voronoi_cells_packed
+from ..geometry.polygon import EMPTY, FloatArray
+from .consensus import BoundaryConsensus, ConsensusMethod
+from .controller import body_command, lloyd_velocity
+from .messages import AgentMessage
+from .observation import Command, Observation
+from .partition import anchor_offset, heading_offset, local_workspace, rebuild_team
+
+__all__ = ["AgentConfig", "CoverageAgent", "anchor_weight"]
+
+#: σ floor (m) in the consensus weight ``w = 1/(σ² + σ₀²)``, so an exact sensor (σ = 0) has a
+#: large but finite weight.
+SIGMA_FLOOR = 1e-3
+
+
+def anchor_weight(anchor_sigma: float) -> float:
+    """Consensus weight ``w_i ∝ 1/σ²_AP,i`` (eq. ``eq:consensus``), floored at ``SIGMA_FLOOR``."""
+    return 1.0 / (anchor_sigma * anchor_sigma + SIGMA_FLOOR * SIGMA_FLOOR)
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything a robot is configured with before it starts (no world state)."""
+
+    robot_id: int
+    radius: float
+    angle: float
+    consensus: ConsensusMethod | None = ConsensusMethod.LINEAR
+    alpha: float = 0.5
+    tolerance: float = 1e-6
+    gain: float = 1.0
+    max_speed: float = 0.2
+    dynamics: str = "single_integrator"
+    max_turn_rate: float = math.pi
+    lookahead: float = 0.05
+    epsilon: float = 1e-3
+
+
+class CoverageAgent:
+    """Anchor-oriented coverage for one robot.
+
+    ``consensus=None`` keeps the robot's own proposal (the ``aoc-nc`` baseline, and ``cvt`` whose
+    proposal is the nominal workspace).
+    """
+
+    def __init__(self, config: AgentConfig) -> None:
+        self.config = config
+        self._consensus: BoundaryConsensus | None = None
+        self._obs: Observation | None = None
+        self._delta = 0.0
+        self._offset = np.zeros(2)
+        self._heard: dict[int, FloatArray] = {}
+        self.cell: FloatArray = EMPTY
+        self.centroid: FloatArray = np.zeros(2)
+        self.converged = False
+
+    # -- observe ---------------------------------------------------------------------------
+    def observe(self, obs: Observation) -> None:
+        """Take this step's observation (own frame only) and start a new exchange."""
+        self._obs = obs
+        self._delta = heading_offset(obs.heading, obs.pose.theta)
+        self._offset = anchor_offset(obs.position, obs.anchor, self._delta)
+        self._heard = {}
+        if self._consensus is None and self.config.consensus is not None:
+            c = self.config
+            self._consensus = BoundaryConsensus(
+                c.robot_id, c.radius, c.angle, anchor_weight(obs.anchor_sigma),
+                c.consensus, c.alpha, c.tolerance,
+            )
+
+    # -- exchange ----------------------------------------------------------------------------
+    def message(self, round_index: int) -> AgentMessage:
+        """The message for this round: id, step, anchor-relative position and boundary state."""
+        obs = self._require_obs()
+        if self._consensus is not None:
+            fields = self._consensus.message_fields()
+        else:
+            fields = {
+                "radius": self.config.radius,
+                "angle": self.config.angle,
+                "weight": anchor_weight(obs.anchor_sigma),
+            }
+        return AgentMessage(
+            robot_id=self.config.robot_id,
+            step=obs.step,
+            round=round_index,
+            anchor_offset=(float(self._offset[0]), float(self._offset[1])),
+            **fields,
+        )
+
+    def receive(self, messages: Sequence[AgentMessage]) -> None:
+        """One round's messages from neighbours: update the boundary, remember positions."""
+        obs = self._require_obs()
+        own = self.config.robot_id
+        current = [m for m in messages if m.robot_id != own and m.step == obs.step]
+        for m in current:
+            self._heard[m.robot_id] = np.asarray(m.anchor_offset, dtype=np.float64)
+        if self._consensus is not None:
+            self._consensus.update(current)
+
+    @property
+    def boundary(self) -> tuple[float, float]:
+        """The robot's current ``(r, θ)`` (θ in the common heading reference)."""
+        if self._consensus is None:
+            return self.config.radius, self.config.angle
+        return self._consensus.estimate
+
+    @property
+    def consensus_converged(self) -> bool:
+        return self._consensus is None or self._consensus.converged
+
+    @property
+    def consensus_rounds(self) -> int:
+        return 0 if self._consensus is None else self._consensus.rounds
+
+    # -- act -----------------------------------------------------------------------------------
+    def team_in_own_frame(self) -> tuple[FloatArray, int, list[int]]:
+        """``ⁱP``: positions of itself and every robot heard this step, sorted by robot id,
+        with the index of itself and the ids."""
+        obs = self._require_obs()
+        ids = sorted([*self._heard, self.config.robot_id])
+        offsets = np.array([self._heard[j] if j in self._heard else self._offset for j in ids])
+        points = rebuild_team(obs.anchor, self._delta, offsets)
+        own = ids.index(self.config.robot_id)
+        # The robot knows its own position directly; do not round-trip it through the offset.
+        points[own] = obs.position
+        return np.ascontiguousarray(points), own, ids
+
+    def workspace(self) -> Square:
+        """``ⁱQ`` for the current boundary, in the robot's own frame."""
+        obs = self._require_obs()
+        r, theta = self.boundary
+        return local_workspace(obs.anchor, self._delta, r, theta)
+
+    def act(self) -> Command:
+        """Compute the own cell and centroid and return the body-frame velocity command."""
+        obs = self._require_obs()
+        c = self.config
+        points, own, _ = self.team_in_own_frame()
+        region = self.workspace()
+        flat, offsets = voronoi_cells_packed(points, region.vertices, np.array([own], dtype=np.int64))
+        moments = cell_moments_packed(flat, offsets, obs.density, points[own : own + 1])
+        self.cell = flat
+        self.centroid = moments.centroid[0]
+        p = obs.position
+        self.converged = bool(math.hypot(*(self.centroid - p)) <= c.epsilon)
+        velocity = lloyd_velocity(p, self.centroid, c.gain, c.max_speed)
+        return body_command(
+            velocity, obs.pose.theta, c.dynamics, c.max_speed, c.max_turn_rate, c.lookahead
+        )
+
+    def _require_obs(self) -> Observation:
+        if self._obs is None:
+            raise RuntimeError("CoverageAgent: observe() must be called before exchange or act")
+        return self._obs

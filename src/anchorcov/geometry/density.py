@@ -1,0 +1,275 @@
+"""Importance densities φ(q) over the workspace and their exact cell moments.
+
+Every density answers one question, :meth:`Density.moments_packed`: for packed convex cells and
+reference points ``p_c``, the mass ``M = ∫φ``, first moment ``∫(q − p)φ`` and locational cost
+``∫½‖q − p‖²φ`` (eqs. ``eq:centroid`` and ``tarditionalLLoydCost``). Every density can be
+expressed in another frame with :meth:`Density.transformed` (a robot sees the density in its
+own frame), and time-varying densities give their state at time ``t`` with :meth:`Density.at`.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike
+
+from .gaussian import gaussian_mixture_moments
+from .polygon import FloatArray, IntArray, _moments_about, clip_into, uniform_moments_packed
+from .se2 import SE2
+
+__all__ = ["Density", "GaussianMixture", "GridDensity", "MovingGaussian", "Uniform"]
+
+Moments = tuple[FloatArray, FloatArray, FloatArray]
+
+
+class Density(ABC):
+    """A non-negative importance density φ on the plane."""
+
+    @abstractmethod
+    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+        """``(mass (N,), first (N, 2), cost (N,))`` of packed cells about ``about (N, 2)``."""
+
+    @abstractmethod
+    def transformed(self, transform: SE2) -> Density:
+        """This density expressed in the frame that ``transform`` maps the current frame into."""
+
+    @abstractmethod
+    def value(self, points: ArrayLike) -> FloatArray:
+        """φ at points ``(..., 2)`` (for plots and independent checks)."""
+
+    def at(self, t: float) -> Density:
+        """The density at time ``t``; static densities return themselves."""
+        return self
+
+    @property
+    def is_static(self) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class Uniform(Density):
+    """φ ≡ ``level`` (the paper's experiments use φ = 1)."""
+
+    level: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.level) and self.level > 0):
+            raise ValueError(f"Uniform.level: must be finite and > 0; got {self.level!r}")
+
+    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+        mass, first, cost = uniform_moments_packed(flat, offsets, about)
+        if self.level != 1.0:
+            mass, first, cost = mass * self.level, first * self.level, cost * self.level
+        return mass, first, cost
+
+    def transformed(self, transform: SE2) -> Uniform:
+        return self
+
+    def value(self, points: ArrayLike) -> FloatArray:
+        return np.full(np.asarray(points).shape[:-1], self.level)
+
+
+def _check_mixture(means: ArrayLike, covs: ArrayLike, weights: ArrayLike) -> tuple[FloatArray, ...]:
+    mu = np.ascontiguousarray(means, dtype=np.float64).reshape(-1, 2)
+    k = mu.shape[0]
+    sigma = np.ascontiguousarray(covs, dtype=np.float64)
+    w = np.ascontiguousarray(weights, dtype=np.float64).reshape(-1)
+    if k == 0:
+        raise ValueError("GaussianMixture.means: needs at least one component")
+    if sigma.shape != (k, 2, 2):
+        raise ValueError(f"GaussianMixture.covs: expected shape ({k}, 2, 2); got {sigma.shape}")
+    if w.shape != (k,):
+        raise ValueError(f"GaussianMixture.weights: expected {k} weights; got {w.shape[0]}")
+    if not (np.isfinite(mu).all() and np.isfinite(sigma).all() and np.isfinite(w).all()):
+        raise ValueError("GaussianMixture: means, covs and weights must be finite")
+    if np.any(w < 0) or not w.sum() > 0:
+        raise ValueError("GaussianMixture.weights: must be ≥ 0 with a positive sum")
+    for c in range(k):
+        s = sigma[c]
+        if abs(s[0, 1] - s[1, 0]) > 1e-12 * max(abs(s[0, 0]), abs(s[1, 1])):
+            raise ValueError(f"GaussianMixture.covs[{c}]: must be symmetric; got {s.tolist()}")
+        if not (s[0, 0] > 0 and s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0] > 0):
+            raise ValueError(f"GaussianMixture.covs[{c}]: must be positive definite; got {s.tolist()}")
+    sigma = 0.5 * (sigma + np.transpose(sigma, (0, 2, 1)))
+    return mu, sigma, w
+
+
+@dataclass(frozen=True, eq=False)
+class GaussianMixture(Density):
+    """φ(q) = Σ_k w_k 𝒩(q; μ_k, Σ_k) with normalised normal pdfs and full covariances.
+
+    Moments are exact (no rasterising): see :mod:`anchorcov.geometry.gaussian`.
+    """
+
+    means: FloatArray
+    covs: FloatArray
+    weights: FloatArray
+
+    def __post_init__(self) -> None:
+        mu, sigma, w = _check_mixture(self.means, self.covs, self.weights)
+        for name, arr in (("means", mu), ("covs", sigma), ("weights", w)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+        return gaussian_mixture_moments(flat, offsets, about, self.means, self.covs, self.weights)
+
+    def transformed(self, transform: SE2) -> GaussianMixture:
+        r = transform.rotation
+        return GaussianMixture(transform.apply(self.means), r @ self.covs @ r.T, self.weights)
+
+    def value(self, points: ArrayLike) -> FloatArray:
+        q = np.asarray(points, dtype=np.float64)
+        total = np.zeros(q.shape[:-1])
+        for mu, sigma, w in zip(self.means, self.covs, self.weights, strict=True):
+            inv = np.linalg.inv(sigma)
+            d = q - mu
+            quad = np.einsum("...i,ij,...j->...", d, inv, d)
+            total += w * np.exp(-0.5 * quad) / (2 * math.pi * math.sqrt(np.linalg.det(sigma)))
+        return total
+
+
+@dataclass(frozen=True, eq=False)
+class MovingGaussian(Density):
+    """A Gaussian mixture whose means all move at a constant ``velocity`` (m/s).
+
+    ``at(t)`` is the mixture with means ``μ_k + v t``: the paper's dynamic-density experiment.
+    """
+
+    base: GaussianMixture
+    velocity: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.velocity, dtype=np.float64).reshape(2)
+        if not np.isfinite(v).all():
+            raise ValueError("MovingGaussian.velocity: must be finite")
+        v.setflags(write=False)
+        object.__setattr__(self, "velocity", v)
+
+    def at(self, t: float) -> GaussianMixture:
+        return GaussianMixture(self.base.means + self.velocity * t, self.base.covs, self.base.weights)
+
+    @property
+    def is_static(self) -> bool:
+        return not np.any(self.velocity)
+
+    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+        return self.base.moments_packed(flat, offsets, about)
+
+    def transformed(self, transform: SE2) -> MovingGaussian:
+        return MovingGaussian(self.base.transformed(transform), transform.apply_vector(self.velocity))
+
+    def value(self, points: ArrayLike) -> FloatArray:
+        return self.base.value(points)
+
+
+@njit(cache=True)
+def _grid_moments_packed(
+    flat: FloatArray,
+    offsets: IntArray,
+    about: FloatArray,
+    values: FloatArray,
+    x0: float,
+    y0: float,
+    dx: float,
+    dy: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Exact moments of a piecewise-constant raster: clip each cell to every raster pixel it
+    overlaps (column strips, then rows) and sum the pixel value times the uniform moments."""
+    n = offsets.shape[0] - 1
+    ny, nx = values.shape
+    mass = np.zeros(n)
+    first = np.zeros((n, 2))
+    cost = np.zeros(n)
+    for c in range(n):
+        poly = flat[offsets[c] : offsets[c + 1]]
+        k = poly.shape[0]
+        if k < 3:
+            continue
+        cap = k + 5
+        strip_a = np.empty((cap, 2))
+        strip_b = np.empty((cap, 2))
+        piece_a = np.empty((cap, 2))
+        piece_b = np.empty((cap, 2))
+        c_lo = max(int(math.floor((poly[:, 0].min() - x0) / dx)), 0)
+        c_hi = min(int(math.floor((poly[:, 0].max() - x0) / dx)), nx - 1)
+        r_lo = max(int(math.floor((poly[:, 1].min() - y0) / dy)), 0)
+        r_hi = min(int(math.floor((poly[:, 1].max() - y0) / dy)), ny - 1)
+        px = about[c, 0]
+        py = about[c, 1]
+        for col in range(c_lo, c_hi + 1):
+            m = clip_into(poly, k, -1.0, 0.0, -(x0 + col * dx), strip_a)
+            m = clip_into(strip_a, m, 1.0, 0.0, x0 + (col + 1) * dx, strip_b)
+            if m < 3:
+                continue
+            for row in range(r_lo, r_hi + 1):
+                val = values[row, col]
+                if val == 0.0:
+                    continue
+                q = clip_into(strip_b, m, 0.0, -1.0, -(y0 + row * dy), piece_a)
+                q = clip_into(piece_a, q, 0.0, 1.0, y0 + (row + 1) * dy, piece_b)
+                if q < 3:
+                    continue
+                a, fx, fy, j = _moments_about(piece_b[:q], px, py)
+                mass[c] += val * a
+                first[c, 0] += val * fx
+                first[c, 1] += val * fy
+                cost[c] += val * j
+    return mass, first, cost
+
+
+@dataclass(frozen=True, eq=False)
+class GridDensity(Density):
+    """A raster density, piecewise constant on pixels, zero outside its extent.
+
+    ``values[row, col]`` covers ``x ∈ [xmin + col·dx, xmin + (col+1)·dx)``,
+    ``y ∈ [ymin + row·dy, …)`` in the grid's own frame; ``pose`` maps the grid frame into the
+    frame this density is expressed in. Moments are exact for this definition.
+    """
+
+    values: FloatArray
+    extent: tuple[float, float, float, float]
+    pose: SE2 = field(default_factory=SE2)
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(self.values, dtype=np.float64)
+        if v.ndim != 2 or v.shape[0] < 1 or v.shape[1] < 1:
+            raise ValueError(f"GridDensity.values: must be a non-empty 2-D array; got {v.shape}")
+        if not np.isfinite(v).all() or np.any(v < 0):
+            raise ValueError("GridDensity.values: must be finite and ≥ 0")
+        xmin, xmax, ymin, ymax = (float(e) for e in self.extent)
+        if not (xmax > xmin and ymax > ymin):
+            raise ValueError(f"GridDensity.extent: need xmin < xmax and ymin < ymax; got {self.extent}")
+        v.setflags(write=False)
+        object.__setattr__(self, "values", v)
+        object.__setattr__(self, "extent", (xmin, xmax, ymin, ymax))
+
+    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+        xmin, xmax, ymin, ymax = self.extent
+        ny, nx = self.values.shape
+        to_grid = self.pose.inverse()
+        local = np.ascontiguousarray(to_grid.apply(flat)) if flat.size else flat
+        mass, first, cost = _grid_moments_packed(
+            local, offsets, np.ascontiguousarray(to_grid.apply(about)), self.values,
+            xmin, ymin, (xmax - xmin) / nx, (ymax - ymin) / ny,
+        )
+        # Mass and cost are invariant under the rigid change of frame; the first moment rotates.
+        return mass, self.pose.apply_vector(first), cost
+
+    def transformed(self, transform: SE2) -> GridDensity:
+        return GridDensity(self.values, self.extent, transform.compose(self.pose))
+
+    def value(self, points: ArrayLike) -> FloatArray:
+        q = self.pose.inverse().apply(np.asarray(points, dtype=np.float64))
+        xmin, xmax, ymin, ymax = self.extent
+        ny, nx = self.values.shape
+        col = np.floor((q[..., 0] - xmin) / (xmax - xmin) * nx).astype(np.int64)
+        row = np.floor((q[..., 1] - ymin) / (ymax - ymin) * ny).astype(np.int64)
+        inside = (col >= 0) & (col < nx) & (row >= 0) & (row < ny)
+        out = np.zeros(q.shape[:-1])
+        out[inside] = self.values[row[inside], col[inside]]
+        return out

@@ -1,0 +1,73 @@
+"""Lloyd's algorithm: the global centroidal Voronoi tessellation (the CVT baseline)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .density import Density, Uniform
+from .moments import cell_moments_packed
+from .polygon import FloatArray
+from .regions import ConvexPolygon
+from .voronoi import voronoi_cells_packed
+
+__all__ = ["LloydResult", "lloyd", "partition_cost"]
+
+
+@dataclass(frozen=True, eq=False)
+class LloydResult:
+    """``positions`` (N, 2) final generators, ``costs`` H_V at every iterate (the start included),
+    ``iterations`` performed and whether ``max‖C − p‖ ≤ tol`` was reached."""
+
+    positions: FloatArray
+    costs: FloatArray
+    iterations: int
+    converged: bool
+
+
+def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -> float:
+    """``H_V(p_1, …, p_n)`` of eq. ``tarditionalLLoydCost`` for the Voronoi partition of ``points``."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
+    return cell_moments_packed(flat, offsets, density, p).total_cost
+
+
+def lloyd(
+    points: ArrayLike,
+    region: ConvexPolygon,
+    density: Density | None = None,
+    tol: float = 1e-9,
+    max_iter: int = 10_000,
+) -> LloydResult:
+    """Iterate ``p ← C_V(p)`` (eq. ``eq:centroid``) until ``max_i ‖C_i − p_i‖ ≤ tol``.
+
+    Each iteration cannot increase ``H_V``: moving every generator to its cell's centroid
+    minimises the cost of the fixed partition, and re-partitioning minimises it for the fixed
+    generators (Lloyd's monotone descent; Du, Faber & Gunzburger 1999).
+    """
+    if density is None:
+        density = Uniform()
+    if not tol > 0 or max_iter < 0:
+        raise ValueError("lloyd: tol must be > 0 and max_iter ≥ 0")
+    p = np.array(points, dtype=np.float64).reshape(-1, 2)
+    if p.shape[0] < 1 or not np.isfinite(p).all():
+        raise ValueError("lloyd: points must be a finite (N, 2) array with N ≥ 1")
+    index = np.arange(p.shape[0], dtype=np.int64)
+    costs: list[float] = []
+    converged = False
+    iterations = 0
+    while True:
+        flat, offsets = voronoi_cells_packed(p, region.vertices, index)
+        m = cell_moments_packed(flat, offsets, density, p)
+        costs.append(m.total_cost)
+        step = float(np.max(np.hypot(*(m.centroid - p).T)))
+        if step <= tol:
+            converged = True
+            break
+        if iterations >= max_iter:
+            break
+        p = m.centroid
+        iterations += 1
+    return LloydResult(p, np.asarray(costs), iterations, converged)

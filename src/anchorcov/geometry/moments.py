@@ -1,0 +1,63 @@
+"""Per-cell mass, centroid and locational cost: the quantities of eqs. ``eq:centroid`` and
+``tarditionalLLoydCost``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .density import Density
+from .polygon import FloatArray, IntArray, pack, uniform_moments_packed
+
+__all__ = ["CellMoments", "cell_moments", "cell_moments_packed"]
+
+
+@dataclass(frozen=True, eq=False)
+class CellMoments:
+    """``mass`` (N,) ``M_V = ∫_V φ``, ``centroid`` (N, 2) ``C_V = ∫_V qφ / M_V`` and ``cost`` (N,)
+    ``∫_V ½‖q − p‖²φ`` about the given points (the summands of ``H_V``)."""
+
+    mass: FloatArray
+    centroid: FloatArray
+    cost: FloatArray
+
+    @property
+    def total_cost(self) -> float:
+        """``H_V`` (eq. ``tarditionalLLoydCost``): the sum of the cells' costs."""
+        return float(self.cost.sum())
+
+
+def cell_moments_packed(
+    flat: FloatArray, offsets: IntArray, density: Density, about: FloatArray
+) -> CellMoments:
+    """:func:`cell_moments` on packed cells (no Python per cell)."""
+    about = np.ascontiguousarray(about, dtype=np.float64).reshape(-1, 2)
+    mass, first, cost = density.moments_packed(flat, offsets, about)
+    # A cell with no mass has no density-weighted centroid: use its geometric centroid
+    # (the uniform one), and for an empty cell the reference point itself (no motion).
+    centroid = about.copy()
+    positive = mass > 0
+    centroid[positive] += first[positive] / mass[positive, None]
+    if not positive.all():
+        area, ufirst, _ = uniform_moments_packed(flat, offsets, about)
+        fallback = ~positive & (area > 0)
+        centroid[fallback] += ufirst[fallback] / area[fallback, None]
+    return CellMoments(mass, centroid, cost)
+
+
+def cell_moments(
+    cells: Sequence[ArrayLike], density: Density, about: ArrayLike
+) -> CellMoments:
+    """Mass, centroid and cost of each cell, the cost taken about ``about[c]``.
+
+    Uniform: exact closed form. Gaussian mixtures: exact boundary integrals. Grid: exact for
+    the piecewise-constant raster. A zero-mass cell has mass 0 and its geometric centroid.
+    """
+    flat, offsets = pack(cells)
+    p = np.asarray(about, dtype=np.float64).reshape(-1, 2)
+    if p.shape[0] != offsets.shape[0] - 1:
+        raise ValueError(f"cell_moments: {offsets.shape[0] - 1} cells but {p.shape[0]} points")
+    return cell_moments_packed(flat, offsets, density, p)

@@ -1,0 +1,123 @@
+"""Convex workspaces: a general convex polygon and the paper's anchor-centred square.
+
+The paper's workspace (eq. ``eq:square``) is ``|u+v| + |u−v| ≤ 2r*`` in anchor-relative
+coordinates, i.e. ``max(|u|, |v|) ≤ r*``: a square of half-width ``r*`` (side ``2r*``) about the
+anchor, rotated by ``θ*`` in the common heading reference (NOTES §4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .polygon import FloatArray, as_polygon, polygon_area, polygon_centroid
+from .se2 import SE2, rotation
+
+__all__ = ["ConvexPolygon", "Square"]
+
+
+@dataclass(frozen=True, eq=False)
+class ConvexPolygon:
+    """A bounded convex region given by its vertices (any orientation; stored counter-clockwise).
+
+    Raises ``ValueError`` for fewer than three vertices, zero area, non-finite values or a
+    non-convex vertex chain.
+    """
+
+    vertices: FloatArray
+    normals: FloatArray = field(init=False, repr=False)
+    offsets: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        v = as_polygon(self.vertices)
+        if v.shape[0] < 3:
+            raise ValueError(f"ConvexPolygon: needs at least 3 vertices; got {v.shape[0]}")
+        area = polygon_area(v)
+        scale = float(np.max(np.abs(v - v.mean(axis=0))))
+        if not abs(area) > 1e-14 * max(scale, 1e-300) ** 2:
+            raise ValueError("ConvexPolygon: vertices enclose zero area")
+        if area < 0:
+            v = v[::-1]
+        v = np.ascontiguousarray(v)
+        edges = np.roll(v, -1, axis=0) - v
+        cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(
+            edges, -1, axis=0
+        )[:, 0]
+        if np.any(cross < -1e-12 * scale * scale):
+            raise ValueError("ConvexPolygon: vertices are not convex")
+        # Outward normals n_e and offsets h_e: the region is {q : n_e·q ≤ h_e for every edge}.
+        normals = np.column_stack([edges[:, 1], -edges[:, 0]])
+        lengths = np.hypot(normals[:, 0], normals[:, 1])
+        keep = lengths > 0
+        normals = normals[keep] / lengths[keep, None]
+        offsets = np.einsum("ij,ij->i", normals, v[keep])
+        v.setflags(write=False)
+        normals.setflags(write=False)
+        offsets.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "normals", normals)
+        object.__setattr__(self, "offsets", offsets)
+
+    @property
+    def area(self) -> float:
+        return polygon_area(self.vertices)
+
+    @property
+    def centroid(self) -> FloatArray:
+        return polygon_centroid(self.vertices)
+
+    def contains(self, points: ArrayLike, tol: float = 0.0) -> NDArray[np.bool_]:
+        """Whether each point ``(..., 2)`` lies in the closed region (within ``tol``)."""
+        p = np.asarray(points, dtype=np.float64)
+        return np.all(p @ self.normals.T <= self.offsets + tol, axis=-1)
+
+    def transformed(self, transform: SE2) -> ConvexPolygon:
+        """The same region expressed in another frame (``transform`` maps old → new)."""
+        return ConvexPolygon(transform.apply(self.vertices))
+
+    def sample(self, rng: np.random.Generator, count: int) -> FloatArray:
+        """``count`` points uniformly distributed in the region (rejection from the bounding box)."""
+        lo = self.vertices.min(axis=0)
+        hi = self.vertices.max(axis=0)
+        out = np.empty((0, 2))
+        while out.shape[0] < count:
+            cand = rng.uniform(lo, hi, size=(2 * count + 8, 2))
+            out = np.concatenate([out, cand[self.contains(cand)]])
+        return out[:count]
+
+    def __repr__(self) -> str:
+        return f"ConvexPolygon({self.vertices.tolist()!r})"
+
+
+class Square(ConvexPolygon):
+    """The anchor-centred square workspace ``ⁱQ`` of eq. ``eq:square``.
+
+    ``center`` is the anchor (estimate), ``half_width`` is ``r*``, ``angle`` is ``θ*`` in radians.
+    """
+
+    def __init__(self, center: ArrayLike = (0.0, 0.0), half_width: float = 1.0, angle: float = 0.0):
+        c = np.asarray(center, dtype=np.float64).reshape(2)
+        r = float(half_width)
+        if not (math.isfinite(r) and r > 0):
+            raise ValueError(f"Square.half_width: must be finite and > 0; got {half_width!r}")
+        if not (np.isfinite(c).all() and math.isfinite(angle)):
+            raise ValueError("Square: center and angle must be finite")
+        corners = np.array([[-r, -r], [r, -r], [r, r], [-r, r]]) @ rotation(angle).T + c
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "half_width", r)
+        object.__setattr__(self, "angle", float(angle))
+        super().__init__(corners)
+
+    center: FloatArray
+    half_width: float
+    angle: float
+
+    def transformed(self, transform: SE2) -> Square:
+        """The same square expressed in another frame (``transform`` maps old → new)."""
+        return Square(transform.apply(self.center), self.half_width, self.angle + transform.theta)
+
+    def __repr__(self) -> str:
+        return f"Square(center={self.center.tolist()}, half_width={self.half_width}, angle={self.angle})"

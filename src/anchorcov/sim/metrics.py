@@ -1,0 +1,46 @@
+"""Metrics from truth, in the world frame (NOTES §6–7).
+
+``H(t)``: the locational cost (eq. ``tarditionalLLoydCost``, with the ½) of the true positions,
+true density and nominal workspace. ``H*``: the best cost over global-CVT runs to convergence
+from the trial's start and from ``K`` random restarts. ``r(t) = H(t) − H*`` (eq. ``eqn: regret``)
+and ``R(T) = Σ_t r(t)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import ConvexPolygon, Density, cell_moments_packed, lloyd, voronoi_cells_packed
+from ..geometry.polygon import FloatArray
+
+__all__ = ["coverage_state", "optimal_cost"]
+
+
+def coverage_state(
+    positions: FloatArray, region: ConvexPolygon, density: Density
+) -> tuple[float, FloatArray]:
+    """``H(p)`` and every robot's distance to its true Voronoi centroid."""
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
+    m = cell_moments_packed(flat, offsets, density, p)
+    return m.total_cost, np.hypot(*(m.centroid - p).T)
+
+
+def optimal_cost(
+    start: FloatArray,
+    region: ConvexPolygon,
+    density: Density,
+    restarts: int,
+    rng: np.random.Generator,
+    tol: float = 1e-10,
+    max_iter: int = 5000,
+) -> tuple[float, FloatArray]:
+    """``H*`` and its configuration: the best Lloyd fixed point from ``start`` and from
+    ``restarts`` uniform random starts in ``region``."""
+    best = lloyd(start, region, density, tol=tol, max_iter=max_iter)
+    best_cost, best_p = float(best.costs[-1]), best.positions
+    for _ in range(restarts):
+        trial = lloyd(region.sample(rng, start.shape[0]), region, density, tol=tol, max_iter=max_iter)
+        if trial.costs[-1] < best_cost:
+            best_cost, best_p = float(trial.costs[-1]), trial.positions
+    return best_cost, best_p

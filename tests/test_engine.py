@@ -1,0 +1,124 @@
+"""The simulator end to end: Theorem 1, determinism, methods, invariants."""
+
+from __future__ import annotations
+
+import ast
+import pathlib
+
+import numpy as np
+import pytest
+
+from anchorcov.experiments.config import load_scenario
+from anchorcov.sim import SimulationError, simulate
+
+EXACT = [
+    "sensors.anchor_sigma=0",
+    "sensors.heading_sigma_deg=0",
+    "boundary.radius_sigma=0",
+    "boundary.angle_sigma_deg=0",
+    "steps=60",
+    "metrics.restarts=0",
+]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize(
+    "extra",
+    [
+        [],
+        ["robots.dynamics=unicycle"],
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0.4, -0.3], [-0.5, 0.6]]",
+            "density.covs=[[[0.2, 0.05], [0.05, 0.1]], [[0.1, -0.03], [-0.03, 0.3]]]",
+            "density.weights=[0.7, 0.3]",
+            "workspace.angle_deg=25",
+            "anchor.position=[3.0, -2.0]",
+        ],
+    ],
+    ids=["uniform", "unicycle", "gaussian-rotated-offset"],
+)
+def test_theorem1_aoc_equals_cvt_with_exact_anchor(seed, extra):
+    """Theorem 1: with σ_AP = 0, exact headings and one agreed boundary, the anchor-oriented
+    partition in each robot's own (random) frame gives the global CVT's trajectories."""
+    s = load_scenario("small", [*EXACT, *extra])
+    aoc = simulate(s, "aoc", seed)
+    cvt = simulate(s, "cvt", seed)
+    # The robots' frames really are random: initial headings differ from the world's.
+    assert np.ptp(aoc.headings[0]) > 0.1
+    scale = np.abs(cvt.positions).max()
+    np.testing.assert_allclose(aoc.positions, cvt.positions, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(aoc.cost, cvt.cost, rtol=1e-9)
+
+
+def test_same_seed_bit_identical():
+    s = load_scenario("small", ["steps=40", "network.drop=0.2", "sensors.odometry_drift=0.01"])
+    for method in ("cvt", "aoc", "aoc-nc"):
+        a, b = simulate(s, method, 7), simulate(s, method, 7)
+        assert a.positions.tobytes() == b.positions.tobytes()
+        assert a.cost.tobytes() == b.cost.tobytes()
+        assert a.boundary.tobytes() == b.boundary.tobytes()
+    assert simulate(s, "aoc", 8).positions.tobytes() != simulate(s, "aoc", 7).positions.tobytes()
+
+
+def test_methods_share_the_trial_start():
+    s = load_scenario("small", ["steps=5"])
+    starts = [simulate(s, m, 3).positions[0] for m in ("cvt", "aoc", "aoc-nc")]
+    np.testing.assert_array_equal(starts[0], starts[1])
+    np.testing.assert_array_equal(starts[0], starts[2])
+
+
+def test_aoc_consensus_agrees_and_nc_does_not():
+    s = load_scenario("small", ["steps=30"])
+    aoc = simulate(s, "aoc", 0)
+    nc = simulate(s, "aoc-nc", 0)
+    r_aoc = aoc.boundary[-1, :, 0]
+    assert np.ptp(r_aoc) <= 1e-5
+    assert abs(r_aoc.mean() - aoc.target_boundary[0]) <= 1e-5
+    assert aoc.rounds[0] > 1
+    np.testing.assert_array_equal(nc.boundary[-1], nc.proposals)
+
+
+def test_summary_fields_and_regret_definition():
+    s = load_scenario("small", ["steps=20"])
+    r = simulate(s, "aoc", 0)
+    summary = r.summary()
+    for key in (
+        "method", "seed", "steps", "final_cost", "optimal_cost", "final_regret",
+        "cumulative_regret", "consensus_rounds", "agreed_radius", "agreed_angle_deg",
+        "final_positions",
+    ):
+        assert key in summary
+    assert summary["final_regret"] == pytest.approx(summary["final_cost"] - summary["optimal_cost"])
+    assert summary["cumulative_regret"] == pytest.approx(float(np.sum(r.cost[1:] - r.optimal[1:])))
+    assert np.all(np.isfinite(r.cost))
+    # H* is a lower bound on what any configuration reaches (up to Lloyd's tolerance).
+    assert np.all(r.cost >= r.optimal - 1e-9)
+
+
+def test_cvt_converges_to_optimum_on_uniform_square():
+    s = load_scenario("small", ["steps=300", "metrics.restarts=3"])
+    r = simulate(s, "cvt", 0)
+    assert r.converged_step is not None
+    assert r.regret[-1] <= 1e-3 * r.optimal[-1] + 1e-6
+
+
+def test_disconnected_disk_graph_is_a_clear_error():
+    s = load_scenario("small", ["network.graph=disk", "network.range=0.01", "steps=2"])
+    with pytest.raises(SimulationError, match="disconnected"):
+        simulate(s, "aoc", 0)
+
+
+def test_agent_layer_never_imports_the_simulator():
+    """DESIGN invariant 1, checked on the source: agent/ imports nothing from sim/ or
+    experiments/."""
+    root = pathlib.Path(__file__).resolve().parents[1] / "src" / "anchorcov" / "agent"
+    for path in root.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                module = (node.module or "")
+                assert "sim" not in module.split(".") and "experiments" not in module.split("."), path
+            elif isinstance(node, ast.Import):
+                for alias in node.names:
+                    assert ".sim" not in alias.name, path
