@@ -79,9 +79,9 @@ def _mean_std(values: Sequence[float]) -> str:
     n = len(values)
     mean = sum(values) / n
     if n == 1:
-        return f"{mean:.5g}"
+        return f"{mean:.4g}"
     std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    return f"{mean:.5g} ± {std:.2g}"
+    return f"{mean:.4g}±{std:.2g}"
 
 
 def _print_table(name: str, summaries: list[dict[str, Any]]) -> None:
@@ -99,16 +99,16 @@ def _print_table(name: str, summaries: list[dict[str, Any]]) -> None:
         ("r agreed", "agreed_radius"),
         ("θ agreed°", "agreed_angle_deg"),
     ]
-    table.add_column("method")
+    table.add_column("method", no_wrap=True)
     for title, _ in columns:
-        table.add_column(title, justify="right")
-    table.add_column("converged at", justify="right")
+        table.add_column(title, justify="right", no_wrap=True)
+    table.add_column("converged", justify="right", no_wrap=True)
     for method in dict.fromkeys(s["method"] for s in summaries):
         rows = [s for s in summaries if s["method"] == method]
         steps = [s["converged_step"] for s in rows if s["converged_step"] is not None]
-        conv = f"{len(steps)}/{len(rows)}" + (f" (step {_mean_std(steps)})" if steps else "")
+        conv = f"{len(steps)}/{len(rows)}" + (f" @{_mean_std(steps)}" if steps else "")
         table.add_row(method, *(_mean_std([float(s[k]) for s in rows]) for _, k in columns), conv)
-    Console().print(table)
+    Console(width=max(160, Console().width)).print(table)
 
 
 def _cmd_list(_: argparse.Namespace) -> int:

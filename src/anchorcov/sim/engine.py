@@ -74,8 +74,15 @@ class RunResult:
 
     @property
     def consensus_error(self) -> FloatArray:
-        """(T,) worst robot's radius disagreement with the weighted-mean target, metres."""
-        return np.max(np.abs(self.boundary[:, :, 0] - self.target_boundary[0]), axis=1)
+        """(T,) disagreement on the radius across robots, ``max_i r_i − min_i r_i`` (m)."""
+        return np.ptp(self.boundary[:, :, 0], axis=1)
+
+    @property
+    def angle_disagreement(self) -> FloatArray:
+        """(T,) largest angular distance of a robot's θ_i from the team's circular mean (rad)."""
+        theta = self.boundary[:, :, 1]
+        mean = np.arctan2(np.sin(theta).mean(axis=1), np.cos(theta).mean(axis=1))
+        return np.max(np.abs(wrap_angle(theta - mean[:, None])), axis=1)
 
     def summary(self) -> dict[str, Any]:
         """The JSON summary of ``anchorcov run --json``."""
@@ -92,6 +99,10 @@ class RunResult:
             "consensus_rounds": int(self.rounds[0]) if self.steps else 0,
             "total_rounds": int(self.rounds.sum()),
             "consensus_error": float(self.consensus_error[-1]) if self.steps else 0.0,
+            "angle_disagreement_deg": (
+                math.degrees(float(self.angle_disagreement[-1])) if self.steps else 0.0
+            ),
+            "target_radius": self.target_boundary[0],
             "agreed_radius": float(final_r.mean()),
             "agreed_angle_deg": math.degrees(agreed_theta),
             "radius_spread": float(final_r.max() - final_r.min()),
@@ -198,29 +209,27 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
     h_star, p_star = optimal_cost(
         world.positions, world.nominal_workspace(), world.density, s.metrics.restarts, rngs["metrics"]
     )
-
-    def record_truth() -> tuple[float, FloatArray, float]:
-        nonlocal h_star, p_star
-        region, density = world.nominal_workspace(), world.density
-        if not static_truth and world.step_index > 0:
-            # A moving density or anchor moves the optimum: follow it with Lloyd warm-started
-            # from the previous optimum (restarts are spent once, at t = 0).
-            h_star, p_star = optimal_cost(p_star + (region.center - prev_center[0]), region, density, 0, rngs["metrics"])
-            prev_center[0] = region.center
-        cost, dist = coverage_state(world.positions, region, density)
-        return cost, dist, h_star
-
-    prev_center = [world.nominal_workspace().center]
+    optimum_center = world.nominal_workspace().center
     positions, headings, anchors, costs, optima, dists = [], [], [], [], [], []
     boundaries, rounds_used = [], []
 
     def snapshot() -> None:
-        cost, dist, opt = record_truth()
+        """Record truth for the current state (metrics from truth, world frame)."""
+        nonlocal h_star, p_star, optimum_center
+        region, density = world.nominal_workspace(), world.density
+        if not static_truth and world.step_index > 0:
+            # A moving density or anchor moves the optimum: follow it with Lloyd warm-started
+            # from the previous optimum carried along with the workspace (restarts are spent
+            # once, at t = 0).
+            shifted = p_star + (region.center - optimum_center)
+            h_star, p_star = optimal_cost(shifted, region, density, 0, rngs["metrics"])
+            optimum_center = region.center
+        cost, dist = coverage_state(world.positions, region, density)
         positions.append(world.positions)
         headings.append(world.poses[:, 2].copy())
         anchors.append(world.anchor)
         costs.append(cost)
-        optima.append(opt)
+        optima.append(h_star)
         dists.append(dist)
 
     snapshot()
