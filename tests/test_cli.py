@@ -11,13 +11,24 @@ import pytest
 from anchorcov.cli import main
 
 REQUIRED = {
-    "method", "seed", "steps", "final_cost", "optimal_cost", "final_regret", "cumulative_regret",
-    "consensus_rounds", "agreed_radius", "agreed_angle_deg", "final_positions",
+    "method",
+    "seed",
+    "steps",
+    "final_cost",
+    "optimal_cost",
+    "final_regret",
+    "cumulative_regret",
+    "consensus_rounds",
+    "agreed_radius",
+    "agreed_angle_deg",
+    "final_positions",
 }
 
 
 def test_run_json_one_object_per_method(capsys):
-    assert main(["run", "small", "--method", "all", "--seed", "2", "--set", "steps=15", "--json"]) == 0
+    assert (
+        main(["run", "small", "--method", "all", "--seed", "2", "--set", "steps=15", "--json"]) == 0
+    )
     lines = capsys.readouterr().out.strip().splitlines()
     rows = [json.loads(line) for line in lines]
     assert [r["method"] for r in rows] == ["cvt", "aoc", "aoc-nc"]
@@ -36,8 +47,19 @@ def test_run_table(capsys):
 def test_set_override_changes_the_run(capsys):
     main(["run", "small", "--method", "aoc", "--set", "steps=5", "--json"])
     a = json.loads(capsys.readouterr().out)
-    main(["run", "small", "--method", "aoc", "--set", "steps=5", "--set", "sensors.anchor_sigma=0",
-          "--json"])
+    main(
+        [
+            "run",
+            "small",
+            "--method",
+            "aoc",
+            "--set",
+            "steps=5",
+            "--set",
+            "sensors.anchor_sigma=0",
+            "--json",
+        ]
+    )
     b = json.loads(capsys.readouterr().out)
     assert a["final_positions"] != b["final_positions"]
 
@@ -55,9 +77,25 @@ def test_set_override_changes_the_run(capsys):
         (["run", "small", "--set", "noequals"], "KEY=VALUE"),
         (["run", "small", "--method", "gps"], "--method"),
         (["run", "small", "--trials", "0"], "--trials"),
-        (["run", "small", "--set", "network.graph=disk", "--set", "network.range=0.001"], "disconnected"),
-        (["run", "small", "--set", "density.kind=gaussian_mixture", "--set", "density.means=[[0,0]]",
-          "--set", "density.covs=[[[1,2],[2,1]]]", "--set", "density.weights=[1]"], "density.covs"),
+        (
+            ["run", "small", "--set", "network.graph=disk", "--set", "network.range=0.001"],
+            "disconnected",
+        ),
+        (
+            [
+                "run",
+                "small",
+                "--set",
+                "density.kind=gaussian_mixture",
+                "--set",
+                "density.means=[[0,0]]",
+                "--set",
+                "density.covs=[[[1,2],[2,1]]]",
+                "--set",
+                "density.weights=[1]",
+            ],
+            "density.covs",
+        ),
     ],
 )
 def test_bad_input_is_one_line_exit_2(argv, needle):

@@ -84,8 +84,16 @@ def test_summary_fields_and_regret_definition():
     r = simulate(s, "aoc", 0)
     summary = r.summary()
     for key in (
-        "method", "seed", "steps", "final_cost", "optimal_cost", "final_regret",
-        "cumulative_regret", "consensus_rounds", "agreed_radius", "agreed_angle_deg",
+        "method",
+        "seed",
+        "steps",
+        "final_cost",
+        "optimal_cost",
+        "final_regret",
+        "cumulative_regret",
+        "consensus_rounds",
+        "agreed_radius",
+        "agreed_angle_deg",
         "final_positions",
     ):
         assert key in summary
@@ -117,8 +125,10 @@ def test_agent_layer_never_imports_the_simulator():
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
-                module = (node.module or "")
-                assert "sim" not in module.split(".") and "experiments" not in module.split("."), path
+                module = node.module or ""
+                assert "sim" not in module.split(".") and "experiments" not in module.split("."), (
+                    path
+                )
             elif isinstance(node, ast.Import):
                 for alias in node.names:
                     assert ".sim" not in alias.name, path

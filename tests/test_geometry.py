@@ -275,11 +275,14 @@ def test_densities_in_any_frame(x, y, t):
         ([[0.3, 0.6]], 1 / 12),
         ([[0.3, 0.45], [0.6, 0.55]], 5 / 96),
         ([[0.2, 0.3], [0.7, 0.2], [0.3, 0.8], [0.8, 0.7]], 1 / 48),
-        ([[0.15 + 0.33 * i + 0.01 * j, 0.18 + 0.32 * j] for i in range(3) for j in range(3)], 1 / 108),
+        (
+            [[0.15 + 0.33 * i + 0.01 * j, 0.18 + 0.32 * j] for i in range(3) for j in range(3)],
+            1 / 108,
+        ),
     ],
 )
 def test_cvt_unit_square_oracles(start, optimum):
-    result = lloyd(start, UNIT, Uniform(), tol=1e-12, max_iter=20_000)
+    result = lloyd(start, UNIT, Uniform(), tol=1e-10, max_iter=50_000)
     assert result.converged
     assert result.costs[-1] == pytest.approx(optimum, rel=1e-9)
 

@@ -32,12 +32,20 @@ def _build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="simulate a scenario with one or all methods")
-    run.add_argument("scenario", help="a shipped scenario name (see `anchorcov list`) or a .toml file")
+    run.add_argument(
+        "scenario", help="a shipped scenario name (see `anchorcov list`) or a .toml file"
+    )
     run.add_argument("--method", default="all", choices=["cvt", "aoc", "aoc-nc", "all"])
     run.add_argument("--seed", type=int, default=None, help="trial seed (default: the scenario's)")
     run.add_argument("--trials", type=int, default=1, help="consecutive seeds to run (default 1)")
-    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="override one scenario key, e.g. sensors.anchor_sigma=0 (repeatable)")
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one scenario key, e.g. sensors.anchor_sigma=0 (repeatable)",
+    )
     run.add_argument("--json", action="store_true", help="print one JSON object per run to stdout")
 
     sub.add_parser("list", help="list the shipped scenarios")

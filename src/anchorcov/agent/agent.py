@@ -25,7 +25,7 @@ import numpy as np
 
 from ..geometry import Square, cell_moments_packed, voronoi_cells_packed
 from ..geometry.polygon import EMPTY, FloatArray
-from .consensus import BoundaryConsensus, ConsensusMethod
+from .consensus import BoundaryConsensus, ConsensusDomainError, ConsensusMethod
 from .controller import body_command, lloyd_velocity
 from .messages import AgentMessage
 from .observation import Command, Observation
@@ -59,6 +59,10 @@ class AgentConfig:
     max_turn_rate: float = math.pi
     lookahead: float = 0.05
     epsilon: float = 1e-3
+    #: The smallest half-width the robot will build ``ⁱQ`` with. Only the paper's ``literal``
+    #: consensus drives the agreed radius below it (it decays towards 0, NOTES §1); the robot then
+    #: covers the smallest workspace it accepts instead of a degenerate one.
+    radius_min: float = 1e-3
 
 
 class CoverageAgent:
@@ -78,6 +82,9 @@ class CoverageAgent:
         self.cell: FloatArray = EMPTY
         self.centroid: FloatArray = np.zeros(2)
         self.converged = False
+        #: Set when the consensus update left its domain (only the paper's ``literal`` form can:
+        #: its radius goes ≤ 0). The robot then keeps its last valid boundary and stops updating.
+        self.consensus_failed = False
 
     # -- observe ---------------------------------------------------------------------------
     def observe(self, obs: Observation) -> None:
@@ -89,8 +96,13 @@ class CoverageAgent:
         if self._consensus is None and self.config.consensus is not None:
             c = self.config
             self._consensus = BoundaryConsensus(
-                c.robot_id, c.radius, c.angle, anchor_weight(obs.anchor_sigma),
-                c.consensus, c.alpha, c.tolerance,
+                c.robot_id,
+                c.radius,
+                c.angle,
+                anchor_weight(obs.anchor_sigma),
+                c.consensus,
+                c.alpha,
+                c.tolerance,
             )
 
     # -- exchange ----------------------------------------------------------------------------
@@ -120,8 +132,11 @@ class CoverageAgent:
         current = [m for m in messages if m.robot_id != own and m.step == obs.step]
         for m in current:
             self._heard[m.robot_id] = np.asarray(m.anchor_offset, dtype=np.float64)
-        if self._consensus is not None:
-            self._consensus.update(current)
+        if self._consensus is not None and not self.consensus_failed:
+            try:
+                self._consensus.update(current)
+            except ConsensusDomainError:
+                self.consensus_failed = True
 
     @property
     def boundary(self) -> tuple[float, float]:
@@ -132,7 +147,8 @@ class CoverageAgent:
 
     @property
     def consensus_converged(self) -> bool:
-        return self._consensus is None or self._consensus.converged
+        """No more rounds are needed: agreed locally, not running consensus, or failed."""
+        return self._consensus is None or self.consensus_failed or self._consensus.converged
 
     @property
     def consensus_rounds(self) -> int:
@@ -155,7 +171,7 @@ class CoverageAgent:
         """``ⁱQ`` for the current boundary, in the robot's own frame."""
         obs = self._require_obs()
         r, theta = self.boundary
-        return local_workspace(obs.anchor, self._delta, r, theta)
+        return local_workspace(obs.anchor, self._delta, max(r, self.config.radius_min), theta)
 
     def act(self) -> Command:
         """Compute the own cell and centroid and return the body-frame velocity command."""
@@ -163,7 +179,9 @@ class CoverageAgent:
         c = self.config
         points, own, _ = self.team_in_own_frame()
         region = self.workspace()
-        flat, offsets = voronoi_cells_packed(points, region.vertices, np.array([own], dtype=np.int64))
+        flat, offsets = voronoi_cells_packed(
+            points, region.vertices, np.array([own], dtype=np.int64)
+        )
         moments = cell_moments_packed(flat, offsets, obs.density, points[own : own + 1])
         self.cell = flat
         self.centroid = moments.centroid[0]

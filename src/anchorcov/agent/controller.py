@@ -16,7 +16,9 @@ __all__ = ["DYNAMICS", "body_command", "lloyd_velocity"]
 DYNAMICS = ("single_integrator", "unicycle")
 
 
-def lloyd_velocity(position: ArrayLike, centroid: ArrayLike, gain: float, max_speed: float) -> FloatArray:
+def lloyd_velocity(
+    position: ArrayLike, centroid: ArrayLike, gain: float, max_speed: float
+) -> FloatArray:
     """``v = k(C − p)`` (eq. ``eq: positionController_relativeLocalization`` with NOTES §5's sign),
     scaled down to ``max_speed`` when faster (the direction is kept)."""
     v = gain * (np.asarray(centroid, dtype=np.float64) - np.asarray(position, dtype=np.float64))

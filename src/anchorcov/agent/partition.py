@@ -39,5 +39,5 @@ def rebuild_team(anchor: ArrayLike, delta: float, offsets: ArrayLike) -> FloatAr
 
 
 def local_workspace(anchor: ArrayLike, delta: float, radius: float, angle: float) -> Square:
-    """``ⁱQ``: the agreed square ``(r*, θ*)`` about the robot's own anchor estimate, in its frame."""
+    """``ⁱQ``: the agreed square ``(r*, θ*)`` about the robot's own anchor estimate, own frame."""
     return Square(anchor, radius, float(wrap_angle(angle - delta)))

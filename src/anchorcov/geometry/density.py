@@ -93,7 +93,9 @@ def _check_mixture(means: ArrayLike, covs: ArrayLike, weights: ArrayLike) -> tup
         if abs(s[0, 1] - s[1, 0]) > 1e-12 * max(abs(s[0, 0]), abs(s[1, 1])):
             raise ValueError(f"GaussianMixture.covs[{c}]: must be symmetric; got {s.tolist()}")
         if not (s[0, 0] > 0 and s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0] > 0):
-            raise ValueError(f"GaussianMixture.covs[{c}]: must be positive definite; got {s.tolist()}")
+            raise ValueError(
+                f"GaussianMixture.covs[{c}]: must be positive definite; got {s.tolist()}"
+            )
     sigma = 0.5 * (sigma + np.transpose(sigma, (0, 2, 1)))
     return mu, sigma, w
 
@@ -151,7 +153,9 @@ class MovingGaussian(Density):
         object.__setattr__(self, "velocity", v)
 
     def at(self, t: float) -> GaussianMixture:
-        return GaussianMixture(self.base.means + self.velocity * t, self.base.covs, self.base.weights)
+        return GaussianMixture(
+            self.base.means + self.velocity * t, self.base.covs, self.base.weights
+        )
 
     @property
     def is_static(self) -> bool:
@@ -161,7 +165,9 @@ class MovingGaussian(Density):
         return self.base.moments_packed(flat, offsets, about)
 
     def transformed(self, transform: SE2) -> MovingGaussian:
-        return MovingGaussian(self.base.transformed(transform), transform.apply_vector(self.velocity))
+        return MovingGaussian(
+            self.base.transformed(transform), transform.apply_vector(self.velocity)
+        )
 
     def value(self, points: ArrayLike) -> FloatArray:
         return self.base.value(points)
@@ -243,7 +249,9 @@ class GridDensity(Density):
             raise ValueError("GridDensity.values: must be finite and ≥ 0")
         xmin, xmax, ymin, ymax = (float(e) for e in self.extent)
         if not (xmax > xmin and ymax > ymin):
-            raise ValueError(f"GridDensity.extent: need xmin < xmax and ymin < ymax; got {self.extent}")
+            raise ValueError(
+                f"GridDensity.extent: need xmin < xmax and ymin < ymax; got {self.extent}"
+            )
         v.setflags(write=False)
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "extent", (xmin, xmax, ymin, ymax))
@@ -254,8 +262,14 @@ class GridDensity(Density):
         to_grid = self.pose.inverse()
         local = np.ascontiguousarray(to_grid.apply(flat)) if flat.size else flat
         mass, first, cost = _grid_moments_packed(
-            local, offsets, np.ascontiguousarray(to_grid.apply(about)), self.values,
-            xmin, ymin, (xmax - xmin) / nx, (ymax - ymin) / ny,
+            local,
+            offsets,
+            np.ascontiguousarray(to_grid.apply(about)),
+            self.values,
+            xmin,
+            ymin,
+            (xmax - xmin) / nx,
+            (ymax - ymin) / ny,
         )
         # Mass and cost are invariant under the rigid change of frame; the first moment rotates.
         return mass, self.pose.apply_vector(first), cost

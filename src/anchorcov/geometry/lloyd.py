@@ -28,7 +28,7 @@ class LloydResult:
 
 
 def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -> float:
-    """``H_V(p_1, …, p_n)`` of eq. ``tarditionalLLoydCost`` for the Voronoi partition of ``points``."""
+    """``H_V(p_1, …, p_n)`` (eq. ``tarditionalLLoydCost``) of the Voronoi partition of points."""
     p = np.ascontiguousarray(points, dtype=np.float64)
     flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
     return cell_moments_packed(flat, offsets, density, p).total_cost

@@ -48,9 +48,7 @@ def cell_moments_packed(
     return CellMoments(mass, centroid, cost)
 
 
-def cell_moments(
-    cells: Sequence[ArrayLike], density: Density, about: ArrayLike
-) -> CellMoments:
+def cell_moments(cells: Sequence[ArrayLike], density: Density, about: ArrayLike) -> CellMoments:
     """Mass, centroid and cost of each cell, the cost taken about ``about[c]``.
 
     Uniform: exact closed form. Gaussian mixtures: exact boundary integrals. Grid: exact for

@@ -129,9 +129,7 @@ def uniform_moments_packed(
 
 
 @njit(cache=True)
-def clip_into(
-    src: FloatArray, k: int, nx: float, ny: float, h: float, dst: FloatArray
-) -> int:
+def clip_into(src: FloatArray, k: int, nx: float, ny: float, h: float, dst: FloatArray) -> int:
     """Sutherland–Hodgman: clip the convex polygon ``src[:k]`` by ``n·q ≤ h`` into ``dst``.
 
     Returns the vertex count written. A vertex exactly on the line counts as inside and an
@@ -190,7 +188,9 @@ def polygon_centroid(polygon: ArrayLike) -> FloatArray:
     return c + np.array([fx, fy]) / area
 
 
-def polygon_moments(polygon: ArrayLike, about: ArrayLike = (0.0, 0.0)) -> tuple[float, FloatArray, float]:
+def polygon_moments(
+    polygon: ArrayLike, about: ArrayLike = (0.0, 0.0)
+) -> tuple[float, FloatArray, float]:
     """``(A, ∫(q − p) dq, ∫½‖q − p‖² dq)`` of one polygon for φ ≡ 1."""
     v = as_polygon(polygon)
     p = np.asarray(about, dtype=np.float64)

@@ -43,9 +43,10 @@ class ConvexPolygon:
             v = v[::-1]
         v = np.ascontiguousarray(v)
         edges = np.roll(v, -1, axis=0) - v
-        cross = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(
-            edges, -1, axis=0
-        )[:, 0]
+        cross = (
+            edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1]
+            - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+        )
         if np.any(cross < -1e-12 * scale * scale):
             raise ValueError("ConvexPolygon: vertices are not convex")
         # Outward normals n_e and offsets h_e: the region is {q : n_e·q ≤ h_e for every edge}.
@@ -79,7 +80,7 @@ class ConvexPolygon:
         return ConvexPolygon(transform.apply(self.vertices))
 
     def sample(self, rng: np.random.Generator, count: int) -> FloatArray:
-        """``count`` points uniformly distributed in the region (rejection from the bounding box)."""
+        """``count`` points uniform in the region (rejection sampling from the bounding box)."""
         lo = self.vertices.min(axis=0)
         hi = self.vertices.max(axis=0)
         out = np.empty((0, 2))
@@ -120,4 +121,5 @@ class Square(ConvexPolygon):
         return Square(transform.apply(self.center), self.half_width, self.angle + transform.theta)
 
     def __repr__(self) -> str:
-        return f"Square(center={self.center.tolist()}, half_width={self.half_width}, angle={self.angle})"
+        c, r, a = self.center.tolist(), self.half_width, self.angle
+        return f"Square(center={c}, half_width={r}, angle={a})"

@@ -22,8 +22,16 @@ _TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(theta: ArrayLike) -> NDArray[np.float64] | float:
-    """Wrap angles to ``[-π, π)``; the project's single angle-wrapping rule."""
-    wrapped = np.mod(np.asarray(theta, dtype=np.float64) + math.pi, _TWO_PI) - math.pi
+    """Wrap angles to ``[-π, π)``; the project's single angle-wrapping rule.
+
+    Angles already in range come back bit for bit (so wrapping is idempotent and exact
+    consensus results survive it); others are reduced with ``np.mod``.
+    """
+    t = np.asarray(theta, dtype=np.float64)
+    inside = (t >= -math.pi) & (t < math.pi)
+    wrapped = np.where(inside, t, np.mod(t + math.pi, _TWO_PI) - math.pi)
+    # np.mod can round a value just below −π up to exactly π; keep the half-open range.
+    wrapped = np.where(wrapped >= math.pi, wrapped - _TWO_PI, wrapped)
     return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 

@@ -39,6 +39,4 @@ def integrate(
     if abs(w * dt) < 1e-9:
         return np.array([x + v * c * dt, y + v * s * dt, psi + w * dt])
     psi1 = psi + w * dt
-    return np.array(
-        [x + v / w * (math.sin(psi1) - s), y - v / w * (math.cos(psi1) - c), psi1]
-    )
+    return np.array([x + v / w * (math.sin(psi1) - s), y - v / w * (math.cos(psi1) - c), psi1])

@@ -134,8 +134,13 @@ class _Setup:
 
 def _setup(s: Scenario, seed: int) -> tuple[_Setup, dict[str, np.random.Generator]]:
     streams = np.random.SeedSequence(seed).spawn(5)
-    rngs = dict(zip(("init", "proposals", "sensors", "network", "metrics"),
-                    (np.random.default_rng(c) for c in streams), strict=True))
+    rngs = dict(
+        zip(
+            ("init", "proposals", "sensors", "network", "metrics"),
+            (np.random.default_rng(c) for c in streams),
+            strict=True,
+        )
+    )
     n = s.robots.count
     r_star, theta_star = s.workspace.radius, s.workspace.angle
     anchor0 = np.asarray(s.anchor.position, dtype=np.float64)
@@ -199,6 +204,7 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
                     max_turn_rate=math.radians(s.robots.max_turn_rate_deg),
                     lookahead=s.robots.lookahead,
                     epsilon=s.convergence.epsilon,
+                    radius_min=s.boundary.radius_floor(r_star),
                 )
             )
         )
@@ -207,7 +213,11 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
 
     static_truth = world.params.density.is_static and world.params.anchor_waypoints.shape[0] == 0
     h_star, p_star = optimal_cost(
-        world.positions, world.nominal_workspace(), world.density, s.metrics.restarts, rngs["metrics"]
+        world.positions,
+        world.nominal_workspace(),
+        world.density,
+        s.metrics.restarts,
+        rngs["metrics"],
     )
     optimum_center = world.nominal_workspace().center
     positions, headings, anchors, costs, optima, dists = [], [], [], [], [], []
@@ -241,7 +251,8 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
         if step == 0 and consensus is not None and not is_connected(links):
             raise SimulationError(
                 f"network: the initial {s.network.graph} graph is disconnected, but boundary "
-                "consensus needs a connected graph; allowed: a larger network.range or another graph"
+                "consensus needs a connected graph; allowed: a larger network.range or "
+                "another network.graph"
             )
         used = 0
         while True:

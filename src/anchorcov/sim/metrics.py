@@ -40,7 +40,9 @@ def optimal_cost(
     best = lloyd(start, region, density, tol=tol, max_iter=max_iter)
     best_cost, best_p = float(best.costs[-1]), best.positions
     for _ in range(restarts):
-        trial = lloyd(region.sample(rng, start.shape[0]), region, density, tol=tol, max_iter=max_iter)
+        trial = lloyd(
+            region.sample(rng, start.shape[0]), region, density, tol=tol, max_iter=max_iter
+        )
         if trial.costs[-1] < best_cost:
             best_cost, best_p = float(trial.costs[-1]), trial.positions
     return best_cost, best_p

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
 
+from ..agent.consensus import graph_diameter, is_connected
 from ..agent.messages import AgentMessage
 from ..geometry.polygon import FloatArray
 
-__all__ = ["GRAPHS", "InProcessBus", "adjacency", "diameter", "is_connected"]
+__all__ = ["GRAPHS", "InProcessBus", "adjacency", "graph_diameter", "is_connected"]
 
 GRAPHS = ("complete", "ring", "line", "disk")
 
@@ -40,30 +40,6 @@ def adjacency(kind: str, positions: FloatArray, comm_range: float | None = None)
         raise ValueError(f"network.graph: unknown {kind!r}; allowed: {', '.join(GRAPHS)}")
     np.fill_diagonal(a, False)
     return a
-
-
-def _bfs(a: np.ndarray, start: int) -> np.ndarray:
-    dist = np.full(a.shape[0], -1)
-    dist[start] = 0
-    queue = deque([start])
-    while queue:
-        u = queue.popleft()
-        for v in np.flatnonzero(a[u]):
-            if dist[v] < 0:
-                dist[v] = dist[u] + 1
-                queue.append(v)
-    return dist
-
-
-def is_connected(a: np.ndarray) -> bool:
-    return a.shape[0] <= 1 or bool(np.all(_bfs(a, 0) >= 0))
-
-
-def diameter(a: np.ndarray) -> int:
-    """Graph diameter ``𝔻(𝒢)`` (``ValueError`` if disconnected)."""
-    if not is_connected(a):
-        raise ValueError("network: the graph is disconnected")
-    return int(max(_bfs(a, s).max() for s in range(a.shape[0]))) if a.shape[0] > 1 else 0
 
 
 class InProcessBus:

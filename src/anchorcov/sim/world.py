@@ -94,7 +94,9 @@ class World:
             for i in range(self.n):
                 pose = SE2(*self.poses[i])
                 out.append(
-                    Observation(self.step_index, self.time, pose, anchor, 0.0, pose.theta, 0.0, density)
+                    Observation(
+                        self.step_index, self.time, pose, anchor, 0.0, pose.theta, 0.0, density
+                    )
                 )
             return out
         noise = self.rng.standard_normal((self.n, 2))
@@ -125,7 +127,9 @@ class World:
         """Integrate every robot's command for ``dt`` and advance time."""
         p = self.params
         for i, cmd in enumerate(commands):
-            self.poses[i] = integrate(self.poses[i], cmd, dt, p.dynamics, p.max_speed, p.max_turn_rate)
+            self.poses[i] = integrate(
+                self.poses[i], cmd, dt, p.dynamics, p.max_speed, p.max_turn_rate
+            )
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])
         if p.odometry_drift > 0:
             self._drift += p.odometry_drift * math.sqrt(dt) * self.rng.standard_normal((self.n, 2))

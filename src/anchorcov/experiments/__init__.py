@@ -1,0 +1,41 @@
+"""Experiment scenarios (TOML, validated on load); see :mod:`anchorcov.experiments.config`."""
+
+from .config import (
+    Anchor,
+    Boundary,
+    ConfigError,
+    Convergence,
+    Density,
+    Metrics,
+    Network,
+    Robots,
+    Scenario,
+    Sensors,
+    Workspace,
+    list_scenarios,
+    load_scenario,
+    parse_override,
+    scenario_from_dict,
+    scenario_hash,
+    scenario_to_dict,
+)
+
+__all__ = [
+    "Anchor",
+    "Boundary",
+    "ConfigError",
+    "Convergence",
+    "Density",
+    "Metrics",
+    "Network",
+    "Robots",
+    "Scenario",
+    "Sensors",
+    "Workspace",
+    "list_scenarios",
+    "load_scenario",
+    "parse_override",
+    "scenario_from_dict",
+    "scenario_hash",
+    "scenario_to_dict",
+]
