@@ -14,6 +14,7 @@ from anchorcov import lloyd
 from anchorcov.geometry import (
     SE2,
     ConvexPolygon,
+    GaussianMixture,
     GridDensity,
     Square,
     Uniform,
@@ -293,3 +294,30 @@ def test_lloyd_monotone_descent(n, seed):
     result = lloyd(rng.uniform(-1.5, 1.5, (n, 2)), Square((0, 0), 1.0, 0.3), Uniform(), max_iter=40)
     assert np.all(np.diff(result.costs) <= 1e-12 * result.costs[0])
     assert result.positions.shape == (n, 2)
+
+
+@given(finite, finite, angles)
+def test_gaussian_mixture_in_any_frame(x, y, t):
+    transform = SE2(x, y, t)
+    phi = GaussianMixture(
+        [[0.2, -0.1], [-0.6, 0.5]], [[[0.3, 0.1], [0.1, 0.2]], [[0.05, 0.0], [0.0, 0.4]]], [0.6, 0.4]
+    )
+    cell = np.array([[-0.5, -0.4], [0.7, -0.3], [0.4, 0.6], [-0.6, 0.5]])
+    about = np.array([[0.1, 0.05]])
+    a = cell_moments([cell], phi, about)
+    b = cell_moments([transform.apply(cell)], phi.transformed(transform), transform.apply(about))
+    assert b.mass[0] == pytest.approx(a.mass[0], rel=1e-10)
+    assert b.cost[0] == pytest.approx(a.cost[0], rel=1e-10)
+    np.testing.assert_allclose(b.centroid[0], transform.apply(a.centroid[0]), atol=1e-9)
+
+
+@given(st.integers(1, 12), st.integers(0, 2**31))
+def test_lloyd_monotone_descent_gaussian_mixture(n, seed):
+    rng = np.random.default_rng(seed)
+    phi = GaussianMixture(
+        rng.uniform(-1.5, 1.5, (3, 2)), [np.diag(rng.uniform(0.05, 0.5, 2)) for _ in range(3)],
+        rng.uniform(0.1, 1.0, 3),
+    )
+    result = lloyd(rng.uniform(-1, 1, (n, 2)), Square((0, 0), 1.0, 0.5), phi, max_iter=30)
+    assert np.all(np.diff(result.costs) <= 1e-12 * result.costs[0])
+    assert np.isfinite(result.positions).all()

@@ -207,6 +207,14 @@ class Sensors(BaseModel):
     heading_sigma_deg: NonNegFloat = Field(
         default=0.0, description="deg; 0 = exact known initial headings (NOTES §3)"
     )
+    heading_reference: Literal["compass", "initial"] = Field(
+        default="compass",
+        description=(
+            "how a robot knows its heading in the common reference (NOTES §3): 'compass' reads it "
+            "every step with fresh noise; 'initial' is told its initial heading once (with one "
+            "draw of noise) at the command station and follows it by odometry"
+        ),
+    )
     odometry_drift: NonNegFloat = Field(
         default=0.0, description="std of the odometry random walk, m per sqrt(s)"
     )
@@ -317,7 +325,6 @@ _DENSITY_KEYS: dict[str, tuple[str, ...]] = {
     "means": ("gaussian_mixture", "moving_gaussian"),
     "covs": ("gaussian_mixture", "moving_gaussian"),
     "weights": ("gaussian_mixture", "moving_gaussian"),
-    "velocity": ("moving_gaussian",),
     "grid": ("grid",),
     "extent": ("grid",),
 }
@@ -328,7 +335,8 @@ class Density(BaseModel):
 
     * ``uniform``: φ ≡ 1; carries no other key.
     * ``gaussian_mixture``: Σ_k w_k N(q; means[k], covs[k]).
-    * ``moving_gaussian``: the same, with every mean moving at ``velocity`` (means[k] + v t).
+    * ``moving_gaussian``: the same, moving rigidly at ``velocity`` (means[k] + v t), or with its
+      first mean travelling through ``path`` at ``speed``.
     * ``grid``: piecewise constant; ``grid[row][col]`` covers
       ``x ∈ [xmin + col·dx, xmin + (col+1)·dx)``, ``y ∈ [ymin + row·dy, ymin + (row+1)·dy)`` of
       ``extent = [xmin, xmax, ymin, ymax]``, zero outside.
@@ -344,6 +352,14 @@ class Density(BaseModel):
     covs: tuple[Matrix2, ...] = Field(default=(), description="2×2 SPD covariances, m²")
     weights: tuple[NonNegFloat, ...] = Field(default=(), description="≥ 0, sum > 0")
     velocity: Point | None = Field(default=None, description="m/s, moving_gaussian only")
+    path: tuple[Point, ...] = Field(
+        default=(),
+        description="moving_gaussian only: waypoints the first mean moves through (the mixture "
+        "moves rigidly with it), instead of a constant velocity",
+    )
+    speed: NonNegFloat | None = Field(
+        default=None, description="m/s along `path`, moving_gaussian with a path only"
+    )
     grid: tuple[tuple[NonNegFloat, ...], ...] = Field(default=(), description="grid only")
     extent: tuple[Float, Float, Float, Float] | None = Field(
         default=None, description="[xmin, xmax, ymin, ymax], m, grid only"
@@ -363,11 +379,33 @@ class Density(BaseModel):
             if wanted and not given:
                 raise _Problem(key, f"is missing for kind {self.kind!r}",
                                f"a non-empty {key} whenever kind = {self.kind!r}")
+        if self.kind != "moving_gaussian":
+            for key in ("velocity", "path", "speed"):
+                value = getattr(self, key)
+                if value is not None and value != ():
+                    raise _Problem(key, f"is set but kind {self.kind!r} does not use it",
+                                   f"no {key} here ({key} is used only by kind 'moving_gaussian')")
+        else:
+            self._check_motion()
         if mixture:
             self._check_mixture()
         if self.kind == "grid":
             self._check_grid()
         return self
+
+    def _check_motion(self) -> None:
+        if self.velocity is None and not self.path:
+            raise _Problem("velocity", "is missing for kind 'moving_gaussian' (and no path)",
+                           "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0")
+        if self.velocity is not None and self.path:
+            raise _Problem("velocity", "and path are both set; a source moves one way",
+                           "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0")
+        if self.path and not (self.speed is not None and self.speed > 0):
+            raise _Problem("speed", "is missing or 0 for a moving_gaussian with a path",
+                           "speed > 0 (m/s along the path)")
+        if not self.path and self.speed is not None:
+            raise _Problem("speed", "is set but the density moves by velocity",
+                           "speed only together with path")
 
     def _check_mixture(self) -> None:
         k = len(self.means)
@@ -402,8 +440,10 @@ class Density(BaseModel):
 
     @property
     def is_static(self) -> bool:
-        """False only for a moving_gaussian with a non-zero velocity."""
-        return self.kind != "moving_gaussian" or self.velocity in (None, (0.0, 0.0))
+        """False only for a moving_gaussian with a non-zero velocity or a path."""
+        if self.kind != "moving_gaussian":
+            return True
+        return not self.path and self.velocity in (None, (0.0, 0.0))
 
     @property
     def means_array(self) -> np.ndarray:

@@ -18,6 +18,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from .gaussian import gaussian_mixture_moments
+from .path import polyline_position
 from .polygon import FloatArray, IntArray, _moments_about, clip_into, uniform_moments_packed
 from .se2 import SE2
 
@@ -137,36 +138,52 @@ class GaussianMixture(Density):
 
 @dataclass(frozen=True, eq=False)
 class MovingGaussian(Density):
-    """A Gaussian mixture whose means all move at a constant ``velocity`` (m/s).
+    """A Gaussian mixture moving rigidly: at constant ``velocity`` (m/s), or with its first mean
+    travelling through ``path`` waypoints at ``speed`` (then stopping).
 
-    ``at(t)`` is the mixture with means ``μ_k + v t``: the paper's dynamic-density experiment.
+    ``at(t)`` is the mixture at time ``t``: the paper's dynamic-density experiment (a source that
+    crosses the workspace). The object itself answers moments as the mixture at ``t = 0``.
     """
 
     base: GaussianMixture
     velocity: FloatArray = field(default_factory=lambda: np.zeros(2))
+    path: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    speed: float = 0.0
 
     def __post_init__(self) -> None:
         v = np.asarray(self.velocity, dtype=np.float64).reshape(2)
-        if not np.isfinite(v).all():
-            raise ValueError("MovingGaussian.velocity: must be finite")
-        v.setflags(write=False)
+        path = np.asarray(self.path, dtype=np.float64).reshape(-1, 2)
+        if not (np.isfinite(v).all() and np.isfinite(path).all()):
+            raise ValueError("MovingGaussian: velocity and path must be finite")
+        if not (math.isfinite(self.speed) and self.speed >= 0):
+            raise ValueError(f"MovingGaussian.speed: must be finite and ≥ 0; got {self.speed!r}")
+        for arr in (v, path):
+            arr.setflags(write=False)
         object.__setattr__(self, "velocity", v)
+        object.__setattr__(self, "path", path)
+
+    def offset(self, t: float) -> FloatArray:
+        """How far the mixture has moved from its ``t = 0`` position."""
+        if self.path.shape[0]:
+            start = self.base.means[0]
+            return polyline_position(start, self.path, self.speed, t) - start
+        return self.velocity * t
 
     def at(self, t: float) -> GaussianMixture:
-        return GaussianMixture(
-            self.base.means + self.velocity * t, self.base.covs, self.base.weights
-        )
+        return GaussianMixture(self.base.means + self.offset(t), self.base.covs, self.base.weights)
 
     @property
     def is_static(self) -> bool:
-        return not np.any(self.velocity)
+        return not (np.any(self.velocity) or (self.path.shape[0] and self.speed > 0))
 
     def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
         return self.base.moments_packed(flat, offsets, about)
 
     def transformed(self, transform: SE2) -> MovingGaussian:
+        path = transform.apply(self.path) if self.path.shape[0] else self.path
         return MovingGaussian(
-            self.base.transformed(transform), transform.apply_vector(self.velocity)
+            self.base.transformed(transform), transform.apply_vector(self.velocity), path,
+            self.speed,
         )
 
     def value(self, points: ArrayLike) -> FloatArray:

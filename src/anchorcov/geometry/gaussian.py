@@ -59,10 +59,12 @@ _DIRECT_CHORD = 1.5
 _TAIL = 3.0
 # Relative target for the Kronrod-minus-Gauss error estimates.
 _TOL = 1e-13
-# Largest number of adaptive panels per (cell, component) (never reached in the tests).
+# Most bisections per (cell, component) (the tests never need more than ~30).
 _MAX_PANELS = 400
-# Initial panels are at most this long in v, a and b (whitened units, inside the band).
+# Initial panels are at most this long in v, a and b (whitened units, inside the band), and
+# at most this many per trapezoid (16 · 2 covers the band).
 _INIT_PANEL = 2.0
+_INIT_MAX = 16
 # A component whose mass bound is below this fraction of the accumulated mass is skipped.
 _SKIP_RATIO = 1e-25
 # Smallest error target: moments below ~10⁻²⁸⁰ are only resolved to this absolute level.
@@ -182,8 +184,8 @@ def _chord_moments(alpha: float, w: float, d: float) -> tuple[float, float, floa
         return p0 - q0, p1 - q1, p2 - q2
     if b <= -_TAIL:
         # Mirror image of the above (u → −u, offset −d).
-        p0, p1, p2 = _tail_moments(-b, -(alpha + w) - 2.0 * d)
-        q0, q1, q2 = _tail_moments(-a, -alpha - 2.0 * d)
+        p0, p1, p2 = _tail_moments(-b, -(alpha + w))
+        q0, q1, q2 = _tail_moments(-a, -alpha)
         return p0 - q0, q1 - p1, p2 - q2
     # Chord within 3 of the mode: closed forms cancel by at most a modest factor here.
     if a >= 0.0:
@@ -532,7 +534,7 @@ def _component(
             _overlap(a_s, a_e, u_lo, u_hi),
             _overlap(b_s, b_e, u_lo, u_hi),
         )
-        m = min(max(int(math.ceil(sweep / _INIT_PANEL)), 1), 16, _MAX_PANELS - npan)
+        m = min(max(int(math.ceil(sweep / _INIT_PANEL)), 1), _INIT_MAX)
         for q in range(m):
             pan[npan, 0] = s
             pan[npan, 1] = t_lo + (t_hi - t_lo) * q / m
@@ -545,7 +547,8 @@ def _component(
 
     # Globally adaptive refinement: bisect the panel with the largest normalised error until
     # the summed estimates for mass, first and second moments all meet the tolerance.
-    while npan < _MAX_PANELS:
+    limit = min(pan.shape[0], npan + _MAX_PANELS)
+    while npan < limit:
         t0 = 0.0
         t1 = 0.0
         t2 = 0.0
@@ -562,7 +565,7 @@ def _component(
         # Floors keep the targets positive when the totals are denormal (mass < 10⁻²⁸⁰).
         s0 = max(_TOL * t0, _TINY)
         s1 = max(_TOL * (t1 + t0 * ell), _TINY)
-        s2 = max(_TOL * (t2 + t0 * ell * ell), _TINY)
+        s2 = max(_TOL * t2, _TINY)
         if not (e0 > s0 or e1 > s1 or e2 > s2):
             break
         worst = 0
@@ -642,7 +645,7 @@ def _mixture_kernel(
     work = np.empty((8, nmax + 1))
     brk = np.empty(2 * nmax + 2)
     sl = np.empty((2 * nmax + 2, 6))
-    pan = np.empty((_MAX_PANELS, 12))
+    pan = np.empty((_INIT_MAX * (2 * nmax + 2) + _MAX_PANELS, 12))
     bound = np.empty(ncomp)
     order = np.empty(ncomp, dtype=np.int64)
     for c in range(ncell):

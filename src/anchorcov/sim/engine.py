@@ -121,7 +121,8 @@ def build_density(s: Scenario) -> Density:
         return GridDensity(np.asarray(d.grid, dtype=np.float64), tuple(d.extent))
     mixture = GaussianMixture(np.asarray(d.means), np.asarray(d.covs), np.asarray(d.weights))
     if d.kind == "moving_gaussian":
-        return MovingGaussian(mixture, np.asarray(d.velocity, dtype=np.float64))
+        return MovingGaussian(mixture, d.velocity_array, np.asarray(d.path).reshape(-1, 2),
+                              float(d.speed or 0.0))
     return mixture
 
 
@@ -167,7 +168,8 @@ def _setup(s: Scenario, seed: int) -> tuple[_Setup, dict[str, np.random.Generato
         workspace_radius=r_star,
         workspace_angle=theta_star,
         anchor_sigmas=sigmas,
-        heading_sigma=math.radians(s.sensors.heading_sigma_deg),
+        heading_sigma=s.sensors.heading_sigma,
+        heading_reference=s.sensors.heading_reference,
         odometry_drift=s.sensors.odometry_drift,
         dynamics=s.robots.dynamics,
         max_speed=s.robots.max_speed,

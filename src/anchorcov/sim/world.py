@@ -7,7 +7,9 @@ observation in that robot's own frame.
 Frames. Robot *i*'s odometry frame ``O_i`` is its true starting pose (a random local frame: the
 robot starts at the origin of its own frame, facing its own +x). The common heading reference
 is the world's x axis (e.g. magnetic north), so the robot's true heading in the common reference
-is its world heading ``ψ_i``; a compass reports it with noise ``heading_sigma`` (NOTES §3).
+is its world heading ``ψ_i``. Either a compass reports it every step with fresh noise
+``heading_sigma``, or (``initial``) the robot is told its starting heading once at the command
+station, with one draw of that noise, and follows it with odometry (NOTES §3).
 Odometry may drift: a random walk added to the odometry position. An anchor observation is a
 relative measurement made from the robot's body and placed with its (possibly drifted) odometry
 pose, plus Gaussian noise ``σ_AP`` per axis, re-drawn every step.
@@ -41,6 +43,7 @@ class WorldParams:
     workspace_angle: float  # θ* (rad)
     anchor_sigmas: FloatArray  # (N,)
     heading_sigma: float  # rad
+    heading_reference: str  # "compass" (noisy every step) or "initial" (told once, then odometry)
     odometry_drift: float  # m / sqrt(s)
     dynamics: str
     max_speed: float
@@ -60,6 +63,13 @@ class World:
         # T_{O_i ← world}: the inverse of each robot's true starting pose.
         self._to_odom = [SE2(*p).inverse() for p in self.poses]
         self._drift = np.zeros((self.n, 2))
+        # "initial": each robot is told its starting heading once, with one draw of noise, and
+        # carries it forward with its odometry, so its frame-to-reference rotation error is fixed.
+        self._initial_heading_error = (
+            params.heading_sigma * rng.standard_normal(self.n)
+            if params.heading_reference == "initial"
+            else np.zeros(self.n)
+        )
 
     # -- truth ---------------------------------------------------------------------------
     @property
@@ -107,7 +117,12 @@ class World:
             odom = SE2(odom.x + self._drift[i, 0], odom.y + self._drift[i, 1], odom.theta)
             anchor_body = true_pose.inverse().apply(anchor)
             anchor_own = odom.apply(anchor_body) + p.anchor_sigmas[i] * noise[i]
-            heading = float(wrap_angle(true_pose.theta + p.heading_sigma * heading_noise[i]))
+            if p.heading_reference == "initial":
+                # Initial heading (ψ_i(0) + error) plus the odometry's heading change since then.
+                start = self.params.initial_poses[i, 2] + self._initial_heading_error[i]
+                heading = float(wrap_angle(start + odom.theta))
+            else:
+                heading = float(wrap_angle(true_pose.theta + p.heading_sigma * heading_noise[i]))
             out.append(
                 Observation(
                     self.step_index,

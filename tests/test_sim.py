@@ -1,0 +1,173 @@
+"""World, sensors, dynamics and network against first principles."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from anchorcov.agent.controller import body_command, lloyd_velocity
+from anchorcov.agent.observation import Command
+from anchorcov.agent.partition import anchor_offset, heading_offset, rebuild_team
+from anchorcov.experiments.config import load_scenario
+from anchorcov.geometry import GaussianMixture, MovingGaussian, Uniform
+from anchorcov.sim import simulate
+from anchorcov.sim.dynamics import integrate
+from anchorcov.sim.network import InProcessBus, adjacency, graph_diameter, is_connected
+from anchorcov.sim.world import World, WorldParams
+
+
+def _world(n=4, sigma=0.0, heading_sigma=0.0, drift=0.0, reference="compass", seed=0):
+    rng = np.random.default_rng(seed)
+    poses = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+    params = WorldParams(
+        initial_poses=poses, anchor_start=np.array([0.3, -0.2]), anchor_waypoints=np.zeros((0, 2)),
+        anchor_speed=0.0, density=Uniform(), workspace_radius=1.0, workspace_angle=0.0,
+        anchor_sigmas=np.full(n, sigma), heading_sigma=heading_sigma, heading_reference=reference,
+        odometry_drift=drift, dynamics="single_integrator", max_speed=0.2,
+        max_turn_rate=math.pi,
+    )
+    return World(params, np.random.default_rng(seed + 1))
+
+
+def test_anchor_noise_has_the_configured_sigma():
+    world = _world(n=3, sigma=0.07)
+    exact = _world(n=3, sigma=0.0)
+    truth = np.array([o.anchor for o in exact.observe()])
+    errors = np.array([[o.anchor for o in world.observe()] for _ in range(3000)]) - truth
+    np.testing.assert_allclose(errors.std(axis=0), 0.07, rtol=0.05)
+    np.testing.assert_allclose(errors.mean(axis=0), 0.0, atol=0.005)
+
+
+def test_anchor_relative_offsets_are_immune_to_odometry_drift():
+    """The anchor is observed from the body and placed with the same (drifted) odometry pose,
+    so ``p − p_AP`` in the common reference is the truth whatever the drift."""
+    world = _world(drift=0.05)
+    for _ in range(20):
+        world.advance([Command(0.1, 0.05, 0.0)] * world.n, 0.5)
+    for i, o in enumerate(world.observe()):
+        delta = heading_offset(o.heading, o.pose.theta)
+        truth = world.positions[i] - world.anchor
+        np.testing.assert_allclose(anchor_offset(o.position, o.anchor, delta), truth, atol=1e-12)
+
+
+def test_rebuilt_team_is_a_rigid_image_of_the_truth():
+    world = _world(n=5)
+    obs = world.observe()
+    offsets = [anchor_offset(o.position, o.anchor, heading_offset(o.heading, o.pose.theta))
+               for o in obs]
+    for o in obs:
+        team = rebuild_team(o.anchor, heading_offset(o.heading, o.pose.theta), offsets)
+        d_local = np.linalg.norm(team[:, None] - team[None], axis=2)
+        d_true = np.linalg.norm(world.positions[:, None] - world.positions[None], axis=2)
+        np.testing.assert_allclose(d_local, d_true, atol=1e-12)
+
+
+def test_initial_heading_reference_has_a_fixed_error():
+    world = _world(heading_sigma=math.radians(5), reference="initial")
+    first = [heading_offset(o.heading, o.pose.theta) for o in world.observe()]
+    world.advance([Command(0.0, 0.0, 0.3)] * world.n, 1.0)
+    second = [heading_offset(o.heading, o.pose.theta) for o in world.observe()]
+    np.testing.assert_allclose(first, second, atol=1e-12)
+    errors = np.array(first) - world.params.initial_poses[:, 2]
+    assert np.all(np.abs(errors) > 0)
+
+
+def test_unicycle_arc_is_exact():
+    pose = np.array([0.1, -0.2, 0.4])
+    cmd = Command(0.15, 0.0, 0.8)
+    exact = integrate(pose, cmd, 1.0, "unicycle", 1.0, 10.0)
+    p = pose.copy()
+    for _ in range(20000):
+        p = integrate(p, cmd, 1.0 / 20000, "unicycle", 1.0, 10.0)
+    np.testing.assert_allclose(exact, p, atol=1e-6)
+
+
+def test_near_identity_map_tracks_the_lloyd_velocity():
+    """The point ``l`` ahead of the axle moves with the commanded planar velocity."""
+    heading, lookahead = 0.7, 0.05
+    v = lloyd_velocity([0.0, 0.0], [0.05, 0.02], gain=1.0, max_speed=0.2)
+    cmd = body_command(v, heading, "unicycle", 1.0, 100.0, lookahead)
+    ahead_velocity = np.array([
+        cmd.vx * math.cos(heading) - lookahead * cmd.omega * math.sin(heading),
+        cmd.vx * math.sin(heading) + lookahead * cmd.omega * math.cos(heading),
+    ])
+    np.testing.assert_allclose(ahead_velocity, v, atol=1e-12)
+
+
+def test_speed_limit_keeps_the_direction():
+    v = lloyd_velocity([0.0, 0.0], [3.0, 4.0], gain=2.0, max_speed=0.2)
+    assert math.hypot(*v) == pytest.approx(0.2)
+    np.testing.assert_allclose(v / np.linalg.norm(v), [0.6, 0.8])
+
+
+def test_graphs():
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.5, 0.0]])
+    assert graph_diameter(adjacency("line", pts)) == 3
+    assert graph_diameter(adjacency("ring", pts)) == 2
+    assert graph_diameter(adjacency("complete", pts)) == 1
+    disk = adjacency("disk", pts, 1.2)
+    assert not is_connected(disk)
+    assert is_connected(adjacency("disk", pts, 1.6))
+    assert not disk.diagonal().any() and (disk == disk.T).all()
+
+
+def test_bus_drops_links_at_the_configured_rate():
+    from anchorcov.agent.messages import AgentMessage
+
+    bus = InProcessBus(0.3, np.random.default_rng(0))
+    a = adjacency("complete", np.zeros((10, 2)))
+    msgs = [AgentMessage(robot_id=i, step=0, round=0, anchor_offset=(0.0, 0.0), radius=1.0,
+                         angle=0.0, weight=1.0) for i in range(10)]
+    for _ in range(200):
+        inbox = bus.deliver(msgs, a)
+        assert all(m.robot_id != i for i, box in enumerate(inbox) for m in box)
+    assert bus.delivered / bus.sent == pytest.approx(0.7, abs=0.02)
+
+
+def test_moving_gaussian_follows_its_path():
+    base = GaussianMixture([[0.0, 0.0], [1.0, 0.0]], [np.eye(2) * 0.1] * 2, [0.5, 0.5])
+    moving = MovingGaussian(base, path=[[2.0, 0.0], [2.0, 2.0]], speed=0.5)
+    np.testing.assert_allclose(moving.at(2.0).means, [[1.0, 0.0], [2.0, 0.0]])
+    np.testing.assert_allclose(moving.at(6.0).means, [[2.0, 1.0], [3.0, 1.0]])
+    np.testing.assert_allclose(moving.at(100.0).means, [[2.0, 2.0], [3.0, 2.0]])
+    linear = MovingGaussian(base, velocity=[0.1, -0.2])
+    np.testing.assert_allclose(linear.at(3.0).means[0], [0.3, -0.6])
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["network.graph=disk", "network.range=1.5", "network.drop=0.3"],
+        ["network.graph=ring", "boundary.consensus=ratio", "robots.dynamics=unicycle"],
+        ["network.graph=line", "boundary.consensus=flooding", "sensors.heading_sigma_deg=3",
+         "sensors.heading_reference=initial", "sensors.odometry_drift=0.02"],
+        ["anchor.waypoints=[[0.5, 0.5], [-0.5, -0.5]]", "anchor.speed=0.05"],
+        ["density.kind=moving_gaussian", "density.means=[[-0.8, 0.8]]",
+         "density.covs=[[[0.1, 0.0], [0.0, 0.1]]]", "density.weights=[1.0]",
+         "density.velocity=[0.02, -0.02]"],
+        ["boundary.consensus=literal", "sensors.anchor_sigma=[0.05, 0.1, 0.2, 0.3]"],
+    ],
+    ids=["disk-drop", "ring-ratio-unicycle", "line-flooding-initial-drift", "moving-anchor",
+         "moving-density", "literal"],
+)
+def test_scenario_variants_run_clean(overrides):
+    s = load_scenario("small", ["steps=40", "metrics.restarts=1", *overrides])
+    for method in ("cvt", "aoc", "aoc-nc"):
+        r = simulate(s, method, 0)
+        for arr in (r.positions, r.cost, r.optimal, r.boundary, r.centroid_distance):
+            assert np.isfinite(arr).all()
+        assert np.all(r.cost >= r.optimal - 1e-6 * r.optimal)
+
+
+def test_moving_anchor_carries_the_workspace():
+    s = load_scenario("small", ["steps=200", "anchor.waypoints=[[0.6, 0.6]]", "anchor.speed=0.05",
+                                "sensors.anchor_sigma=0.0", "boundary.radius_sigma=0.0",
+                                "metrics.restarts=0"])
+    r = simulate(s, "aoc", 0)
+    np.testing.assert_allclose(r.anchor[-1], [0.6, 0.6], atol=1e-12)
+    # The team follows the anchor: its centroid moves by the anchor's displacement.
+    shift = r.positions[-1].mean(axis=0) - r.positions[0].mean(axis=0)
+    assert np.linalg.norm(shift - (r.anchor[-1] - r.anchor[0])) < 0.25
+    assert r.regret[-1] < 0.05 * r.optimal[-1]
