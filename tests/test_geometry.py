@@ -300,7 +300,9 @@ def test_lloyd_monotone_descent(n, seed):
 def test_gaussian_mixture_in_any_frame(x, y, t):
     transform = SE2(x, y, t)
     phi = GaussianMixture(
-        [[0.2, -0.1], [-0.6, 0.5]], [[[0.3, 0.1], [0.1, 0.2]], [[0.05, 0.0], [0.0, 0.4]]], [0.6, 0.4]
+        [[0.2, -0.1], [-0.6, 0.5]],
+        [[[0.3, 0.1], [0.1, 0.2]], [[0.05, 0.0], [0.0, 0.4]]],
+        [0.6, 0.4],
     )
     cell = np.array([[-0.5, -0.4], [0.7, -0.3], [0.4, 0.6], [-0.6, 0.5]])
     about = np.array([[0.1, 0.05]])
@@ -315,7 +317,8 @@ def test_gaussian_mixture_in_any_frame(x, y, t):
 def test_lloyd_monotone_descent_gaussian_mixture(n, seed):
     rng = np.random.default_rng(seed)
     phi = GaussianMixture(
-        rng.uniform(-1.5, 1.5, (3, 2)), [np.diag(rng.uniform(0.05, 0.5, 2)) for _ in range(3)],
+        rng.uniform(-1.5, 1.5, (3, 2)),
+        [np.diag(rng.uniform(0.05, 0.5, 2)) for _ in range(3)],
         rng.uniform(0.1, 1.0, 3),
     )
     result = lloyd(rng.uniform(-1, 1, (n, 2)), Square((0, 0), 1.0, 0.5), phi, max_iter=30)

@@ -22,10 +22,19 @@ def _world(n=4, sigma=0.0, heading_sigma=0.0, drift=0.0, reference="compass", se
     rng = np.random.default_rng(seed)
     poses = np.column_stack([rng.uniform(-1, 1, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
     params = WorldParams(
-        initial_poses=poses, anchor_start=np.array([0.3, -0.2]), anchor_waypoints=np.zeros((0, 2)),
-        anchor_speed=0.0, density=Uniform(), workspace_radius=1.0, workspace_angle=0.0,
-        anchor_sigmas=np.full(n, sigma), heading_sigma=heading_sigma, heading_reference=reference,
-        odometry_drift=drift, dynamics="single_integrator", max_speed=0.2,
+        initial_poses=poses,
+        anchor_start=np.array([0.3, -0.2]),
+        anchor_waypoints=np.zeros((0, 2)),
+        anchor_speed=0.0,
+        density=Uniform(),
+        workspace_radius=1.0,
+        workspace_angle=0.0,
+        anchor_sigmas=np.full(n, sigma),
+        heading_sigma=heading_sigma,
+        heading_reference=reference,
+        odometry_drift=drift,
+        dynamics="single_integrator",
+        max_speed=0.2,
         max_turn_rate=math.pi,
     )
     return World(params, np.random.default_rng(seed + 1))
@@ -55,8 +64,9 @@ def test_anchor_relative_offsets_are_immune_to_odometry_drift():
 def test_rebuilt_team_is_a_rigid_image_of_the_truth():
     world = _world(n=5)
     obs = world.observe()
-    offsets = [anchor_offset(o.position, o.anchor, heading_offset(o.heading, o.pose.theta))
-               for o in obs]
+    offsets = [
+        anchor_offset(o.position, o.anchor, heading_offset(o.heading, o.pose.theta)) for o in obs
+    ]
     for o in obs:
         team = rebuild_team(o.anchor, heading_offset(o.heading, o.pose.theta), offsets)
         d_local = np.linalg.norm(team[:, None] - team[None], axis=2)
@@ -89,10 +99,12 @@ def test_near_identity_map_tracks_the_lloyd_velocity():
     heading, lookahead = 0.7, 0.05
     v = lloyd_velocity([0.0, 0.0], [0.05, 0.02], gain=1.0, max_speed=0.2)
     cmd = body_command(v, heading, "unicycle", 1.0, 100.0, lookahead)
-    ahead_velocity = np.array([
-        cmd.vx * math.cos(heading) - lookahead * cmd.omega * math.sin(heading),
-        cmd.vx * math.sin(heading) + lookahead * cmd.omega * math.cos(heading),
-    ])
+    ahead_velocity = np.array(
+        [
+            cmd.vx * math.cos(heading) - lookahead * cmd.omega * math.sin(heading),
+            cmd.vx * math.sin(heading) + lookahead * cmd.omega * math.cos(heading),
+        ]
+    )
     np.testing.assert_allclose(ahead_velocity, v, atol=1e-12)
 
 
@@ -118,8 +130,12 @@ def test_bus_drops_links_at_the_configured_rate():
 
     bus = InProcessBus(0.3, np.random.default_rng(0))
     a = adjacency("complete", np.zeros((10, 2)))
-    msgs = [AgentMessage(robot_id=i, step=0, round=0, anchor_offset=(0.0, 0.0), radius=1.0,
-                         angle=0.0, weight=1.0) for i in range(10)]
+    msgs = [
+        AgentMessage(
+            robot_id=i, step=0, round=0, anchor_offset=(0.0, 0.0), radius=1.0, angle=0.0, weight=1.0
+        )
+        for i in range(10)
+    ]
     for _ in range(200):
         inbox = bus.deliver(msgs, a)
         assert all(m.robot_id != i for i, box in enumerate(inbox) for m in box)
@@ -141,16 +157,31 @@ def test_moving_gaussian_follows_its_path():
     [
         ["network.graph=disk", "network.range=1.5", "network.drop=0.3"],
         ["network.graph=ring", "boundary.consensus=ratio", "robots.dynamics=unicycle"],
-        ["network.graph=line", "boundary.consensus=flooding", "sensors.heading_sigma_deg=3",
-         "sensors.heading_reference=initial", "sensors.odometry_drift=0.02"],
+        [
+            "network.graph=line",
+            "boundary.consensus=flooding",
+            "sensors.heading_sigma_deg=3",
+            "sensors.heading_reference=initial",
+            "sensors.odometry_drift=0.02",
+        ],
         ["anchor.waypoints=[[0.5, 0.5], [-0.5, -0.5]]", "anchor.speed=0.05"],
-        ["density.kind=moving_gaussian", "density.means=[[-0.8, 0.8]]",
-         "density.covs=[[[0.1, 0.0], [0.0, 0.1]]]", "density.weights=[1.0]",
-         "density.velocity=[0.02, -0.02]"],
+        [
+            "density.kind=moving_gaussian",
+            "density.means=[[-0.8, 0.8]]",
+            "density.covs=[[[0.1, 0.0], [0.0, 0.1]]]",
+            "density.weights=[1.0]",
+            "density.velocity=[0.02, -0.02]",
+        ],
         ["boundary.consensus=literal", "sensors.anchor_sigma=[0.05, 0.1, 0.2, 0.3]"],
     ],
-    ids=["disk-drop", "ring-ratio-unicycle", "line-flooding-initial-drift", "moving-anchor",
-         "moving-density", "literal"],
+    ids=[
+        "disk-drop",
+        "ring-ratio-unicycle",
+        "line-flooding-initial-drift",
+        "moving-anchor",
+        "moving-density",
+        "literal",
+    ],
 )
 def test_scenario_variants_run_clean(overrides):
     s = load_scenario("small", ["steps=40", "metrics.restarts=1", *overrides])
@@ -162,9 +193,17 @@ def test_scenario_variants_run_clean(overrides):
 
 
 def test_moving_anchor_carries_the_workspace():
-    s = load_scenario("small", ["steps=200", "anchor.waypoints=[[0.6, 0.6]]", "anchor.speed=0.05",
-                                "sensors.anchor_sigma=0.0", "boundary.radius_sigma=0.0",
-                                "metrics.restarts=0"])
+    s = load_scenario(
+        "small",
+        [
+            "steps=200",
+            "anchor.waypoints=[[0.6, 0.6]]",
+            "anchor.speed=0.05",
+            "sensors.anchor_sigma=0.0",
+            "boundary.radius_sigma=0.0",
+            "metrics.restarts=0",
+        ],
+    )
     r = simulate(s, "aoc", 0)
     np.testing.assert_allclose(r.anchor[-1], [0.6, 0.6], atol=1e-12)
     # The team follows the anchor: its centroid moves by the anchor's displacement.
