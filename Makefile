@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 reproduce: $(STAMP)
-	$(BIN)/anchorcov run small --method all --trials 10
+	$(BIN)/anchorcov run small --method all
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests

@@ -26,9 +26,8 @@ REQUIRED = {
 
 
 def test_run_json_one_object_per_method(capsys):
-    assert (
-        main(["run", "small", "--method", "all", "--seed", "2", "--set", "steps=15", "--json"]) == 0
-    )
+    argv = ["run", "small", "--method", "all", "--seed", "2", "--trials", "1", "--set", "steps=15"]
+    assert main([*argv, "--json"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     rows = [json.loads(line) for line in lines]
     assert [r["method"] for r in rows] == ["cvt", "aoc", "aoc-nc"]
@@ -45,7 +44,7 @@ def test_run_table(capsys):
 
 
 def test_set_override_changes_the_run(capsys):
-    main(["run", "small", "--method", "aoc", "--set", "steps=5", "--json"])
+    main(["run", "small", "--method", "aoc", "--trials", "1", "--set", "steps=5", "--json"])
     a = json.loads(capsys.readouterr().out)
     main(
         [
@@ -53,6 +52,8 @@ def test_set_override_changes_the_run(capsys):
             "small",
             "--method",
             "aoc",
+            "--trials",
+            "1",
             "--set",
             "steps=5",
             "--set",

@@ -119,9 +119,15 @@ def test_radius_min_defaults_to_a_tenth_of_r(tmp_path: Path) -> None:
 def test_derived_quantities() -> None:
     s = load_scenario(
         "small",
-        ["workspace.angle_deg=90", "boundary.angle_sigma_deg=180", "sensors.heading_sigma_deg=45",
-         "sensors.anchor_sigma=[0.1, 0.2, 0.3, 0.4]", "robots.headings_deg=[0, 90, 180, -90]",
-         "anchor.waypoints=[[1, 1]]", "anchor.speed=0.1"],
+        [
+            "workspace.angle_deg=90",
+            "boundary.angle_sigma_deg=180",
+            "sensors.heading_sigma_deg=45",
+            "sensors.anchor_sigma=[0.1, 0.2, 0.3, 0.4]",
+            "robots.headings_deg=[0, 90, 180, -90]",
+            "anchor.waypoints=[[1, 1]]",
+            "anchor.speed=0.1",
+        ],
     )
     assert s.workspace.angle == pytest.approx(math.pi / 2)
     assert s.boundary.angle_sigma == pytest.approx(math.pi)
@@ -147,17 +153,27 @@ def test_truncated_radius_proposals() -> None:
 
 
 def test_mixture_and_grid_densities_validate() -> None:
-    mix = load_scenario("small", [
-        "density.kind=moving_gaussian", "density.means=[[-0.5, 0.5], [0.5, 0.5]]",
-        "density.covs=[[[0.1, 0.02], [0.02, 0.1]], [[0.2, 0], [0, 0.2]]]",
-        "density.weights=[1, 3]", "density.velocity=[0.05, 0]",
-    ]).density
+    mix = load_scenario(
+        "small",
+        [
+            "density.kind=moving_gaussian",
+            "density.means=[[-0.5, 0.5], [0.5, 0.5]]",
+            "density.covs=[[[0.1, 0.02], [0.02, 0.1]], [[0.2, 0], [0, 0.2]]]",
+            "density.weights=[1, 3]",
+            "density.velocity=[0.05, 0]",
+        ],
+    ).density
     np.testing.assert_allclose(mix.weights_array, [0.25, 0.75])
     assert mix.covs_array.shape == (2, 2, 2) and not mix.is_static
     np.testing.assert_array_equal(mix.velocity_array, [0.05, 0.0])
-    grid = load_scenario("small", [
-        "density.kind=grid", "density.grid=[[0, 1, 2], [3, 4, 5]]", "density.extent=[-1, 1, -1, 1]",
-    ]).density
+    grid = load_scenario(
+        "small",
+        [
+            "density.kind=grid",
+            "density.grid=[[0, 1, 2], [3, 4, 5]]",
+            "density.extent=[-1, 1, -1, 1]",
+        ],
+    ).density
     assert grid.grid_array.shape == (2, 3) and grid.is_static
 
 
@@ -168,7 +184,7 @@ BAD_OVERRIDES = [
     (["robots.count=abc"], "robots.count", "integer"),
     (["robots.count=1.5"], "robots.count", "integer"),
     (["robots.count=true"], "robots.count", "integer"),
-    (["workspace.radius=\"1\""], "workspace.radius", "number"),
+    (['workspace.radius="1"'], "workspace.radius", "number"),
     (["robots.count=0"], "robots.count", ">= 1"),
     (["workspace.radius=-1"], "workspace.radius", "> 0"),
     (["workspace.radius=0"], "workspace.radius", "> 0"),
@@ -184,7 +200,7 @@ BAD_OVERRIDES = [
     (["boundary.alpha=0"], "boundary.alpha", "> 0"),
     (["boundary.alpha=1.5"], "boundary.alpha", "<= 1"),
     (["boundary.alpha=1"], "boundary.alpha", "literal"),
-    (["boundary.consensus=\"average\""], "boundary.consensus", "linear"),
+    (['boundary.consensus="average"'], "boundary.consensus", "linear"),
     (["boundary.tolerance=0"], "boundary.tolerance", "> 0"),
     (["boundary.max_rounds=0"], "boundary.max_rounds", ">= 1"),
     (["boundary.radius_min=5"], "boundary.radius_min", "workspace.radius"),
@@ -194,8 +210,7 @@ BAD_OVERRIDES = [
     (["robots.positions=[[0, 0], [1, 1]]"], "robots.positions", "exactly 4"),
     (["robots.positions=[[0, 0], [1], [0, 0], [0, 0]]"], "robots.positions[1][1]", "too few"),
     (["robots.positions=[[0, 0], [1, 2, 3], [0, 0], [0, 0]]"], "robots.positions[1]", "[number"),
-    (["robots.positions=[[0, 0], [1, \"a\"], [0, 0], [0, 0]]"], "robots.positions[1][1]",
-     "number"),
+    (['robots.positions=[[0, 0], [1, "a"], [0, 0], [0, 0]]'], "robots.positions[1][1]", "number"),
     (["robots.headings_deg=[0]"], "robots.headings_deg", "exactly 4"),
     (["sensors.anchor_sigma=[0.1, 0.1]"], "sensors.anchor_sigma", "4"),
     (["network.graph=disk"], "network.range", "disk"),
@@ -210,39 +225,117 @@ BAD_OVERRIDES = [
     (["dt=0"], "dt", "> 0"),
     (["seed=-1"], "seed", ">= 0"),
     (["trials=0"], "trials", ">= 1"),
-    (["name=\"\""], "name", "at least 1"),
-    (["description=\"two\\nlines\""], "description", "one line"),
+    (['name=""'], "name", "at least 1"),
+    (['description="two\\nlines"'], "description", "one line"),
     (["workspace=3"], "workspace", "radius, angle_deg"),
     (["density.kind=uniform", "density.weights=[1]"], "density.weights", "uniform"),
     (["density.kind=gaussian_mixture"], "density.means", "non-empty"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 2], [2, 1]]]", "density.weights=[1]"], "density.covs[0]",
-     "positive definite"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[-1, 0], [0, -1]]]", "density.weights=[1]"], "density.covs[0]",
-     "positive definite"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 0.5], [0.4, 1]]]", "density.weights=[1]"], "density.covs[0]",
-     "symmetric"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0], [1, 1]]",
-      "density.covs=[[[1, 0], [0, 1]]]", "density.weights=[1, 1]"], "density.covs", "2 entries"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 0], [0, 1]]]", "density.weights=[1, 1]"], "density.weights", "1 entries"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 0], [0, 1]]]", "density.weights=[-1]"], "density.weights[0]", ">= 0"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 0], [0, 1]]]", "density.weights=[0]"], "density.weights", "positive"),
-    (["density.kind=gaussian_mixture", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 0], [0, 1]]]", "density.weights=[1]", "density.velocity=[1, 0]"],
-     "density.velocity", "moving_gaussian"),
-    (["density.kind=moving_gaussian", "density.means=[[0, 0]]",
-      "density.covs=[[[1, 0], [0, 1]]]", "density.weights=[1]"], "density.velocity", "missing"),
-    (["density.kind=grid", "density.grid=[[1, 2], [3]]", "density.extent=[0, 1, 0, 1]"],
-     "density.grid", "rectangular"),
-    (["density.kind=grid", "density.grid=[[1, -2]]", "density.extent=[0, 1, 0, 1]"],
-     "density.grid[0][1]", ">= 0"),
-    (["density.kind=grid", "density.grid=[[1, 2]]", "density.extent=[1, 0, 0, 1]"],
-     "density.extent", "xmin < xmax"),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 2], [2, 1]]]",
+            "density.weights=[1]",
+        ],
+        "density.covs[0]",
+        "positive definite",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[-1, 0], [0, -1]]]",
+            "density.weights=[1]",
+        ],
+        "density.covs[0]",
+        "positive definite",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 0.5], [0.4, 1]]]",
+            "density.weights=[1]",
+        ],
+        "density.covs[0]",
+        "symmetric",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0], [1, 1]]",
+            "density.covs=[[[1, 0], [0, 1]]]",
+            "density.weights=[1, 1]",
+        ],
+        "density.covs",
+        "2 entries",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 0], [0, 1]]]",
+            "density.weights=[1, 1]",
+        ],
+        "density.weights",
+        "1 entries",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 0], [0, 1]]]",
+            "density.weights=[-1]",
+        ],
+        "density.weights[0]",
+        ">= 0",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 0], [0, 1]]]",
+            "density.weights=[0]",
+        ],
+        "density.weights",
+        "positive",
+    ),
+    (
+        [
+            "density.kind=gaussian_mixture",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 0], [0, 1]]]",
+            "density.weights=[1]",
+            "density.velocity=[1, 0]",
+        ],
+        "density.velocity",
+        "moving_gaussian",
+    ),
+    (
+        [
+            "density.kind=moving_gaussian",
+            "density.means=[[0, 0]]",
+            "density.covs=[[[1, 0], [0, 1]]]",
+            "density.weights=[1]",
+        ],
+        "density.velocity",
+        "missing",
+    ),
+    (
+        ["density.kind=grid", "density.grid=[[1, 2], [3]]", "density.extent=[0, 1, 0, 1]"],
+        "density.grid",
+        "rectangular",
+    ),
+    (
+        ["density.kind=grid", "density.grid=[[1, -2]]", "density.extent=[0, 1, 0, 1]"],
+        "density.grid[0][1]",
+        ">= 0",
+    ),
+    (
+        ["density.kind=grid", "density.grid=[[1, 2]]", "density.extent=[1, 0, 0, 1]"],
+        "density.extent",
+        "xmin < xmax",
+    ),
 ]
 
 
@@ -305,7 +398,7 @@ def test_missing_required_key(tmp_path: Path) -> None:
         load_scenario(str(_write(tmp_path, data)))
     found = _error(exc)
     assert found["key"] == "workspace.radius" and "missing" in found["problem"]
-    assert found["allowed"] == "number > 0"
+    assert found["allowed"] == "number > 0 and <= 1000000.0"
 
 
 def test_missing_table(tmp_path: Path) -> None:
@@ -319,8 +412,12 @@ def test_missing_table(tmp_path: Path) -> None:
 
 def test_non_pd_covariance_in_file(tmp_path: Path) -> None:
     data = _small_dict()
-    data["density"] = {"kind": "gaussian_mixture", "means": [[0, 0]],
-                       "covs": [[[1, 0], [0, 0]]], "weights": [1]}
+    data["density"] = {
+        "kind": "gaussian_mixture",
+        "means": [[0, 0]],
+        "covs": [[[1, 0], [0, 0]]],
+        "weights": [1],
+    }
     with pytest.raises(ConfigError) as exc:
         load_scenario(str(_write(tmp_path, data)))
     assert _error(exc)["key"] == "density.covs[0]"
@@ -403,33 +500,48 @@ def test_parse_override(text: str, path: list[str], value: object) -> None:
     assert got_value == value and type(got_value) is type(value)
 
 
-@pytest.mark.parametrize("text", ["robots.count", "=3", "robots..count=3", "a b=1",
-                                  "robots.count=[1,", "description=two words",
-                                  "robots.count=1\nseed = 2"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "robots.count",
+        "=3",
+        "robots..count=3",
+        "a b=1",
+        "robots.count=[1,",
+        "description=two words",
+        "robots.count=1\nseed = 2",
+    ],
+)
 def test_parse_override_rejects_bad_syntax(text: str) -> None:
     with pytest.raises(ConfigError) as exc:
         parse_override(text)
     assert "override" in _error(exc)["source"]
 
 
-@given(st.one_of(st.integers(-(10**18), 10**18),
-                 st.floats(allow_nan=False, allow_infinity=False)))
+@given(st.one_of(st.integers(-(10**18), 10**18), st.floats(allow_nan=False, allow_infinity=False)))
 def test_parse_override_numbers_round_trip(number: int | float) -> None:
     _, value = parse_override(f"dt={number!r}")
     assert value == number and type(value) is type(number)
 
 
 def test_override_values_reach_the_scenario() -> None:
-    s = load_scenario("small", [
-        "sensors.anchor_sigma=0", "network.graph=ring", 'robots.dynamics="unicycle"',
-        "robots.positions=[[0,0],[1,1],[-1,0],[0.5,-0.25]]", "boundary.max_rounds=7",
-        "convergence.stop=true",
-    ])
+    s = load_scenario(
+        "small",
+        [
+            "sensors.anchor_sigma=0",
+            "network.graph=ring",
+            'robots.dynamics="unicycle"',
+            "robots.positions=[[0,0],[1,1],[-1,0],[0.5,-0.25]]",
+            "boundary.max_rounds=7",
+            "convergence.stop=true",
+        ],
+    )
     assert s.sensors.anchor_sigma == 0.0 and s.network.graph == "ring"
     assert s.robots.dynamics == "unicycle" and s.boundary.max_rounds == 7 and s.convergence.stop
     assert s.robots.positions == ((0.0, 0.0), (1.0, 1.0), (-1.0, 0.0), (0.5, -0.25))
-    np.testing.assert_array_equal(s.robots.initial_positions,
-                                  [[0, 0], [1, 1], [-1, 0], [0.5, -0.25]])
+    np.testing.assert_array_equal(
+        s.robots.initial_positions, [[0, 0], [1, 1], [-1, 0], [0.5, -0.25]]
+    )
 
 
 def test_later_override_wins_and_whole_table_override() -> None:
@@ -510,12 +622,16 @@ def _density(draw: st.DrawFn) -> dict[str, Any]:
         return {"kind": kind}
     if kind == "grid":
         rows, cols = draw(st.integers(1, 4)), draw(st.integers(1, 4))
-        grid = draw(st.lists(st.lists(_nonneg, min_size=cols, max_size=cols),
-                             min_size=rows, max_size=rows))
+        grid = draw(
+            st.lists(st.lists(_nonneg, min_size=cols, max_size=cols), min_size=rows, max_size=rows)
+        )
         grid[0][0] += 1.0
         xmin, ymin = draw(_finite), draw(_finite)
-        return {"kind": kind, "grid": grid,
-                "extent": [xmin, xmin + draw(_positive), ymin, ymin + draw(_positive)]}
+        return {
+            "kind": kind,
+            "grid": grid,
+            "extent": [xmin, xmin + draw(_positive), ymin, ymin + draw(_positive)],
+        }
     k = draw(st.integers(1, 3))
     out: dict[str, Any] = {
         "kind": kind,
@@ -538,9 +654,12 @@ def _scenario_data(draw: st.DrawFn) -> dict[str, Any]:
     waypoints = draw(st.lists(_point, max_size=3))
     sigma = draw(st.one_of(_nonneg, st.lists(_nonneg, min_size=n, max_size=n)))
     boundary: dict[str, Any] = {
-        "radius_sigma": draw(_nonneg), "angle_sigma_deg": draw(_nonneg),
-        "consensus": consensus, "alpha": draw(st.floats(1e-6, alpha_max)),
-        "tolerance": draw(_positive), "max_rounds": draw(st.integers(1, 10**6)),
+        "radius_sigma": draw(_nonneg),
+        "angle_sigma_deg": draw(_nonneg),
+        "consensus": consensus,
+        "alpha": draw(st.floats(1e-6, alpha_max)),
+        "tolerance": draw(_positive),
+        "max_rounds": draw(st.integers(1, 65535)),
     }
     if draw(st.booleans()):
         boundary["radius_min"] = draw(st.floats(1e-6, 1.0)) * radius
@@ -548,24 +667,45 @@ def _scenario_data(draw: st.DrawFn) -> dict[str, Any]:
     if graph == "disk" or draw(st.booleans()):
         network["range"] = draw(_positive)
     return {
-        "name": draw(st.text(st.characters(blacklist_characters="\r\n"), min_size=1, max_size=12)),
-        "description": draw(st.text(st.characters(blacklist_characters="\r\n"), max_size=30)),
-        "steps": draw(st.integers(1, 10**6)), "dt": draw(_positive),
-        "seed": draw(st.integers(0, 2**64)), "trials": draw(st.integers(1, 100)),
+        "name": draw(
+            st.text(
+                st.characters(blacklist_characters="\r\n", blacklist_categories=("Cs",)),
+                min_size=1,
+                max_size=12,
+            )
+        ),
+        "description": draw(
+            st.text(
+                st.characters(blacklist_characters="\r\n", blacklist_categories=("Cs",)),
+                max_size=30,
+            )
+        ),
+        "steps": draw(st.integers(1, 10**6)),
+        "dt": (dt := draw(_positive)),
+        "seed": draw(st.integers(0, 2**64)),
+        "trials": draw(st.integers(1, 100)),
         "workspace": {"radius": radius, "angle_deg": draw(_finite)},
-        "anchor": {"position": draw(_point), "waypoints": waypoints,
-                   "speed": draw(_positive) if waypoints else draw(_nonneg)},
+        "anchor": {
+            "position": draw(_point),
+            "waypoints": waypoints,
+            "speed": draw(_positive) if waypoints else draw(_nonneg),
+        },
         "robots": {
             "count": n,
             "positions": draw(st.one_of(st.just([]), st.lists(_point, min_size=n, max_size=n))),
-            "headings_deg": draw(st.one_of(st.just([]),
-                                           st.lists(_finite, min_size=n, max_size=n))),
+            "headings_deg": draw(st.one_of(st.just([]), st.lists(_finite, min_size=n, max_size=n))),
             "dynamics": draw(st.sampled_from(["single_integrator", "unicycle"])),
-            "max_speed": draw(_positive), "gain": draw(_positive),
-            "max_turn_rate_deg": draw(_positive), "lookahead": draw(_positive),
+            "max_speed": draw(_positive),
+            # The schema requires a stable control step, gain · dt < 2.
+            "gain": draw(st.floats(1e-3, 1.9 / dt, allow_nan=False)),
+            "max_turn_rate_deg": draw(_positive),
+            "lookahead": draw(_positive),
         },
-        "sensors": {"anchor_sigma": sigma, "heading_sigma_deg": draw(_nonneg),
-                    "odometry_drift": draw(_nonneg)},
+        "sensors": {
+            "anchor_sigma": sigma,
+            "heading_sigma_deg": draw(_nonneg),
+            "odometry_drift": draw(_nonneg),
+        },
         "boundary": boundary,
         "network": network,
         "density": draw(_density()),
@@ -594,11 +734,19 @@ def test_round_trip_and_hash_stability(data: dict[str, Any]) -> None:
 def test_changing_a_value_changes_the_hash(data: dict[str, Any], pick: st.DataObject) -> None:
     s = scenario_from_dict(data)
     d = scenario_to_dict(s)
-    table, key = pick.draw(st.sampled_from([
-        ("workspace", "radius"), ("robots", "max_speed"), ("robots", "gain"),
-        ("convergence", "epsilon"),
-    ]))
-    d[table][key] = d[table][key] * 2.0
+    table, key = pick.draw(
+        st.sampled_from(
+            [
+                ("workspace", "radius"),
+                ("robots", "max_speed"),
+                ("robots", "gain"),
+                ("convergence", "epsilon"),
+            ]
+        )
+    )
+    # Halving the gain keeps the control step stable (gain · dt < 2); doubling the rest keeps
+    # every other rule (radius_min ≤ radius).
+    d[table][key] = d[table][key] * (0.5 if key == "gain" else 2.0)
     assert scenario_hash(scenario_from_dict(d)) != scenario_hash(s)
 
 

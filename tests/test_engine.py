@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import ast
+import math
 import pathlib
 
 import numpy as np
 import pytest
 
+from anchorcov.experiments import simulate
 from anchorcov.experiments.config import load_scenario
-from anchorcov.sim import SimulationError, simulate
+from anchorcov.sim import SimulationError
 
 EXACT = [
     "sensors.anchor_sigma=0",
@@ -119,16 +121,57 @@ def test_disconnected_disk_graph_is_a_clear_error():
 
 def test_agent_layer_never_imports_the_simulator():
     """DESIGN invariant 1, checked on the source: agent/ imports nothing from sim/ or
-    experiments/."""
+    experiments/, in any spelling (``from ..sim import``, ``from .. import sim``, absolute)."""
+    forbidden = {"sim", "experiments", "cli"}
     root = pathlib.Path(__file__).resolve().parents[1] / "src" / "anchorcov" / "agent"
     for path in root.glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
+        for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
-                module = node.module or ""
-                assert "sim" not in module.split(".") and "experiments" not in module.split("."), (
-                    path
-                )
+                parts = set((node.module or "").split("."))
+                names = {alias.name for alias in node.names}
+                assert not parts & forbidden, (path, node.module)
+                if node.level >= 2 or node.module in (None, "anchorcov"):
+                    assert not names & forbidden, (path, names)
             elif isinstance(node, ast.Import):
                 for alias in node.names:
-                    assert ".sim" not in alias.name, path
+                    assert not set(alias.name.split(".")) & forbidden, (path, alias.name)
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_theorem1_with_consensus_on_spread_proposals(seed):
+    """With σ_AP = 0 and exact headings, AOC with (exact, flooding) consensus on spread
+    proposals follows the global CVT of the agreed workspace (r̄, θ̄)."""
+    base = [
+        "sensors.anchor_sigma=0",
+        "sensors.heading_sigma_deg=0",
+        "boundary.radius_sigma=0.3",
+        "boundary.angle_sigma_deg=10",
+        "boundary.consensus=flooding",
+        "steps=60",
+        "metrics.restarts=0",
+    ]
+    s = load_scenario("small", base)
+    aoc = simulate(s, "aoc", seed)
+    r_bar, theta_bar = aoc.target_boundary
+    assert np.ptp(aoc.boundary[:, :, 0]) == 0.0 and aoc.boundary[0, 0, 0] == r_bar
+    start = [
+        f"robots.positions={aoc.positions[0].tolist()}",
+        f"robots.headings_deg={np.degrees(aoc.headings[0]).tolist()}",
+    ]
+    agreed = [f"workspace.radius={r_bar!r}", f"workspace.angle_deg={math.degrees(theta_bar)!r}"]
+    cvt = simulate(load_scenario("small", [*base, *start, *agreed]), "cvt", seed)
+    np.testing.assert_allclose(aoc.positions, cvt.positions, rtol=0, atol=1e-9)
+
+
+def test_robot_outside_the_workspace_walks_in():
+    s = load_scenario(
+        "small",
+        [
+            "robots.positions=[[3.0, 3.0], [0.0, 0.0], [0.1, 0.1], [0.2, 0.2]]",
+            "steps=300",
+            "metrics.restarts=2",
+        ],
+    )
+    r = simulate(s, "cvt", 0)
+    assert np.all(np.abs(r.positions[-1]) <= 1.0 + 1e-9)
+    assert r.regret[-1] <= 1e-3 * r.optimal[-1]

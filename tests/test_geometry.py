@@ -324,3 +324,15 @@ def test_lloyd_monotone_descent_gaussian_mixture(n, seed):
     result = lloyd(rng.uniform(-1, 1, (n, 2)), Square((0, 0), 1.0, 0.5), phi, max_iter=30)
     assert np.all(np.diff(result.costs) <= 1e-12 * result.costs[0])
     assert np.isfinite(result.positions).all()
+
+
+def test_star_is_not_a_convex_polygon():
+    star = [[math.cos(4 * math.pi * k / 5), math.sin(4 * math.pi * k / 5)] for k in range(5)]
+    with pytest.raises(ValueError, match="self-intersecting"):
+        ConvexPolygon(star)
+
+
+def test_closest_point():
+    np.testing.assert_allclose(UNIT.closest_point([2.0, 0.5]), [1.0, 0.5])
+    np.testing.assert_allclose(UNIT.closest_point([-1.0, -2.0]), [0.0, 0.0])
+    np.testing.assert_allclose(UNIT.closest_point([0.3, 0.4]), [0.3, 0.4])

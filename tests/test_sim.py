@@ -10,9 +10,9 @@ import pytest
 from anchorcov.agent.controller import body_command, lloyd_velocity
 from anchorcov.agent.observation import Command
 from anchorcov.agent.partition import anchor_offset, heading_offset, rebuild_team
+from anchorcov.experiments import simulate
 from anchorcov.experiments.config import load_scenario
 from anchorcov.geometry import GaussianMixture, MovingGaussian, Uniform
-from anchorcov.sim import simulate
 from anchorcov.sim.dynamics import integrate
 from anchorcov.sim.network import InProcessBus, adjacency, graph_diameter, is_connected
 from anchorcov.sim.world import World, WorldParams
@@ -37,7 +37,7 @@ def _world(n=4, sigma=0.0, heading_sigma=0.0, drift=0.0, reference="compass", se
         max_speed=0.2,
         max_turn_rate=math.pi,
     )
-    return World(params, np.random.default_rng(seed + 1))
+    return World(params, np.random.SeedSequence(seed + 1))
 
 
 def test_anchor_noise_has_the_configured_sigma():

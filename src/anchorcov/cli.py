@@ -37,7 +37,8 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--method", default="all", choices=["cvt", "aoc", "aoc-nc", "all"])
     run.add_argument("--seed", type=int, default=None, help="trial seed (default: the scenario's)")
-    run.add_argument("--trials", type=int, default=1, help="consecutive seeds to run (default 1)")
+    run.add_argument("--trials", type=int, default=None,
+                     help="consecutive seeds to run (default: the scenario's `trials`)")
     run.add_argument(
         "--set",
         dest="overrides",
@@ -61,19 +62,21 @@ def _fail(message: str) -> NoReturn:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .experiments.config import load_scenario
-    from .sim.engine import METHODS, simulate
+    from .experiments import METHODS, load_scenario, preflight, simulate
 
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         _fail(f"--trials: must be ≥ 1; got {args.trials}")
+    if args.seed is not None and args.seed < 0:
+        _fail(f"--seed: must be ≥ 0; got {args.seed}")
     scenario = load_scenario(args.scenario, args.overrides)
     methods = list(METHODS) if args.method == "all" else [args.method]
     first = scenario.seed if args.seed is None else args.seed
-    if first < 0:
-        _fail(f"--seed: must be ≥ 0; got {first}")
+    trials = scenario.trials if args.trials is None else args.trials
+    seeds = range(first, first + trials)
+    preflight(scenario, methods, seeds)
     summaries: list[dict[str, Any]] = []
     for method in methods:
-        for seed in range(first, first + args.trials):
+        for seed in seeds:
             summary = simulate(scenario, method, seed).summary()
             summaries.append(summary)
             if args.json:
@@ -137,7 +140,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``anchorcov`` console script."""
     from .experiments.config import ConfigError
-    from .sim.engine import SimulationError
+    from .sim import SimulationError
 
     args = _build_parser().parse_args(argv)
     handlers = {"run": _cmd_run, "list": _cmd_list, "show": _cmd_show}

@@ -120,7 +120,7 @@ class CoverageAgent:
         return AgentMessage(
             robot_id=self.config.robot_id,
             step=obs.step,
-            round=round_index,
+            round=round_index % 2**16,  # the wire field is a uint16
             anchor_offset=(float(self._offset[0]), float(self._offset[1])),
             **fields,
         )
@@ -184,8 +184,14 @@ class CoverageAgent:
         )
         moments = cell_moments_packed(flat, offsets, obs.density, points[own : own + 1])
         self.cell = flat
-        self.centroid = moments.centroid[0]
         p = obs.position
+        if offsets[1] == 0:
+            # An empty cell: every point of ⁱQ is closer to another robot (this one is outside
+            # the workspace, behind others). Head for the nearest point of ⁱQ rather than stand
+            # still forever; the cell grows back once the robot is inside.
+            self.centroid = region.closest_point(p)
+        else:
+            self.centroid = moments.centroid[0]
         self.converged = bool(math.hypot(*(self.centroid - p)) <= c.epsilon)
         velocity = lloyd_velocity(p, self.centroid, c.gain, c.max_speed)
         return body_command(

@@ -19,8 +19,10 @@ from .config import (
     scenario_hash,
     scenario_to_dict,
 )
+from .runner import METHODS, build_density, preflight, simulate, trial_start
 
 __all__ = [
+    "METHODS",
     "Anchor",
     "Boundary",
     "ConfigError",
@@ -32,10 +34,14 @@ __all__ = [
     "Scenario",
     "Sensors",
     "Workspace",
+    "build_density",
     "list_scenarios",
     "load_scenario",
     "parse_override",
+    "preflight",
     "scenario_from_dict",
     "scenario_hash",
     "scenario_to_dict",
+    "simulate",
+    "trial_start",
 ]

@@ -40,6 +40,8 @@ from pydantic import (
     model_validator,
 )
 
+from ..geometry.density import covariance_problem
+
 __all__ = [
     "Anchor",
     "Boundary",
@@ -96,7 +98,13 @@ NonNegFloat = Annotated[Float, Field(ge=0)]
 Int = Annotated[int, Field(strict=True)]
 Bool = Annotated[bool, Field(strict=True)]
 Str = Annotated[str, Field(strict=True)]
-Point = tuple[Float, Float]
+# Physical bounds: a scenario is metres and seconds on robots, so absurd magnitudes are typos.
+# They also keep every derived quantity (σ², 1/σ², r²) far from floating-point overflow.
+MAX_LENGTH = 1e6
+Coordinate = Annotated[Float, Field(ge=-MAX_LENGTH, le=MAX_LENGTH)]
+Length = Annotated[Float, Field(gt=0, le=MAX_LENGTH)]
+Sigma = Annotated[Float, Field(ge=0, le=1e3)]
+Point = tuple[Coordinate, Coordinate]
 Matrix2 = tuple[tuple[Float, Float], tuple[Float, Float]]
 
 _FROZEN = ConfigDict(extra="forbid", frozen=True)
@@ -113,7 +121,7 @@ class Workspace(BaseModel):
 
     model_config = _FROZEN
 
-    radius: PositiveFloat = Field(description="r*, m: half-width of the square (side 2 r*)")
+    radius: Length = Field(description="r*, m: half-width of the square (side 2 r*)")
     angle_deg: Float = Field(description="θ*, degrees, in the common heading reference")
 
     @property
@@ -201,7 +209,7 @@ class Sensors(BaseModel):
 
     model_config = _FROZEN
 
-    anchor_sigma: NonNegFloat | tuple[NonNegFloat, ...] = Field(
+    anchor_sigma: Sigma | tuple[Sigma, ...] = Field(
         description="σ_AP, m per axis, re-drawn each step: one value for all or one per robot"
     )
     heading_sigma_deg: NonNegFloat = Field(
@@ -241,21 +249,24 @@ class Boundary(BaseModel):
     Radius proposals are drawn from N(r*, radius_sigma²) *truncated* to ``[radius_min, ∞)``: a
     draw below ``radius_min`` is re-drawn. The paper's plain normal can give a negative or
     vanishing radius (NOTES, experiment table), which is no workspace at all; the default
-    ``radius_min = 0.1 r*`` keeps every proposal a usable square while leaving N(r*, σ_r²)
-    unchanged wherever it is well above zero. ``radius_min`` may not exceed r*, so at least half of
-    the normal's mass is kept and the re-drawing always terminates quickly.
+    ``radius_min = 0.1 r*`` keeps every proposal a usable square. The truncation raises the
+    proposals' mean above r* when radius_sigma is comparable to r* (for the paper's small case,
+    N(1, 1) truncated at 0.1 re-draws about 18 % of draws and has mean ≈ 1.33), so the
+    consensus value is biased upwards there. ``radius_min`` may not exceed r*, so at least half
+    of the normal's mass is kept and the re-drawing always terminates quickly.
     """
 
     model_config = _FROZEN
 
-    radius_sigma: NonNegFloat = Field(description="m: r_i ~ N(r*, radius_sigma²), truncated")
+    radius_sigma: Sigma = Field(description="m: r_i ~ N(r*, radius_sigma²), truncated")
     angle_sigma_deg: NonNegFloat = Field(description="deg: θ_i ~ N(θ*, angle_sigma_deg²)")
     consensus: Literal["linear", "ratio", "flooding", "literal"] = "linear"
     alpha: Annotated[Float, Field(gt=0, le=1)] = Field(
         default=0.5, description="consensus step size; 1 is allowed only for 'literal'"
     )
     tolerance: PositiveFloat = Field(default=1e-6, description="stop when disagreement ≤ this")
-    max_rounds: Annotated[Int, Field(ge=1)] = 1000
+    # A message's round field is a uint16.
+    max_rounds: Annotated[Int, Field(ge=1, le=65535)] = 1000
     radius_min: PositiveFloat | None = Field(
         default=None, description="m, truncation of the radius proposals; None: 0.1 × r*"
     )
@@ -305,7 +316,7 @@ class Network(BaseModel):
     model_config = _FROZEN
 
     graph: Literal["complete", "ring", "line", "disk"]
-    range: PositiveFloat | None = Field(
+    range: Length | None = Field(
         default=None, description="m, disk graph only (ignored by the other graphs)"
     )
     drop: Annotated[Float, Field(ge=0, le=1)] = Field(
@@ -414,14 +425,11 @@ class Density(BaseModel):
             if n != k:
                 raise _Problem(key, f"has {n} entries but means has {k}",
                                f"exactly {k} entries, one per mean")
-        for i, ((a, b), (b2, c)) in enumerate(self.covs):
-            # Relative tolerance: covariances computed numerically may differ in the last bit.
-            if abs(b - b2) > 1e-9 * max(abs(a), abs(c), abs(b), abs(b2), 1e-300):
-                raise _Problem(f"covs[{i}]", f"is not symmetric ({b!r} ≠ {b2!r})",
-                               "a symmetric matrix [[a, b], [b, c]]")
-            if not (a > 0 and a * c - b * b2 > 0):
-                raise _Problem(f"covs[{i}]", "is not positive definite",
-                               "[[a, b], [b, c]] with a > 0 and a·c − b² > 0")
+        for i, cov in enumerate(self.covs):
+            problem = covariance_problem(cov)
+            if problem is not None:
+                raise _Problem(f"covs[{i}]", problem,
+                               "a symmetric [[a, b], [b, c]] with a > 0 and a·c − b² > 0")
         if not sum(self.weights) > 0:
             raise _Problem("weights", "sum to 0", "weights ≥ 0 with a positive sum")
 
@@ -547,6 +555,12 @@ class Scenario(BaseModel):
             raise _Problem("sensors.anchor_sigma",
                            f"has {len(sigma)} entries but robots.count is {self.robots.count}",
                            f"one value for all robots or exactly {self.robots.count} values")
+        if self.robots.gain * self.dt >= 2.0:
+            # The Euler step p ← p + k·dt·(C − p) overshoots the centroid and diverges for
+            # k·dt ≥ 2 (it oscillates but converges for 1 < k·dt < 2).
+            raise _Problem("robots.gain",
+                           f"times dt is {self.robots.gain * self.dt:g}, an unstable control step",
+                           "gain · dt < 2 (≤ 1 for no overshoot)")
         floor = self.boundary.radius_min
         if floor is not None and floor > self.workspace.radius:
             raise _Problem("boundary.radius_min",

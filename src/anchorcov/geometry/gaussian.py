@@ -1,43 +1,46 @@
 """Moments of a bivariate normal mixture over convex polygons, to machine precision.
 
 For a density φ(q) = Σ_k w_k 𝒩(q; μ_k, Σ_k) and a convex cell V with reference point p this
-module returns the three integrals that Lloyd's algorithm needs: the mass and first moment of
-eq. ``eq:centroid`` (centroid = p + first / mass) and the locational cost of eq.
+module returns the integrals that Lloyd's algorithm needs: the mass and first moment of eq.
+``eq:centroid`` (centroid = p + first / mass) and the locational cost of eq.
 ``tarditionalLLoydCost`` (with its ½):
 
     M = ∫_V φ,   F = ∫_V (q − p) φ,   H = ∫_V ½‖q − p‖² φ.
 
-Method, per (cell, component); every step is exact or converges geometrically, nothing is
-rasterised or sampled:
+Nothing is rasterised or sampled; per (cell, component):
 
-1. **Whitening.** With Σ = L Lᵀ (Cholesky) the map q = μ + L z sends 𝒩(μ, Σ) dq to the
-   standard normal φ(z₁)φ(z₂) dz, keeps polygons polygons (and convex, and counter-clockwise)
-   and maps moments back linearly. Vertices are whitened *relative to a point of the cell*,
-   so a 10⁻⁴σ cell keeps its shape to full relative precision wherever it lies.
-2. **A local frame.** The standard normal is rotation invariant, so the cell is rotated so that
-   the u axis points from the mean to c, the point of the cell nearest the mean (c is the mean
-   itself when the cell contains it). The whole cell then lies in u ≥ d = |c|, the density on
-   the line v = const is at most e^{−v²/2} times its peak, and only |v| ≤ 10.5 matters (the
-   rest weighs < 10⁻²⁵ of the cell's mass). Moments are accumulated about c, where the mass
-   is, so converting them to "about p" does not cancel, even for cells 12σ in the tail.
-3. **Slices.** The cell is cut at its vertex heights into trapezoids; on each, the chord at
-   height v is [a(v), a(v) + w(v)] with a, w linear. The u-integral over the *whole* chord is
-   closed form with no cancellation: Φ(b) − Φ(a) is formed from erfc tails of the right sign
-   (Q(a) − Q(b) with Q(b) ≤ e^{−3/4} Q(a) whenever this branch is taken), and the u-moments
-   follow from ∫uφ = −φ, ∫(u − d)uφ = [−(u − d)φ] + ∫φ. A chord too short for that
-   (w·max|u| ≤ 1.5, where those formulas would cancel) is integrated by 8-point
-   Gauss–Legendre instead, whose error there is below 10⁻¹⁸ (the integrand's logarithm varies
-   by at most 1.5 along it).
-4. **The remaining 1-D integral** over v of φ(v)·(polynomial)·(chord moments) is smooth on every
-   trapezoid; it is computed by globally adaptive Gauss–Kronrod (7/15) on panels, bisecting the
-   panel with the largest |K15 − G7| until the summed estimates of mass, first and second
+1. **Whitening.** With Σ = L Lᵀ, z = L⁻¹(q − μ) maps 𝒩(μ, Σ) dq to the standard normal
+   φ(z₁)φ(z₂) dz, keeps the cell a convex polygon and maps moments back linearly. L and L⁻¹
+   come from a 40-digit Cholesky factorisation and vertices are whitened *relative to the
+   cell's vertex mean* in double-double arithmetic, so neither a correlated Σ (whose whitening
+   cancels in plain doubles) nor a 10⁻⁴σ cell far from the mean loses digits here.
+2. **A local frame.** φ(z₁)φ(z₂) is rotation invariant, so the cell is turned until the u axis
+   points from the mean to c, the point of the cell nearest the mean (c is the mean itself
+   when the cell contains it). The cell then lies in the half-plane u ≥ d = |c|, so on the
+   line v = const the density is at most e^{−v²/2} times its peak and only the band
+   |v| ≤ 10.5 is integrated (outside it the density is below e^{−55} of its peak, which a
+   convex cell cannot make up for in area). Moments are accumulated
+   about c, next to the mass, so the shift to "about p" does not cancel even 12σ out.
+3. **Trapezoids and chords.** The cell is cut at its vertex heights into trapezoids whose
+   chord at height v is u ∈ [a(v), a(v) + w(v)], a and w linear. The u-integrals of
+   (u − d)^i φ(u), i ≤ 2, over the *whole* chord are closed form, in one of three ways chosen
+   so that nothing cancels: a chord that is short in the Gaussian's own scale
+   (w·max|u| ≤ 1.5) uses 8-point Gauss–Legendre (error < 10⁻¹⁸ since log φ varies by ≤ 1.5
+   along it); a chord beyond 3σ uses ∫_x^∞ (u − d)^i φ from the stable backward recurrence of
+   the repeated normal integrals (the textbook φ − xQ loses x⁴ε); a chord near the mode uses
+   Φ differences taken from erfc tails on the far side of the mode.
+4. **The remaining 1-D integral** over v of φ(v)·v^j·(chord moments) is analytic on each
+   trapezoid and is computed by globally adaptive Gauss–Kronrod (7/15) panels, bisecting the
+   panel with the largest |K15 − G7| until the summed estimates for mass, first and second
    moments are all below 10⁻¹³ of their totals. |K15 − G7| overestimates the error of K15 by
-   orders of magnitude for analytic integrands, so the delivered error is near rounding.
+   orders of magnitude for analytic integrands, so what is delivered is near rounding.
 
-Because every contribution (trapezoids, chords, quadrature nodes) to the mass is positive, the
-mass of a cell at 12σ (≈10⁻³²) is as accurate as that of a cell around the mean. Components
-whose mass is provably below 10⁻²⁵ of what has already been accumulated for the cell (the
-bound is the half-plane mass Q(d)) are skipped, and so are those that underflow (d > 38.5).
+Every contribution to the mass (trapezoids, chords, nodes) is positive, so a cell 12σ out
+(mass ≈ 10⁻³²) is as accurate as one around the mean: measured against independent references
+(tests/test_gaussian.py) the relative error is ≲ 10⁻¹³, growing only as ≈ 5·10⁻¹⁶ × the cell's
+whitened aspect ratio for slivers (their shape itself is only that well represented in
+doubles). Components whose mass is provably below 10⁻²⁵ of what is already accumulated for a
+cell (bound: the half-plane mass Q(d)) are skipped, and so are those that underflow (d > 38.5).
 """
 
 import decimal
@@ -177,8 +180,8 @@ def _chord_moments(alpha: float, w: float, d: float) -> tuple[float, float, floa
         s = h * _INV_SQRT_2PI
         return j0 * s, j1 * s, j2 * s
     if a >= _TAIL:
-        # Tail chord (every chord of a cell beyond 3σ): differences of positive tails, the
-        # far one at most e^{−3/4} of the near one.
+        # Tail chord (every chord of a cell beyond 3σ): a difference of positive tails in
+        # which the far one is at most about half the near one, the chord not being short.
         p0, p1, p2 = _tail_moments(a, alpha)
         q0, q1, q2 = _tail_moments(b, alpha + w)
         return p0 - q0, p1 - q1, p2 - q2
@@ -187,7 +190,8 @@ def _chord_moments(alpha: float, w: float, d: float) -> tuple[float, float, floa
         p0, p1, p2 = _tail_moments(-b, -(alpha + w))
         q0, q1, q2 = _tail_moments(-a, -alpha)
         return p0 - q0, q1 - p1, p2 - q2
-    # Chord within 3 of the mode: closed forms cancel by at most a modest factor here.
+    # Chord reaching within 3σ of the mode: here d < 3 and the closed forms lose at most
+    # about one digit.
     if a >= 0.0:
         j0 = _upper_tail(a) - _upper_tail(b)
     elif b <= 0.0:
@@ -314,17 +318,18 @@ def _whiten_nearest(
     mx: float,
     my: float,
     wh: np.ndarray,
-    work: np.ndarray,
-) -> tuple[float, float, float, float, float, float]:
-    """Whiten ``cell (k, 2)`` about (x0, y0) into work[0:2, :k]; find the point nearest the mean.
+    z: np.ndarray,
+    geo: np.ndarray,
+) -> None:
+    """Whiten ``cell (k, 2)`` about (x0, y0) into z[0:2, :k]; find the point nearest the mean.
 
-    Returns (cx, cy, ox, oy, d, signed area): (ox, oy) is the whitened mean and (cx, cy) the
-    point of the whitened cell nearest it (the mean itself when inside), both relative to
-    (x0, y0); d is their distance.
+    Writes geo = (cx, cy, ox, oy, d, signed area): (ox, oy) is the whitened mean and (cx, cy)
+    the point of the whitened cell nearest it (the mean itself when inside), both relative to
+    (x0, y0); d is their distance (inf for a cell of zero area).
     """
     n = cell.shape[0]
-    zx = work[0]
-    zy = work[1]
+    zx = z[0]
+    zy = z[1]
     for i in range(n):
         zx[i], zy[i] = _whiten(wh, cell[i, 0], cell[i, 1], x0, y0)
     ox, oy = _whiten(wh, mx, my, x0, y0)
@@ -332,8 +337,14 @@ def _whiten_nearest(
     for i in range(n):
         j = i + 1 if i + 1 < n else 0
         area += zx[i] * zy[j] - zx[j] * zy[i]
+    geo[2] = ox
+    geo[3] = oy
+    geo[5] = 0.5 * area
     if not area != 0.0:
-        return 0.0, 0.0, ox, oy, math.inf, 0.0
+        geo[0] = ox
+        geo[1] = oy
+        geo[4] = math.inf
+        return
     sgn = 1.0 if area > 0.0 else -1.0
     inside = True
     best = math.inf
@@ -359,8 +370,13 @@ def _whiten_nearest(
             bx = px
             by = py
     if inside:
-        return ox, oy, ox, oy, 0.0, 0.5 * area
-    return bx, by, ox, oy, math.sqrt(best), 0.5 * area
+        geo[0] = ox
+        geo[1] = oy
+        geo[4] = 0.0
+    else:
+        geo[0] = bx
+        geo[1] = by
+        geo[4] = math.sqrt(best)
 
 
 @njit(cache=True, error_model="numpy")
@@ -463,13 +479,13 @@ def _overlap(x0: float, x1: float, lo: float, hi: float) -> float:
 
 @njit(cache=True, error_model="numpy")
 def _component(
-    cell: np.ndarray,
+    z: np.ndarray,
+    n: int,
+    geo: np.ndarray,
     x0: float,
     y0: float,
     px: float,
     py: float,
-    mx: float,
-    my: float,
     wh: np.ndarray,
     work: np.ndarray,
     brk: np.ndarray,
@@ -478,12 +494,16 @@ def _component(
 ) -> tuple[float, float, float, float]:
     """(mass, first x, first y, cost) of one cell for one normalised component, about p.
 
-    (x0, y0) is the cell's vertex mean, the origin of all relative coordinates. ``pan`` rows
-    are panels: (trapezoid, τ0, τ1, six K15 moments, three error estimates).
+    z[:, :n] and geo are the whitened cell and its nearest point from :func:`_whiten_nearest`
+    (relative to the cell's vertex mean (x0, y0)). ``pan`` rows are panels: (trapezoid, τ0,
+    τ1, six K15 moments, three error estimates).
     """
-    n = cell.shape[0]
-    ncx, ncy, ox, oy, d, area = _whiten_nearest(cell, x0, y0, mx, my, wh, work)
-    if area == 0.0 or not d <= _D_UNDERFLOW:
+    ncx = geo[0]
+    ncy = geo[1]
+    ox = geo[2]
+    oy = geo[3]
+    d = geo[4]
+    if geo[5] == 0.0 or not d <= _D_UNDERFLOW:
         return 0.0, 0.0, 0.0, 0.0
     # Frame: u along mean → c (any frame when the mean is inside), origin at c.
     nx = 1.0
@@ -499,8 +519,8 @@ def _component(
     hv_lo = math.inf
     hv_hi = -math.inf
     for i in range(n):
-        ex = work[0, i] - ncx
-        ey = work[1, i] - ncy
+        ex = z[0, i] - ncx
+        ey = z[1, i] - ncy
         ru = nx * ex + ny * ey
         rv = nx * ey - ny * ex
         work[2, i] = ru
@@ -509,6 +529,8 @@ def _component(
         hu_hi = max(hu_hi, ru)
         hv_lo = min(hv_lo, rv)
         hv_hi = max(hv_hi, rv)
+    # First moments about c can be ~0 by symmetry; their error target is then measured against
+    # mass × diameter / 10, the scale on which the centroid is judged.
     ell = 0.1 * math.hypot(hu_hi - hu_lo, hv_hi - hv_lo)
     ns = _build_slices(work, n, brk, sl)
 
@@ -525,20 +547,32 @@ def _component(
         t_hi = min(max((_V_CLIP - v0) / dv, 0.0), 1.0)
         if not t_hi > t_lo:
             continue
-        a_s = sl[s, 2] + t_lo * sl[s, 3]
-        a_e = sl[s, 2] + t_hi * sl[s, 3]
-        b_s = a_s + sl[s, 4] + t_lo * sl[s, 5]
-        b_e = a_e + sl[s, 4] + t_hi * sl[s, 5]
-        sweep = max(
-            (t_hi - t_lo) * dv,
-            _overlap(a_s, a_e, u_lo, u_hi),
-            _overlap(b_s, b_e, u_lo, u_hi),
-        )
+        if t_lo > 0.0 or t_hi < 1.0:
+            # Re-parametrise the trapezoid over its clipped part, so that τ ∈ [0, 1] spans at
+            # most the band: panel widths of a huge trapezoid would otherwise be differences
+            # of nearly equal τ and lose digits.
+            v_lo = -_V_CLIP if t_lo > 0.0 else v0
+            v_hi = _V_CLIP if t_hi < 1.0 else v0 + dv
+            a_lo = sl[s, 2] + t_lo * sl[s, 3]
+            a_hi = sl[s, 2] + t_hi * sl[s, 3]
+            w_lo = max(sl[s, 4] + t_lo * sl[s, 5], 0.0)
+            w_hi = max(sl[s, 4] + t_hi * sl[s, 5], 0.0)
+            sl[s, 0] = v_lo
+            sl[s, 1] = v_hi - v_lo
+            sl[s, 2] = a_lo
+            sl[s, 3] = a_hi - a_lo
+            sl[s, 4] = w_lo
+            sl[s, 5] = w_hi - w_lo
+        a_s = sl[s, 2]
+        a_e = sl[s, 2] + sl[s, 3]
+        b_s = a_s + sl[s, 4]
+        b_e = a_e + sl[s, 4] + sl[s, 5]
+        sweep = max(sl[s, 1], _overlap(a_s, a_e, u_lo, u_hi), _overlap(b_s, b_e, u_lo, u_hi))
         m = min(max(int(math.ceil(sweep / _INIT_PANEL)), 1), _INIT_MAX)
         for q in range(m):
             pan[npan, 0] = s
-            pan[npan, 1] = t_lo + (t_hi - t_lo) * q / m
-            pan[npan, 2] = t_lo + (t_hi - t_lo) * (q + 1) / m
+            pan[npan, 1] = q / m
+            pan[npan, 2] = (q + 1) / m
             npan += 1
     for i in range(npan):
         _panel(sl[int(pan[i, 0])], d, pan[i])
@@ -637,12 +671,15 @@ def _mixture_kernel(
     first: np.ndarray,
     cost: np.ndarray,
 ) -> None:
+    """Fill (mass, first, cost) for every cell; ``whit`` rows are from :func:`_whitening`."""
     ncell = offsets.shape[0] - 1
     ncomp = means.shape[0]
     nmax = 3
     for c in range(ncell):
         nmax = max(nmax, offsets[c + 1] - offsets[c])
     work = np.empty((8, nmax + 1))
+    zbuf = np.empty((ncomp, 2, nmax))
+    geo = np.empty((ncomp, 6))
     brk = np.empty(2 * nmax + 2)
     sl = np.empty((2 * nmax + 2, 6))
     pan = np.empty((_INIT_MAX * (2 * nmax + 2) + _MAX_PANELS, 12))
@@ -668,7 +705,8 @@ def _mixture_kernel(
         # Visit components in decreasing order of their mass bound w·Q(d) (the cell lies in
         # the half-plane beyond its nearest point), so negligible ones can be skipped.
         for k in range(ncomp):
-            dk = _whiten_nearest(cell, x0, y0, means[k, 0], means[k, 1], whit[k], work)[4]
+            _whiten_nearest(cell, x0, y0, means[k, 0], means[k, 1], whit[k], zbuf[k], geo[k])
+            dk = geo[k, 4]
             bound[k] = weights[k] * _upper_tail(dk) if dk <= _D_UNDERFLOW else 0.0
             order[k] = k
         for i in range(1, ncomp):
@@ -682,13 +720,13 @@ def _mixture_kernel(
             if not bound[k] > _SKIP_RATIO * acc:
                 break
             m0, fx, fy, h = _component(
-                cell,
+                zbuf[k],
+                hi - lo,
+                geo[k],
                 x0,
                 y0,
                 about[c, 0],
                 about[c, 1],
-                means[k, 0],
-                means[k, 1],
                 whit[k],
                 work,
                 brk,

@@ -49,6 +49,12 @@ class ConvexPolygon:
         )
         if np.any(cross < -1e-12 * scale * scale):
             raise ValueError("ConvexPolygon: vertices are not convex")
+        # Left turns everywhere still admit a star (a pentagram turns 4π); a simple convex
+        # polygon turns exactly once.
+        heading = np.arctan2(edges[:, 1], edges[:, 0])
+        turning = np.mod(np.roll(heading, -1) - heading + np.pi, 2 * np.pi) - np.pi
+        if abs(turning.sum() - 2 * np.pi) > 1e-6:
+            raise ValueError("ConvexPolygon: vertices wind more than once (self-intersecting)")
         # Outward normals n_e and offsets h_e: the region is {q : n_e·q ≤ h_e for every edge}.
         normals = np.column_stack([edges[:, 1], -edges[:, 0]])
         lengths = np.hypot(normals[:, 0], normals[:, 1])
@@ -74,6 +80,17 @@ class ConvexPolygon:
         """Whether each point ``(..., 2)`` lies in the closed region (within ``tol``)."""
         p = np.asarray(points, dtype=np.float64)
         return np.all(p @ self.normals.T <= self.offsets + tol, axis=-1)
+
+    def closest_point(self, point: ArrayLike) -> FloatArray:
+        """The point of the closed region nearest to ``point`` (itself when inside)."""
+        p = np.asarray(point, dtype=np.float64).reshape(2)
+        if self.contains(p):
+            return p.copy()
+        a = self.vertices
+        e = np.roll(a, -1, axis=0) - a
+        t = np.clip(np.einsum("ij,ij->i", p - a, e) / np.einsum("ij,ij->i", e, e), 0.0, 1.0)
+        candidates = a + t[:, None] * e
+        return candidates[np.argmin(np.hypot(*(candidates - p).T))]
 
     def transformed(self, transform: SE2) -> ConvexPolygon:
         """The same region expressed in another frame (``transform`` maps old → new)."""

@@ -1,5 +1,6 @@
 """The simulator: world (truth), dynamics, sensors, network, engine and metrics."""
 
-from .engine import METHODS, RunResult, SimulationError, simulate
+from .engine import EngineSpec, RunResult, SimulationError, run
+from .world import World, WorldParams
 
-__all__ = ["METHODS", "RunResult", "SimulationError", "simulate"]
+__all__ = ["EngineSpec", "RunResult", "SimulationError", "World", "WorldParams", "run"]

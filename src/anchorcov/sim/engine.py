@@ -1,41 +1,53 @@
 """The engine: every step senses, exchanges messages, runs each agent and integrates.
 
-It wires the systems together (DESIGN: Drake-style diagram) and records truth:
+It wires the systems together (DESIGN: a Drake-style diagram) and records truth:
 ``World`` (truth, sensors, dynamics) → ``Observation`` per robot → ``CoverageAgent`` ×N with
-messages over the ``InProcessBus`` → ``Command`` per robot → ``World.advance``. The same
-scenario and seed give bit-identical results.
-
-Methods (paper, section "Experiments and Results"):
-- ``cvt``: the GPS baseline: world frame, true positions, exact anchor, nominal workspace.
-- ``aoc``: anchor-oriented coverage with boundary consensus.
-- ``aoc-nc``: anchor-oriented coverage without consensus (each robot keeps its own ``r_i, θ_i``).
+messages over the ``InProcessBus`` → ``Command`` per robot → ``World.advance``. It knows
+nothing of scenario files: :mod:`anchorcov.experiments.runner` builds the world, the agents and
+the :class:`EngineSpec` from a scenario. The same inputs and streams give bit-identical results.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ..agent.agent import AgentConfig, CoverageAgent, anchor_weight
-from ..agent.consensus import ConsensusMethod, weighted_circular_mean
-from ..experiments.config import Scenario
-from ..geometry import GaussianMixture, MovingGaussian, Square, Uniform, wrap_angle
-from ..geometry.density import Density, GridDensity
+from ..agent.agent import CoverageAgent
+from ..geometry import wrap_angle
 from ..geometry.polygon import FloatArray
 from .metrics import coverage_state, optimal_cost
 from .network import InProcessBus, adjacency, is_connected
-from .world import World, WorldParams
+from .world import World
 
-__all__ = ["METHODS", "RunResult", "SimulationError", "build_density", "simulate"]
-
-METHODS = ("cvt", "aoc", "aoc-nc")
+__all__ = ["EngineSpec", "RunResult", "SimulationError", "run"]
 
 
 class SimulationError(ValueError):
-    """A scenario that validates but cannot run (e.g. a disconnected initial graph)."""
+    """A set-up that validates but cannot run (e.g. a disconnected initial graph)."""
+
+
+@dataclass(frozen=True)
+class EngineSpec:
+    """How to run a team: steps, period, network and metrics (no world state).
+
+    ``exact_global``: robots observe truth in the world frame (the GPS baseline, CVT).
+    ``require_connected``: the initial graph must be connected (boundary consensus needs it).
+    """
+
+    steps: int
+    dt: float
+    graph: str
+    comm_range: float | None
+    drop: float
+    max_rounds: int
+    restarts: int
+    exact_global: bool = False
+    require_connected: bool = False
+    stop_on_convergence: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,10 +64,12 @@ class RunResult:
     optimal: FloatArray  # (T+1,) H*(t)
     centroid_distance: FloatArray  # (T+1, N) true ‖C_i − p_i‖
     boundary: FloatArray  # (T, N, 2) each robot's (r, θ) used at each step
-    rounds: FloatArray  # (T,) consensus rounds used at each step
+    rounds: FloatArray  # (T,) message rounds used at each step
     proposals: FloatArray  # (N, 2) initial (r_i, θ_i)
-    target_boundary: tuple[float, float]  # the inverse-variance weighted mean of the proposals
+    nominal_boundary: tuple[float, float]  # (r*, θ*) of the nominal workspace
+    target_boundary: tuple[float, float]  # inverse-variance weighted mean of the proposals
     converged_step: int | None  # first step with ‖C − p‖ ≤ ε for every robot (agents' view)
+    consensus: bool = True  # whether the method runs boundary consensus
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -69,7 +83,7 @@ class RunResult:
 
     @property
     def cumulative_regret(self) -> FloatArray:
-        """``R(t) = Σ_{s=1}^{t} r(s)`` (``R(0) = 0``)."""
+        """``R(t) = Σ_{s=1}^{t} r(s)`` per control step (``R(0) = 0``; not scaled by dt)."""
         return np.concatenate([[0.0], np.cumsum(self.regret[1:])])
 
     @property
@@ -96,130 +110,44 @@ class RunResult:
             "optimal_cost": float(self.optimal[-1]),
             "final_regret": float(self.regret[-1]),
             "cumulative_regret": float(self.cumulative_regret[-1]),
-            "consensus_rounds": int(self.rounds[0]) if self.steps else 0,
+            # Rounds spent reaching agreement at the first step (0 without consensus).
+            "consensus_rounds": int(self.rounds[0]) if self.consensus and self.steps else 0,
             "total_rounds": int(self.rounds.sum()),
-            "consensus_error": float(self.consensus_error[-1]) if self.steps else 0.0,
-            "angle_disagreement_deg": (
-                math.degrees(float(self.angle_disagreement[-1])) if self.steps else 0.0
-            ),
-            "target_radius": self.target_boundary[0],
+            "consensus_error": float(self.consensus_error[-1]),
+            "angle_disagreement_deg": math.degrees(float(self.angle_disagreement[-1])),
             "agreed_radius": float(final_r.mean()),
             "agreed_angle_deg": math.degrees(agreed_theta),
-            "radius_spread": float(final_r.max() - final_r.min()),
+            "radius_error": float(final_r.mean() - self.nominal_boundary[0]),
+            "target_radius": self.target_boundary[0] if self.consensus else None,
             "converged_step": self.converged_step,
             "final_centroid_distance": float(self.centroid_distance[-1].max()),
             "final_positions": self.positions[-1].tolist(),
+            **{k: v for k, v in self.extra.items() if isinstance(v, int | float | bool | str)},
         }
 
 
-def build_density(s: Scenario) -> Density:
-    """The true (world-frame) density of a scenario."""
-    d = s.density
-    if d.kind == "uniform":
-        return Uniform()
-    if d.kind == "grid":
-        return GridDensity(np.asarray(d.grid, dtype=np.float64), tuple(d.extent))
-    mixture = GaussianMixture(np.asarray(d.means), np.asarray(d.covs), np.asarray(d.weights))
-    if d.kind == "moving_gaussian":
-        return MovingGaussian(mixture, d.velocity_array, np.asarray(d.path).reshape(-1, 2),
-                              float(d.speed or 0.0))
-    return mixture
+def run(
+    world: World,
+    agents: Sequence[CoverageAgent],
+    spec: EngineSpec,
+    rngs: dict[str, np.random.Generator],
+    *,
+    method: str,
+    seed: int,
+    proposals: FloatArray,
+    target: tuple[float, float],
+) -> RunResult:
+    """Step the team ``spec.steps`` times and record truth.
 
-
-@dataclass(frozen=True, eq=False)
-class _Setup:
-    world: WorldParams
-    proposals: FloatArray
-    weights: FloatArray
-
-
-def _setup(s: Scenario, seed: int) -> tuple[_Setup, dict[str, np.random.Generator]]:
-    streams = np.random.SeedSequence(seed).spawn(5)
-    rngs = dict(
-        zip(
-            ("init", "proposals", "sensors", "network", "metrics"),
-            (np.random.default_rng(c) for c in streams),
-            strict=True,
-        )
-    )
-    n = s.robots.count
-    r_star, theta_star = s.workspace.radius, s.workspace.angle
-    anchor0 = np.asarray(s.anchor.position, dtype=np.float64)
-    nominal = Square(anchor0, r_star, theta_star)
-    if s.robots.positions:
-        xy = np.asarray(s.robots.positions, dtype=np.float64)
-    else:
-        xy = nominal.sample(rngs["init"], n)
-    if s.robots.headings_deg:
-        psi = np.radians(np.asarray(s.robots.headings_deg, dtype=np.float64))
-    else:
-        psi = rngs["init"].uniform(-math.pi, math.pi, n)
-    b = s.boundary
-    radii = b.sample_radius_proposals(r_star, n, rngs["proposals"])
-    angles = np.asarray(wrap_angle(b.sample_angle_proposals(theta_star, n, rngs["proposals"])))
-    sigmas = s.sensors.anchor_sigmas(n)
-    weights = np.array([anchor_weight(float(x)) for x in sigmas])
-    params = WorldParams(
-        initial_poses=np.column_stack([xy, wrap_angle(psi)]),
-        anchor_start=anchor0,
-        anchor_waypoints=np.asarray(s.anchor.waypoints, dtype=np.float64).reshape(-1, 2),
-        anchor_speed=float(s.anchor.speed),
-        density=build_density(s),
-        workspace_radius=r_star,
-        workspace_angle=theta_star,
-        anchor_sigmas=sigmas,
-        heading_sigma=s.sensors.heading_sigma,
-        heading_reference=s.sensors.heading_reference,
-        odometry_drift=s.sensors.odometry_drift,
-        dynamics=s.robots.dynamics,
-        max_speed=s.robots.max_speed,
-        max_turn_rate=math.radians(s.robots.max_turn_rate_deg),
-    )
-    return _Setup(params, np.column_stack([radii, angles]), weights), rngs
-
-
-def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
-    """Run one trial of ``method`` on scenario ``s`` with ``seed`` (default: the scenario's)."""
-    if method not in METHODS:
-        raise ValueError(f"method: unknown {method!r}; allowed: {', '.join(METHODS)}")
-    seed = s.seed if seed is None else int(seed)
-    setup, rngs = _setup(s, seed)
-    world = World(setup.world, rngs["sensors"])
-    n = s.robots.count
-    r_star, theta_star = s.workspace.radius, s.workspace.angle
-    consensus = ConsensusMethod(s.boundary.consensus) if method == "aoc" else None
-    agents = []
-    for i in range(n):
-        radius, angle = (r_star, theta_star) if method == "cvt" else setup.proposals[i]
-        agents.append(
-            CoverageAgent(
-                AgentConfig(
-                    robot_id=i,
-                    radius=float(radius),
-                    angle=float(angle),
-                    consensus=consensus,
-                    alpha=s.boundary.alpha,
-                    tolerance=s.boundary.tolerance,
-                    gain=s.robots.gain,
-                    max_speed=s.robots.max_speed,
-                    dynamics=s.robots.dynamics,
-                    max_turn_rate=math.radians(s.robots.max_turn_rate_deg),
-                    lookahead=s.robots.lookahead,
-                    epsilon=s.convergence.epsilon,
-                    radius_min=s.boundary.radius_floor(r_star),
-                )
-            )
-        )
-    bus = InProcessBus(s.network.drop, rngs["network"])
-    target = weighted_circular_mean(setup.proposals[:, 0], setup.proposals[:, 1], setup.weights)
-
+    Per step: every robot observes; message rounds (each robot's message reaches its current
+    neighbours through the bus) until every robot's consensus is locally settled or
+    ``spec.max_rounds``; every robot acts; the world integrates. ``rngs`` needs ``network`` and
+    ``metrics`` streams.
+    """
+    bus = InProcessBus(spec.drop, rngs["network"])
     static_truth = world.params.density.is_static and world.params.anchor_waypoints.shape[0] == 0
-    h_star, p_star = optimal_cost(
-        world.positions,
-        world.nominal_workspace(),
-        world.density,
-        s.metrics.restarts,
-        rngs["metrics"],
+    h_star, p_star, star_converged = optimal_cost(
+        world.positions, world.nominal_workspace(), world.density, spec.restarts, rngs["metrics"]
     )
     optimum_center = world.nominal_workspace().center
     positions, headings, anchors, costs, optima, dists = [], [], [], [], [], []
@@ -227,14 +155,15 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
 
     def snapshot() -> None:
         """Record truth for the current state (metrics from truth, world frame)."""
-        nonlocal h_star, p_star, optimum_center
+        nonlocal h_star, p_star, optimum_center, star_converged
         region, density = world.nominal_workspace(), world.density
         if not static_truth and world.step_index > 0:
             # A moving density or anchor moves the optimum: follow it with Lloyd warm-started
             # from the previous optimum carried along with the workspace (restarts are spent
             # once, at t = 0).
             shifted = p_star + (region.center - optimum_center)
-            h_star, p_star = optimal_cost(shifted, region, density, 0, rngs["metrics"])
+            h_star, p_star, ok = optimal_cost(shifted, region, density, 0, rngs["metrics"])
+            star_converged &= ok
             optimum_center = region.center
         cost, dist = coverage_state(world.positions, region, density)
         positions.append(world.positions)
@@ -246,13 +175,13 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
 
     snapshot()
     converged_step: int | None = None
-    for step in range(s.steps):
-        for agent, obs in zip(agents, world.observe(exact_global=method == "cvt"), strict=True):
+    for step in range(spec.steps):
+        for agent, obs in zip(agents, world.observe(exact_global=spec.exact_global), strict=True):
             agent.observe(obs)
-        links = adjacency(s.network.graph, world.positions, s.network.range)
-        if step == 0 and consensus is not None and not is_connected(links):
+        links = adjacency(spec.graph, world.positions, spec.comm_range)
+        if step == 0 and spec.require_connected and not is_connected(links):
             raise SimulationError(
-                f"network: the initial {s.network.graph} graph is disconnected, but boundary "
+                f"network: the initial {spec.graph} graph is disconnected, but boundary "
                 "consensus needs a connected graph; allowed: a larger network.range or "
                 "another network.graph"
             )
@@ -262,22 +191,23 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
             for agent, received in zip(agents, inbox, strict=True):
                 agent.receive(received)
             used += 1
-            if used >= s.boundary.max_rounds or all(a.consensus_converged for a in agents):
+            if used >= spec.max_rounds or all(a.consensus_converged for a in agents):
                 break
         commands = [a.act() for a in agents]
         boundaries.append([a.boundary for a in agents])
         rounds_used.append(used)
         if converged_step is None and all(a.converged for a in agents):
             converged_step = step
-        world.advance(commands, s.dt)
+        world.advance(commands, spec.dt)
         snapshot()
-        if s.convergence.stop and converged_step is not None:
+        if spec.stop_on_convergence and converged_step is not None:
             break
 
+    n = len(agents)
     return RunResult(
         method=method,
         seed=seed,
-        dt=s.dt,
+        dt=spec.dt,
         positions=np.asarray(positions),
         headings=np.asarray(headings),
         anchor=np.asarray(anchors),
@@ -286,8 +216,15 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
         centroid_distance=np.asarray(dists),
         boundary=np.asarray(boundaries, dtype=np.float64).reshape(-1, n, 2),
         rounds=np.asarray(rounds_used, dtype=np.float64),
-        proposals=setup.proposals,
+        proposals=np.asarray(proposals, dtype=np.float64),
+        nominal_boundary=(world.params.workspace_radius, world.params.workspace_angle),
         target_boundary=(float(target[0]), float(target[1])),
         converged_step=converged_step,
-        extra={"messages_sent": bus.sent, "messages_delivered": bus.delivered},
+        consensus=any(a.config.consensus is not None for a in agents),
+        extra={
+            "messages_sent": bus.sent,
+            "messages_delivered": bus.delivered,
+            "consensus_failures": sum(a.consensus_failed for a in agents),
+            "optimum_converged": bool(star_converged),
+        },
     )

@@ -34,15 +34,16 @@ def optimal_cost(
     rng: np.random.Generator,
     tol: float = 1e-10,
     max_iter: int = 5000,
-) -> tuple[float, FloatArray]:
-    """``H*`` and its configuration: the best Lloyd fixed point from ``start`` and from
-    ``restarts`` uniform random starts in ``region``."""
+) -> tuple[float, FloatArray, bool]:
+    """``H*``, its configuration, and whether every Lloyd run reached ``tol``: the best Lloyd
+    fixed point from ``start`` and from ``restarts`` uniform random starts in ``region``."""
     best = lloyd(start, region, density, tol=tol, max_iter=max_iter)
-    best_cost, best_p = float(best.costs[-1]), best.positions
+    best_cost, best_p, converged = float(best.costs[-1]), best.positions, best.converged
     for _ in range(restarts):
         trial = lloyd(
             region.sample(rng, start.shape[0]), region, density, tol=tol, max_iter=max_iter
         )
+        converged &= trial.converged
         if trial.costs[-1] < best_cost:
             best_cost, best_p = float(trial.costs[-1]), trial.positions
-    return best_cost, best_p
+    return best_cost, best_p, converged

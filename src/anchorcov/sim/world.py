@@ -12,7 +12,10 @@ is its world heading ``ψ_i``. Either a compass reports it every step with fresh
 station, with one draw of that noise, and follows it with odometry (NOTES §3).
 Odometry may drift: a random walk added to the odometry position. An anchor observation is a
 relative measurement made from the robot's body and placed with its (possibly drifted) odometry
-pose, plus Gaussian noise ``σ_AP`` per axis, re-drawn every step.
+pose, plus Gaussian noise ``σ_AP`` per axis, re-drawn every step. The density is sensed the same
+way, relative to the body and placed with the odometry pose. So the anchor-relative positions a
+robot sends, and its own partition, are immune to odometry drift: drift moves the robot's belief
+of where it is and of where the anchor is by the same amount (``tests/test_sim.py`` checks it).
 """
 
 from __future__ import annotations
@@ -51,11 +54,19 @@ class WorldParams:
 
 
 class World:
-    """Truth, sensors and dynamics for ``N`` robots. ``rng`` drives the sensor noise only."""
+    """Truth, sensors and dynamics for ``N`` robots.
 
-    def __init__(self, params: WorldParams, rng: np.random.Generator) -> None:
+    ``seed`` spawns one independent stream per noise source (anchor, heading, initial heading,
+    odometry drift), so switching one source on or off leaves the others' draws unchanged.
+    """
+
+    NOISE_SOURCES = ("anchor", "heading", "initial_heading", "drift")
+
+    def __init__(self, params: WorldParams, seed: np.random.SeedSequence) -> None:
         self.params = params
-        self.rng = rng
+        self.rngs = dict(
+            zip(self.NOISE_SOURCES, (np.random.default_rng(c) for c in seed.spawn(4)), strict=True)
+        )
         self.poses = np.array(params.initial_poses, dtype=np.float64)
         self.n = self.poses.shape[0]
         self.time = 0.0
@@ -66,7 +77,7 @@ class World:
         # "initial": each robot is told its starting heading once, with one draw of noise, and
         # carries it forward with its odometry, so its frame-to-reference rotation error is fixed.
         self._initial_heading_error = (
-            params.heading_sigma * rng.standard_normal(self.n)
+            params.heading_sigma * self.rngs["initial_heading"].standard_normal(self.n)
             if params.heading_reference == "initial"
             else np.zeros(self.n)
         )
@@ -109,8 +120,12 @@ class World:
                     )
                 )
             return out
-        noise = self.rng.standard_normal((self.n, 2))
-        heading_noise = self.rng.standard_normal(self.n)
+        noise = self.rngs["anchor"].standard_normal((self.n, 2))
+        heading_noise = (
+            self.rngs["heading"].standard_normal(self.n)
+            if p.heading_reference == "compass"
+            else np.zeros(self.n)
+        )
         for i in range(self.n):
             true_pose = SE2(*self.poses[i])
             odom = self._to_odom[i].compose(true_pose)
@@ -147,6 +162,7 @@ class World:
             )
         self.poses[:, 2] = wrap_angle(self.poses[:, 2])
         if p.odometry_drift > 0:
-            self._drift += p.odometry_drift * math.sqrt(dt) * self.rng.standard_normal((self.n, 2))
+            walk = self.rngs["drift"].standard_normal((self.n, 2))
+            self._drift += p.odometry_drift * math.sqrt(dt) * walk
         self.time += dt
         self.step_index += 1

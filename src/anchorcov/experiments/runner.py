@@ -1,0 +1,185 @@
+"""Turn a validated scenario into a run: the world, the agents and the engine spec.
+
+Methods (paper, section "Experiments and Results"):
+
+- ``cvt``: the GPS baseline: world frame, true positions, exact anchor, nominal workspace.
+- ``aoc``: anchor-oriented coverage with boundary consensus.
+- ``aoc-nc``: anchor-oriented coverage without consensus (each robot keeps its own ``r_i, θ_i``).
+
+All three run the same agent code over the same network, so they differ only in what the robots
+know. Random streams are spawned from ``SeedSequence(seed)``, one per purpose (initial positions,
+initial headings, radius proposals, angle proposals, sensors, network, metrics): every method
+sees the same trial start and the same proposals, and turning one noise source on does not
+shift the draws of another.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..agent.agent import AgentConfig, CoverageAgent, anchor_weight
+from ..agent.consensus import ConsensusMethod, weighted_circular_mean
+from ..geometry import (
+    Density,
+    GaussianMixture,
+    GridDensity,
+    MovingGaussian,
+    Square,
+    Uniform,
+    wrap_angle,
+)
+from ..geometry.polygon import FloatArray
+from ..sim.engine import EngineSpec, RunResult, SimulationError, run
+from ..sim.network import adjacency, is_connected
+from ..sim.world import World, WorldParams
+from .config import Scenario
+
+__all__ = ["METHODS", "TrialStart", "build_density", "preflight", "simulate", "trial_start"]
+
+METHODS = ("cvt", "aoc", "aoc-nc")
+_STREAMS = ("positions", "headings", "radius", "angle", "sensors", "network", "metrics")
+
+
+def build_density(s: Scenario) -> Density:
+    """The true (world-frame) density of a scenario."""
+    d = s.density
+    if d.kind == "uniform":
+        return Uniform()
+    if d.kind == "grid":
+        assert d.extent is not None  # guaranteed by the schema
+        return GridDensity(d.grid_array, d.extent)
+    mixture = GaussianMixture(d.means_array, d.covs_array, d.weights_array)
+    if d.kind == "moving_gaussian":
+        path = np.asarray(d.path, dtype=np.float64).reshape(-1, 2)
+        return MovingGaussian(mixture, d.velocity_array, path, float(d.speed or 0.0))
+    return mixture
+
+
+@dataclass(frozen=True, eq=False)
+class TrialStart:
+    """What one trial seed fixes for every method: start poses, proposals and weights."""
+
+    poses: FloatArray  # (N, 3) world x, y, ψ
+    proposals: FloatArray  # (N, 2) r_i, θ_i
+    weights: FloatArray  # (N,) w_i = 1/(σ² + σ₀²)
+    seeds: dict[str, np.random.SeedSequence]
+
+
+def trial_start(s: Scenario, seed: int) -> TrialStart:
+    """Draw a trial's start from its seed (the same for every method)."""
+    seeds = dict(zip(_STREAMS, np.random.SeedSequence(seed).spawn(len(_STREAMS)), strict=True))
+    rng = {k: np.random.default_rng(v) for k, v in seeds.items()}
+    n = s.robots.count
+    r_star, theta_star = s.workspace.radius, s.workspace.angle
+    xy = s.robots.initial_positions
+    if xy is None:
+        xy = Square(s.anchor.position, r_star, theta_star).sample(rng["positions"], n)
+    psi = s.robots.initial_headings
+    if psi is None:
+        psi = rng["headings"].uniform(-math.pi, math.pi, n)
+    b = s.boundary
+    radii = b.sample_radius_proposals(r_star, n, rng["radius"])
+    angles = np.asarray(wrap_angle(b.sample_angle_proposals(theta_star, n, rng["angle"])))
+    weights = np.array([anchor_weight(float(x)) for x in s.sensors.anchor_sigmas(n)])
+    poses = np.column_stack([xy, wrap_angle(psi)])
+    return TrialStart(poses, np.column_stack([radii, angles]), weights, seeds)
+
+
+def _world_params(s: Scenario, start: TrialStart) -> WorldParams:
+    return WorldParams(
+        initial_poses=start.poses,
+        anchor_start=np.asarray(s.anchor.position, dtype=np.float64),
+        anchor_waypoints=s.anchor.path[1:],
+        anchor_speed=float(s.anchor.speed),
+        density=build_density(s),
+        workspace_radius=s.workspace.radius,
+        workspace_angle=s.workspace.angle,
+        anchor_sigmas=s.sensors.anchor_sigmas(s.robots.count),
+        heading_sigma=s.sensors.heading_sigma,
+        heading_reference=s.sensors.heading_reference,
+        odometry_drift=s.sensors.odometry_drift,
+        dynamics=s.robots.dynamics,
+        max_speed=s.robots.max_speed,
+        max_turn_rate=s.robots.max_turn_rate,
+    )
+
+
+def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
+    consensus = ConsensusMethod(s.boundary.consensus) if method == "aoc" else None
+    r_star, theta_star = s.workspace.radius, s.workspace.angle
+    agents = []
+    for i in range(s.robots.count):
+        radius, angle = (r_star, theta_star) if method == "cvt" else start.proposals[i]
+        config = AgentConfig(
+            robot_id=i,
+            radius=float(radius),
+            angle=float(angle),
+            consensus=consensus,
+            alpha=s.boundary.alpha,
+            tolerance=s.boundary.tolerance,
+            gain=s.robots.gain,
+            max_speed=s.robots.max_speed,
+            dynamics=s.robots.dynamics,
+            max_turn_rate=s.robots.max_turn_rate,
+            lookahead=s.robots.lookahead,
+            epsilon=s.convergence.epsilon,
+            radius_min=s.boundary.radius_floor(r_star),
+        )
+        agents.append(CoverageAgent(config))
+    return agents
+
+
+def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None:
+    """Refuse, before anything runs, what some run would refuse midway: an unknown method, or a
+    disconnected initial graph where boundary consensus needs a connected one."""
+    methods = list(methods)
+    for m in methods:
+        if m not in METHODS:
+            raise SimulationError(f"method: unknown {m!r}; allowed: {', '.join(METHODS)}")
+    if "aoc" not in methods:
+        return
+    for seed in seeds:
+        start = trial_start(s, seed)
+        links = adjacency(s.network.graph, start.poses[:, :2], s.network.range)
+        if not is_connected(links):
+            raise SimulationError(
+                f"network: the initial {s.network.graph} graph of seed {seed} is disconnected, "
+                "but boundary consensus needs a connected graph; allowed: a larger "
+                "network.range or another network.graph"
+            )
+
+
+def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
+    """Run one trial of ``method`` on scenario ``s`` with ``seed`` (default: the scenario's)."""
+    seed = s.seed if seed is None else int(seed)
+    preflight(s, [method], [seed])
+    start = trial_start(s, seed)
+    world = World(_world_params(s, start), start.seeds["sensors"])
+    spec = EngineSpec(
+        steps=s.steps,
+        dt=s.dt,
+        graph=s.network.graph,
+        comm_range=s.network.range,
+        drop=s.network.drop,
+        max_rounds=s.boundary.max_rounds,
+        restarts=s.metrics.restarts,
+        exact_global=method == "cvt",
+        require_connected=method == "aoc",
+        stop_on_convergence=s.convergence.stop,
+    )
+    rngs = {k: np.random.default_rng(start.seeds[k]) for k in ("network", "metrics")}
+    target = weighted_circular_mean(start.proposals[:, 0], start.proposals[:, 1], start.weights)
+    return run(
+        world,
+        _agents(s, method, start),
+        spec,
+        rngs,
+        method=method,
+        seed=seed,
+        proposals=start.proposals,
+        target=(float(target[0]), float(target[1])),
+    )
