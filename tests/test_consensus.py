@@ -3,6 +3,7 @@ is run robot by robot through the real message code by run_consensus."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import math
@@ -23,7 +24,7 @@ from anchorcov.agent.consensus import (
     run_consensus,
     weighted_circular_mean,
 )
-from anchorcov.agent.messages import AgentMessage
+from anchorcov.agent.messages import MAX_COORDINATE, MAX_WEIGHT, AgentMessage, MessageError
 
 TOL = 1e-6  # required accuracy of the agreed (r*, θ*)
 
@@ -104,6 +105,21 @@ def test_flooding_is_exact_and_within_diameter_plus_one(team: tuple[np.ndarray, 
     # bitwise the oracle on every robot, not merely close to it
     assert all(x == target[0] for x in result.radius.tolist())
     assert all(x == target[1] for x in result.angle.tolist())
+    # and the oracle (which shares _mean_of with flooding) against numpy, independently
+    assert_matches_numpy(result.radius, result.angle, r, th, w)
+
+
+def assert_matches_numpy(
+    radius: np.ndarray, angle: np.ndarray, r: np.ndarray, th: np.ndarray, w: np.ndarray
+) -> None:
+    """Every robot's estimate equals numpy's weighted mean to 1e-12 (relative for the radius;
+    for the heading, wherever the mean heading is well-conditioned: its rounding error grows as
+    1 / resultant)."""
+    reference = float(np.average(r, weights=w))
+    assert np.max(np.abs(radius - reference)) <= 1e-12 * max(1.0, abs(reference))
+    if resultant(th, w) >= 0.01:
+        heading = float(np.arctan2(np.sum(w * np.sin(th)), np.sum(w * np.cos(th))))
+        assert angle_error(angle, heading) <= 1e-12
 
 
 # Asymptotic methods cost up to thousands of rounds on path-like trees: few, large examples.
@@ -236,6 +252,18 @@ def test_179_and_minus_179_degrees_agree_at_180(method: str, graph: np.ndarray) 
     assert angle_error(result.angle, math.pi) < 1e-9
     assert np.min(np.abs(result.angle)) > 3.0  # nowhere near 0°, the naive average
     assert angle_error(weighted_circular_mean(np.ones(n), th, np.ones(n))[1], math.pi) < 1e-12
+
+
+def test_flooding_matches_numpy_on_fixed_inputs() -> None:
+    r = np.array([0.5, 1.25, 3.0, 7.5, 2.0])
+    th = np.array([-0.4, 0.2, 1.0, 2.5, -3.0])
+    w = np.array([1e-3, 2.0, 0.5, 40.0, 7.0])
+    result = run_consensus(path(5), r, th, w, "flooding")
+    assert result.converged
+    assert_matches_numpy(result.radius, result.angle, r, th, w)
+    radius, theta = weighted_circular_mean(r, th, w)
+    assert abs(radius - np.average(r, weights=w)) <= 1e-12 * radius
+    assert angle_error(theta, float(np.arctan2(w @ np.sin(th), w @ np.cos(th)))) <= 1e-12
 
 
 def test_weighted_circular_mean_oracle() -> None:
@@ -391,8 +419,186 @@ def test_lone_robot_and_silent_rounds() -> None:
     peer = BoundaryConsensus(1, 1.0, 0.0, 1.0)
     robot.update([peer.message(step=0, anchor_offset=(0.0, 0.0))])
     assert robot.converged  # agrees with its neighbour
-    robot.update([])  # it has neighbours but heard nobody this round: cannot claim agreement
+    robot.update([])  # heard nobody and did not move: alone, it cannot do better
+    assert robot.converged
+    assert robot.estimate == (1.0, 0.0)
+
+
+@pytest.mark.parametrize("method", ["linear", "ratio", "literal", "flooding"])
+def test_a_robot_whose_neighbours_went_out_of_range_settles(method: str) -> None:
+    """An engine looping "until every robot is converged" must not run to its round limit
+    because one robot hears nobody any more."""
+    robot = BoundaryConsensus(0, 1.0, 0.0, 1.0, method, alpha=0.25)
+    peer = BoundaryConsensus(1, 3.0, 0.5, 2.0, method, alpha=0.25)
+    # exchange until just before agreement (flooding completes its two tables in one round)
+    for _ in range(1 if method == "flooding" else 2):
+        a, b = (
+            robot.message(step=0, anchor_offset=(0.0, 0.0)),
+            peer.message(step=0, anchor_offset=(0.0, 0.0)),
+        )
+        robot.update([b])
+        peer.update([a])
     assert not robot.converged
+    before = robot.estimate
+    rounds = 0
+    while not robot.converged and rounds < 1000:  # the peer is gone: nobody is heard
+        robot.update([])
+        rounds += 1
+    assert rounds == 1 and robot.converged
+    assert robot.estimate == before  # alone, nothing moves
+
+
+@pytest.mark.parametrize("method", ["linear", "ratio", "flooding"])
+def test_run_consensus_stops_when_a_robot_is_cut_off(method: str) -> None:
+    # robot 3 loses both its links from round 2 on; the other three agree among themselves
+    def drop(k: int, i: int, j: int) -> bool:
+        return k >= 2 and 3 in (i, j)
+
+    r, th, w = [1.0, 2.0, 3.0, 4.0], [0.0, 0.1, 0.2, 0.3], [1.0, 2.0, 1.0, 3.0]
+    result = run_consensus(ring(4), r, th, w, method, tolerance=1e-8, max_rounds=5000, drop=drop)
+    assert result.converged and result.rounds < 5000
+    assert np.ptp(result.radius[:3]) < 1e-6
+
+
+# -- weights that change between rounds -----------------------------------------------------------
+
+
+def exchange(
+    robots: Sequence[BoundaryConsensus],
+    neighbours: Sequence[Sequence[int]],
+    sent_weight: Callable[[int], float],
+) -> None:
+    """One synchronous round over the wire in which robot j's message carries sent_weight(j)
+    instead of its own weight (a robot whose w = 1/σ² changed, or one that sends garbage)."""
+    wire = [
+        AgentMessage.from_bytes(
+            dataclasses.replace(
+                robot.message(step=0, anchor_offset=(0.0, 0.0)), weight=sent_weight(j)
+            ).to_bytes()
+        )
+        for j, robot in enumerate(robots)
+    ]
+    for i, robot in enumerate(robots):
+        robot.update([wire[j] for j in neighbours[i]])
+
+
+def test_linear_uses_the_admitted_weight_not_the_current_one() -> None:
+    # Robot 1's weight jumps from 1 to 1e6 after the discovery round. With S_0 = 1 (last round's)
+    # and the new weight in the step, robot 0 used to jump to 1 + 0.5 · 1e6 · (2 − 1) ≈ 500001.
+    robots = [BoundaryConsensus(0, 1.0, 0.0, 1.0), BoundaryConsensus(1, 2.0, 0.0, 1.0)]
+    exchange(robots, [[1], [0]], lambda _: 1.0)  # discovery round: S_0 = S_1 = 1
+    exchange(robots, [[1], [0]], lambda j: 1e6 if j == 1 else 1.0)
+    r0, r1 = robots[0].estimate[0], robots[1].estimate[0]
+    assert 1.0 <= r0 <= 2.0 and 1.0 <= r1 <= 2.0
+    assert r0 == pytest.approx(1.0 + 0.5 * 1.0 * (2.0 - 1.0))  # the admitted w_1 = 1
+    # the next round admits w_1 = 1e6 (S_0 = 1e6 now too), and the step stays convex
+    exchange(robots, [[1], [0]], lambda j: 1e6 if j == 1 else 1.0)
+    assert all(1.0 <= robot.estimate[0] <= 2.0 for robot in robots)
+
+
+@given(connected_graphs(max_n=8, max_extra=8), st.integers(0, 2**32 - 1), st.data())
+@settings(max_examples=40, deadline=None)
+def test_random_per_round_weight_changes_stay_in_the_hull(
+    a: np.ndarray, seed: int, data: st.DataObject
+) -> None:
+    n = a.shape[0]
+    r = data.draw(st.lists(st.floats(0.1, 10.0), min_size=n, max_size=n))
+    th = data.draw(st.lists(st.floats(-math.pi, math.pi), min_size=n, max_size=n))
+    alpha = data.draw(st.floats(0.05, 0.95))
+    rng = np.random.default_rng(seed)
+    robots = [BoundaryConsensus(i, r[i], th[i], 1.0, "linear", alpha) for i in range(n)]
+    neighbours = [np.flatnonzero(row).tolist() for row in a]
+    lo, hi = min(r), max(r)
+    slack = 1e-12 * hi  # rounding of a convex combination
+    for _ in range(25):
+        weights = 10.0 ** rng.uniform(-6.0, 12.0, size=n)  # up to MAX_WEIGHT, per round
+        exchange(robots, neighbours, lambda j, w=weights: float(w[j]))
+        for robot in robots:
+            radius = robot.estimate[0]
+            assert lo - slack <= radius <= hi + slack, (radius, lo, hi)
+            assert math.hypot(*robot.state[1:]) <= 1.0 + 1e-12  # (cos, sin) part too
+
+
+# -- extreme values and long runs -----------------------------------------------------------------
+
+
+def test_mean_of_does_not_overflow() -> None:
+    # radius = weight = 1e300 used to make Σ w r overflow (ValueError); the weights are now
+    # scaled by their maximum
+    assert weighted_circular_mean([1e300, 1e300], [0.0, 0.0], [1e300, 1e300]) == (1e300, 0.0)
+    r, _ = weighted_circular_mean([1e300, 1.0], [0.0, 0.0], [1e300, 1e-300])
+    assert r == 1e300
+    # such a message cannot reach a robot at all: the wire format rejects it
+    with pytest.raises(MessageError, match="MAX_WEIGHT"):
+        AgentMessage(
+            robot_id=1,
+            step=0,
+            round=0,
+            anchor_offset=(0.0, 0.0),
+            radius=1.0,
+            angle=0.0,
+            weight=1e300,
+        )
+    with pytest.raises(MessageError, match="MAX_COORDINATE"):
+        AgentMessage(
+            robot_id=1,
+            step=0,
+            round=0,
+            anchor_offset=(0.0, 0.0),
+            radius=1.0,
+            angle=0.0,
+            weight=1.0,
+            flood=((1, 1e300, 0.0, 1.0),),
+        )
+
+
+@pytest.mark.parametrize("method", ["flooding", "linear", "ratio"])
+def test_extreme_bounded_values_end_to_end(method: str) -> None:
+    r = np.array([MAX_COORDINATE, MAX_COORDINATE, 1e-3, 1.0, 0.5 * MAX_COORDINATE])
+    th = np.array([math.pi, -math.pi + 1e-3, 0.5, -0.5, 3.0])
+    w = np.array([MAX_WEIGHT, MAX_WEIGHT, 1e-6, MAX_WEIGHT, 1.0])
+    tolerance = 1e-9 * MAX_COORDINATE  # relative 1e-9 at this scale
+    result = run_consensus(complete(5), r, th, w, method, tolerance=tolerance, max_rounds=5000)
+    assert result.converged
+    assert np.isfinite(result.radius).all() and np.isfinite(result.angle).all()
+    target = weighted_circular_mean(r, th, w)
+    if method == "flooding":
+        assert_matches_numpy(result.radius, result.angle, r, th, w)
+        assert all(x == target[0] for x in result.radius.tolist())
+    else:
+        assert np.max(np.abs(result.radius - target[0])) <= 1e-6 * target[0]
+        assert angle_error(result.angle, target[1]) <= 1e-6
+    # every proposal at the bound: the sums are largest here, and nothing overflows
+    n = 6
+    full = run_consensus(
+        complete(n),
+        np.full(n, MAX_COORDINATE),
+        np.zeros(n),
+        np.full(n, MAX_WEIGHT),
+        method,
+        tolerance=tolerance,
+    )
+    assert full.converged and np.allclose(full.radius, MAX_COORDINATE, rtol=1e-12)
+
+
+def test_round_numbers_wrap_in_the_message_only() -> None:
+    robot = BoundaryConsensus(0, 1.0, 0.0, 1.0)
+    for _ in range(2**16 + 3):
+        robot.update([])
+    assert robot.rounds == 2**16 + 3 and robot.converged
+    m = robot.message(step=0, anchor_offset=(0.0, 0.0))
+    assert m.round == 3
+    assert AgentMessage.from_bytes(m.to_bytes()).round == 3
+    # the update still works past the wrap
+    peer = BoundaryConsensus(1, 3.0, 0.0, 1.0)
+    for _ in range(3):
+        a, b = (
+            robot.message(step=0, anchor_offset=(0.0, 0.0)),
+            peer.message(step=0, anchor_offset=(0.0, 0.0)),
+        )
+        robot.update([b])
+        peer.update([a])
+    assert 1.0 < robot.estimate[0] < 3.0
 
 
 def test_mixed_methods_are_reported() -> None:
@@ -411,6 +617,8 @@ def test_mixed_methods_are_reported() -> None:
         ({"weight": math.nan}, "weight"),
         ({"radius": 0.0}, "radius"),
         ({"radius": -1.0}, "radius"),
+        ({"radius": 2e6}, "radius must be <= MAX_COORDINATE"),
+        ({"weight": 2e12}, "weight must be <= MAX_WEIGHT"),
         ({"angle": math.nan}, "angle"),
         ({"alpha": 1.0}, "alpha"),
         ({"alpha": 0.0}, "alpha"),

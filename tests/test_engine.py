@@ -175,3 +175,23 @@ def test_robot_outside_the_workspace_walks_in():
     r = simulate(s, "cvt", 0)
     assert np.all(np.abs(r.positions[-1]) <= 1.0 + 1e-9)
     assert r.regret[-1] <= 1e-3 * r.optimal[-1]
+
+
+@pytest.mark.parametrize("graph", ["ring", "line"])
+def test_sparse_graph_relays_positions_and_reaches_the_cvt(graph):
+    """On a ring or a line a robot hears only two neighbours; relayed positions let it build the
+    same partition as with a complete graph, so the team reaches a centroidal configuration."""
+    s = load_scenario(
+        "small",
+        [
+            "robots.count=6",
+            f"network.graph={graph}",
+            "sensors.anchor_sigma=0",
+            "boundary.radius_sigma=0",
+            "steps=400",
+            "metrics.restarts=2",
+        ],
+    )
+    r = simulate(s, "aoc", 1)
+    assert r.centroid_distance[-1].max() < 1e-3
+    assert r.regret[-1] < 0.05 * r.optimal[-1]

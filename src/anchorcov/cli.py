@@ -37,8 +37,12 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--method", default="all", choices=["cvt", "aoc", "aoc-nc", "all"])
     run.add_argument("--seed", type=int, default=None, help="trial seed (default: the scenario's)")
-    run.add_argument("--trials", type=int, default=None,
-                     help="consecutive seeds to run (default: the scenario's `trials`)")
+    run.add_argument(
+        "--trials",
+        type=int,
+        default=None,
+        help="consecutive seeds to run (default: the scenario's `trials`)",
+    )
     run.add_argument(
         "--set",
         dest="overrides",

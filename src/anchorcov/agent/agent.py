@@ -63,6 +63,10 @@ class AgentConfig:
     #: consensus drives the agreed radius below it (it decays towards 0, NOTES §1); the robot then
     #: covers the smallest workspace it accepts instead of a degenerate one.
     radius_min: float = 1e-3
+    #: Oldest relayed position (in control steps) the robot still partitions against. Positions
+    #: of robots that are not direct neighbours arrive by gossip, one hop per step, so this must
+    #: exceed the graph's diameter; a robot not heard of for longer is presumed gone.
+    max_age: int = 50
 
 
 class CoverageAgent:
@@ -78,7 +82,9 @@ class CoverageAgent:
         self._obs: Observation | None = None
         self._delta = 0.0
         self._offset = np.zeros(2)
-        self._heard: dict[int, FloatArray] = {}
+        #: Latest known anchor-relative position of every other robot, with the step at which
+        #: that robot measured it: heard directly or relayed by neighbours (multi-hop gossip).
+        self._known: dict[int, tuple[int, tuple[float, float]]] = {}
         self.cell: FloatArray = EMPTY
         self.centroid: FloatArray = np.zeros(2)
         self.converged = False
@@ -92,7 +98,6 @@ class CoverageAgent:
         self._obs = obs
         self._delta = heading_offset(obs.heading, obs.pose.theta)
         self._offset = anchor_offset(obs.position, obs.anchor, self._delta)
-        self._heard = {}
         if self._consensus is None and self.config.consensus is not None:
             c = self.config
             self._consensus = BoundaryConsensus(
@@ -122,16 +127,26 @@ class CoverageAgent:
             step=obs.step,
             round=round_index % 2**16,  # the wire field is a uint16
             anchor_offset=(float(self._offset[0]), float(self._offset[1])),
+            relay=tuple(
+                (j, stamp, offset[0], offset[1])
+                for j, (stamp, offset) in sorted(self._known.items())
+                if stamp <= obs.step
+            ),
             **fields,
         )
 
     def receive(self, messages: Sequence[AgentMessage]) -> None:
-        """One round's messages from neighbours: update the boundary, remember positions."""
+        """One round's messages from neighbours: update the boundary, remember positions (the
+        senders' own and those they relay), keeping the freshest stamp per robot."""
         obs = self._require_obs()
         own = self.config.robot_id
         current = [m for m in messages if m.robot_id != own and m.step == obs.step]
+        known = self._known
         for m in current:
-            self._heard[m.robot_id] = np.asarray(m.anchor_offset, dtype=np.float64)
+            known[m.robot_id] = (m.step, m.anchor_offset)
+            for j, stamp, ox, oy in m.relay:
+                if j != own and (j not in known or stamp > known[j][0]):
+                    known[j] = (stamp, (ox, oy))
         if self._consensus is not None and not self.consensus_failed:
             try:
                 self._consensus.update(current)
@@ -156,11 +171,14 @@ class CoverageAgent:
 
     # -- act -----------------------------------------------------------------------------------
     def team_in_own_frame(self) -> tuple[FloatArray, int, list[int]]:
-        """``ⁱP``: positions of itself and every robot heard this step, sorted by robot id,
-        with the index of itself and the ids."""
+        """``ⁱP``: positions of itself and of every robot known within ``max_age`` steps, sorted
+        by robot id, with the index of itself and the ids."""
         obs = self._require_obs()
-        ids = sorted([*self._heard, self.config.robot_id])
-        offsets = np.array([self._heard[j] if j in self._heard else self._offset for j in ids])
+        oldest = obs.step - self.config.max_age
+        fresh = {j: o for j, (stamp, o) in self._known.items() if stamp >= oldest}
+        own = self.config.robot_id
+        ids = sorted([*fresh, own])
+        offsets = np.array([fresh[j] if j != own else self._offset for j in ids])
         points = rebuild_team(obs.anchor, self._delta, offsets)
         own = ids.index(self.config.robot_id)
         # The robot knows its own position directly; do not round-trip it through the offset.

@@ -35,6 +35,9 @@ neighbours it heard in both the previous and the current round ("admitted" neigh
 (i) both ends of a link use the same advertised numbers, so steps are symmetric, and (ii) the
 admitted weights never exceed the advertised sum, so every update is a convex combination even
 while the neighbour set changes. The first round is therefore pure discovery: no state moves.
+``linear`` also takes the neighbour's weight ``w_j`` from that admission (the one counted into
+``S_i``), not from the current message, so a neighbour whose weight changes between rounds (or who
+sends anything at all) cannot make the coefficients sum past ``α``.
 
 Guarantees under message loss (a message is either delivered intact or absent):
 
@@ -52,13 +55,26 @@ Guarantees under message loss (a message is either delivered intact or absent):
 * ``literal``: no guarantee (it decays even without loss).
 
 The stopping rule (:attr:`BoundaryConsensus.converged`) is local. ``linear``/``ratio``/``literal``:
-the robot heard at least one neighbour this round, its own estimate moved by ≤ ``tolerance``, and
-it disagrees with every neighbour heard by ≤ ``tolerance`` (radius in metres, angle in radians on
-the circle). On a connected graph, with the weighted sums conserved, all robots then lie within
-``(diam(G) + 1) · tolerance`` of the weighted mean. ``flooding``: the table did not grow this round
-and covers every id heard of. A robot that has never heard anybody is alone as far as it knows
-and counts as converged (its own proposal is the mean of a team of one); so does, until it hears
-somebody, a robot all of whose first messages were lost.
+the robot's own estimate moved by ≤ ``tolerance`` this round and it disagrees with every neighbour
+heard by ≤ ``tolerance`` (radius in metres, angle in radians on the circle). On a connected graph,
+with the weighted sums conserved, all robots then lie within ``(diam(G) + 1) · tolerance`` of the
+weighted mean. ``flooding``: the table did not grow this round and covers every id heard of.
+A round in which a robot hears nobody and its state did not change counts as settled, for every
+method: alone it cannot do better, and an engine that loops "until every robot is converged"
+must not run to its round limit every control step because one robot's neighbours all went out of
+range. A robot that has never heard anybody is the special case of a team of one (its own
+proposal is the mean). The price: under message loss, a robot that loses every message of a round
+also counts as settled for that round, so, as for ``flooding``, the team-wide stop can then fire
+early; an engine that wants more certainty can require the rule to hold for a few consecutive
+rounds.
+
+Numbers. Proposals obey the physical bounds of ``anchorcov.agent.messages`` (``r ≤
+MAX_COORDINATE``, ``w ≤ MAX_WEIGHT``; :class:`BoundaryConsensus` rejects larger ones, which it
+could not send anyway), and every message that decodes obeys them too, so no update can
+overflow: the flooding mean scales the weights by their maximum first (:func:`_mean_of`), and
+the ``ratio`` states are convex combinations of ``w r`` and ``w``. Round counts are unbounded;
+only the message's ``round`` field is a uint16 and wraps modulo ``2**16`` (nothing in the update
+uses it).
 
 All robots of a team must run the same method and parameters: the message does not carry them.
 """
@@ -77,7 +93,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..geometry.se2 import angle_difference, wrap_angle
-from .messages import AgentMessage
+from .messages import MAX_COORDINATE, MAX_WEIGHT, AgentMessage
 
 __all__ = [
     "BoundaryConsensus",
@@ -116,22 +132,33 @@ def _angular_distance(a: float, b: float) -> float:
 
 
 def _mean_of(entries: Iterable[tuple[float, float, float]]) -> tuple[float, float, float]:
-    """``(r*, θ*, resultant)`` of proposals ``(r, θ, w)``.
+    """``(r*, θ*, resultant)`` of proposals ``(r, θ, w)`` (eqn. ``eqn:concensus_range``, NOTES
+    §1–2).
 
-    ``math.fsum`` rounds each sum correctly, so the result does not depend on the order of the
-    entries: every flooding robot holding the same table gets the same bits, and so does the
-    oracle :func:`weighted_circular_mean`.
+    The weights are first divided by their maximum ``W``: the means are scale-invariant, and with
+    ``w / W ∈ (0, 1]`` the sums ``Σ (w/W) r`` stay within ``n · max |r|``, so no bounded input
+    (``r ≤ MAX_COORDINATE``, any number of entries a message can carry) can overflow, whatever
+    the weights. ``W`` and each ``w / W`` do not depend on the order of the entries, and
+    ``math.fsum`` rounds each sum correctly, so neither does the result: every flooding robot
+    holding the same table gets the same bits, and so does the oracle
+    :func:`weighted_circular_mean`.
+
+    Raises:
+        ValueError: the radii alone are so large (near float64's range) that ``Σ (w/W) r``
+            overflows.
     """
     items = list(entries)
+    top = max(w for _, _, w in items)
+    scaled = [(r, a, w / top) for r, a, w in items]
     try:
-        total = math.fsum(w for _, _, w in items)
-        radius = math.fsum(w * r for r, _, w in items) / total
-        c = math.fsum(w * math.cos(a) for _, a, w in items)
-        s = math.fsum(w * math.sin(a) for _, a, w in items)
+        total = math.fsum(v for _, _, v in scaled)  # in [1, n]: the largest weight counts 1
+        radius = math.fsum(v * r for r, _, v in scaled) / total
+        c = math.fsum(v * math.cos(a) for _, a, v in scaled)
+        s = math.fsum(v * math.sin(a) for _, a, v in scaled)
     except OverflowError:
-        raise ValueError("weights × radii overflow float64: rescale the weights") from None
-    if not (math.isfinite(total) and math.isfinite(radius)):
-        raise ValueError("weights × radii overflow float64: rescale the weights")
+        raise ValueError("Σ w r overflows float64: the radii are beyond range") from None
+    if not math.isfinite(radius):
+        raise ValueError("Σ w r overflows float64: the radii are beyond range")
     return radius, math.atan2(s, c), math.hypot(c, s) / total
 
 
@@ -156,10 +183,12 @@ class BoundaryConsensus:
 
     Args:
         robot_id: this robot's id, ``0 <= robot_id < 2**32`` (it is put in its messages).
-        radius: proposed half-width ``r_i > 0`` (metres).
+        radius: proposed half-width ``0 < r_i <= MAX_COORDINATE`` (metres; the message bound of
+            ``anchorcov.agent.messages``).
         angle: proposed orientation ``θ_i`` (radians, common heading reference; wrapped to
             ``[−π, π]``).
-        weight: ``w_i ∝ 1/σ²_AP,i`` (eq. ``eq:consensus``), finite and ``> 0``.
+        weight: ``w_i ∝ 1/σ²_AP,i`` (eq. ``eq:consensus``), ``0 < w_i <= MAX_WEIGHT`` (the
+            message bound).
         method: a :class:`ConsensusMethod` or its name.
         alpha: step size. ``linear``: ``0 < α < 1``; ``literal``: ``0 < α ≤ 1`` (the paper's
             range); ignored by ``ratio`` and ``flooding``.
@@ -174,15 +203,18 @@ class BoundaryConsensus:
     admitted ones, heard this round and the previous one; ``S_i`` and ``d_i`` are what robot i
     advertised this round, i.e. its previous round's ``Σ w`` and count):
 
-    ``linear``: ``s_i ← s_i + Σ_{j∈A_i} α_ij w_j (s_j − s_i)``, ``α_ij = α / max(S_i, S_j)``.
-        Conservation: ``Σ_i w_i Δs_i = Σ_i Σ_j α w_i w_j / max(S_i, S_j) · (s_j − s_i)``; the
-        coefficient is symmetric in (i, j) and ``s_j − s_i`` antisymmetric, so the double sum
-        vanishes on an undirected graph: ``Σ w_i s_i`` is invariant. Convexity: the coefficients
-        of the neighbours sum to ``α Σ_{j∈A_i} w_j / max(S_i, S_j) ≤ α Σ_{j∈A_i} w_j / S_i ≤ α
-        < 1`` (``A_i`` ⊆ last round's neighbours), so ``s_i`` moves to a convex combination with
-        self-weight ``≥ 1 − α``: dividing by ``max(S_i, S_j)`` makes NOTES §1's Gershgorin
-        condition ``α · max_i Σ_j w_j < 1`` hold whatever the scale of the weights. A
-        connected graph and a convex, weight-preserving averaging give convergence to the
+    ``linear``: ``s_i ← s_i + Σ_{j∈A_i} α_ij w_j (s_j − s_i)``, ``α_ij = α / max(S_i, S_j)``,
+        where ``w_j`` is the weight j sent in the previous round, the one counted into ``S_i``
+        (with constant weights, simply ``w_j``).
+        Conservation (constant weights): ``Σ_i w_i Δs_i = Σ_i Σ_j α w_i w_j / max(S_i, S_j) ·
+        (s_j − s_i)``; the coefficient is symmetric in (i, j) and ``s_j − s_i`` antisymmetric, so
+        the double sum vanishes on an undirected graph: ``Σ w_i s_i`` is invariant. Convexity,
+        whatever the neighbours send: ``S_i`` is the sum of exactly the weights ``w_j`` used here
+        (``A_i`` ⊆ last round's neighbours), so the coefficients of the neighbours sum to
+        ``α Σ_{j∈A_i} w_j / max(S_i, S_j) ≤ α Σ_{j∈A_i} w_j / S_i ≤ α < 1``, and ``s_i`` moves to
+        a convex combination with self-weight ``≥ 1 − α``: dividing by ``max(S_i, S_j)`` makes
+        NOTES §1's Gershgorin condition ``α · max_i Σ_j w_j < 1`` hold whatever the scale of the
+        weights. A connected graph and a convex, weight-preserving averaging give convergence to the
         invariant's fixed point ``Σ w_i s_i / Σ w_i`` (eqn. ``eqn:concensus_range``); rounds grow
         with 1/(spectral gap), so the stop is a tolerance, not ``diam(G)``.
     ``ratio``: ``y_i(0) = w_i s_i``, ``z_i(0) = w_i``;
@@ -222,8 +254,12 @@ class BoundaryConsensus:
             raise ValueError(f"method must be one of {allowed}; got {method!r}") from None
         self._id = int(robot_id)
         r = _check_positive("radius", radius)
+        if r > MAX_COORDINATE:
+            raise ValueError(f"radius must be <= MAX_COORDINATE = {MAX_COORDINATE:g}; got {r!r}")
         a = wrap_angle(_check_real("angle", angle))
         self._weight = _check_positive("weight", weight)
+        if self._weight > MAX_WEIGHT:
+            raise ValueError(f"weight must be <= MAX_WEIGHT = {MAX_WEIGHT:g}; got {self._weight!r}")
         self._alpha = _check_real("alpha", alpha)
         if self._method is ConsensusMethod.LINEAR and not 0.0 < self._alpha < 1.0:
             raise ValueError(f"alpha must be in (0, 1) for method linear; got {self._alpha!r}")
@@ -232,8 +268,6 @@ class BoundaryConsensus:
         self._tolerance = _check_positive("tolerance", tolerance)
         self._proposal = (r, a)
 
-        if not math.isfinite(self._weight * r):
-            raise ValueError(f"weight × radius must be finite; got {self._weight!r} × {r!r}")
         self._state: State = (r, math.cos(a), math.sin(a))
         # ratio: numerator y_i and denominator z_i, kept exactly as sent
         self._y: State = (
@@ -250,7 +284,6 @@ class BoundaryConsensus:
         # neighbourhood heard in the previous round: what this robot advertises now
         self._previous: dict[int, float] = {}
         self._weight_sum = 0.0
-        self._ever_heard = False
         self._rounds = 0
         self._converged = False
 
@@ -360,8 +393,9 @@ class BoundaryConsensus:
         return fields
 
     def message(self, *, step: int, anchor_offset: tuple[float, float]) -> AgentMessage:
-        """This round's broadcast. ``round`` is :attr:`rounds` modulo ``2**16`` (informational:
-        the update does not use it; matching rounds is the transport's job)."""
+        """This round's broadcast. ``round`` is :attr:`rounds` modulo ``2**16`` (the message field
+        is a uint16; :attr:`rounds` itself is unbounded). It is informational: the update does not
+        use it, and matching rounds is the transport's job."""
         return AgentMessage(
             robot_id=self._id,
             step=step,
@@ -409,7 +443,6 @@ class BoundaryConsensus:
 
         self._previous = {m.robot_id: m.weight for m in neighbours}
         self._weight_sum = math.fsum(self._previous.values())
-        self._ever_heard = self._ever_heard or bool(neighbours)
         self._rounds += 1
 
     def _checked(self, state: State) -> State:
@@ -426,10 +459,12 @@ class BoundaryConsensus:
         r, c, s = self._state
         dr = dc = ds = 0.0
         for m in neighbours:
-            if m.robot_id not in self._previous:
+            w_j = self._previous.get(m.robot_id)
+            if w_j is None:
                 continue  # not admitted yet: this robot's S_i does not include it
-            # S_i ≥ w_j > 0 because j was heard last round, so the division is safe.
-            a = self._alpha * m.weight / max(self._weight_sum, m.weight_sum)
+            # w_j is the weight counted into S_i (last round's), not m.weight: the coefficients
+            # then sum to ≤ α whatever j sends now. S_i ≥ w_j > 0, so the division is safe.
+            a = self._alpha * w_j / max(self._weight_sum, m.weight_sum)
             dr += a * (m.radius - r)
             dc += a * (m.resultant * math.cos(m.angle) - c)
             ds += a * (m.resultant * math.sin(m.angle) - s)
@@ -479,14 +514,15 @@ class BoundaryConsensus:
                     grew = True
         if grew:
             self._flood_mean = _mean_of(self._table.values())
-        heard_now = bool(neighbours) or not self._ever_heard
-        return heard_now and not grew and self._heard_ids.issubset(self._table)
+        # A round without neighbours cannot grow the table: alone, the robot has settled.
+        return not grew and self._heard_ids.issubset(self._table)
 
     def _settled(
         self, before: tuple[float, float, float], neighbours: Sequence[AgentMessage]
     ) -> bool:
         if not neighbours:
-            return not self._ever_heard
+            # Alone this round: nothing to agree with, so settled if nothing moved.
+            return self._polar() == before
         tol = self._tolerance
         r0, a0, _ = before
         r1, a1, _ = self._polar()

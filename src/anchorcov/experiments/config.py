@@ -144,8 +144,11 @@ class Anchor(BaseModel):
     @model_validator(mode="after")
     def _moving_needs_speed(self) -> Anchor:
         if self.waypoints and self.speed <= 0:
-            raise _Problem("speed", f"is {self.speed!r} but waypoints are given",
-                           "a speed > 0 m/s when waypoints is non-empty")
+            raise _Problem(
+                "speed",
+                f"is {self.speed!r} but waypoints are given",
+                "a speed > 0 m/s when waypoints is non-empty",
+            )
         return self
 
     @property
@@ -182,8 +185,11 @@ class Robots(BaseModel):
         for key in ("positions", "headings_deg"):
             n = len(getattr(self, key))
             if n not in (0, self.count):
-                raise _Problem(key, f"has {n} entries but robots.count is {self.count}",
-                               f"exactly {self.count} entries (one per robot) or an empty list")
+                raise _Problem(
+                    key,
+                    f"has {n} entries but robots.count is {self.count}",
+                    f"exactly {self.count} entries (one per robot) or an empty list",
+                )
         return self
 
     @property
@@ -276,8 +282,11 @@ class Boundary(BaseModel):
         # With α = 1 the conserving linear update can overshoot (α · Σ_j w_j < 1 is needed,
         # NOTES §1); only the paper's literal form is kept runnable at its stated bound α ≤ 1.
         if self.alpha >= 1 and self.consensus != "literal":
-            raise _Problem("alpha", f"is {self.alpha!r} with consensus {self.consensus!r}",
-                           "0 < alpha < 1 (alpha = 1 only with consensus = \"literal\")")
+            raise _Problem(
+                "alpha",
+                f"is {self.alpha!r} with consensus {self.consensus!r}",
+                '0 < alpha < 1 (alpha = 1 only with consensus = "literal")',
+            )
         return self
 
     @property
@@ -322,12 +331,20 @@ class Network(BaseModel):
     drop: Annotated[Float, Field(ge=0, le=1)] = Field(
         default=0.0, description="probability that a message is lost"
     )
+    max_age: Annotated[Int, Field(ge=0, le=10**6)] = Field(
+        default=50,
+        description="steps: oldest relayed position a robot still partitions against (positions "
+        "of non-neighbours travel one hop per step, so keep it above the graph's diameter)",
+    )
 
     @model_validator(mode="after")
     def _disk_needs_range(self) -> Network:
         if self.graph == "disk" and self.range is None:
-            raise _Problem("range", "is missing but graph is \"disk\"",
-                           "a communication range > 0 m whenever graph = \"disk\"")
+            raise _Problem(
+                "range",
+                'is missing but graph is "disk"',
+                'a communication range > 0 m whenever graph = "disk"',
+            )
         return self
 
 
@@ -385,17 +402,26 @@ class Density(BaseModel):
             given = value is not None and value != ()
             if given and not wanted:
                 kinds = " or ".join(repr(k) for k in users)
-                raise _Problem(key, f"is set but kind {self.kind!r} does not use it",
-                               f"no {key} here ({key} is used only by kind {kinds})")
+                raise _Problem(
+                    key,
+                    f"is set but kind {self.kind!r} does not use it",
+                    f"no {key} here ({key} is used only by kind {kinds})",
+                )
             if wanted and not given:
-                raise _Problem(key, f"is missing for kind {self.kind!r}",
-                               f"a non-empty {key} whenever kind = {self.kind!r}")
+                raise _Problem(
+                    key,
+                    f"is missing for kind {self.kind!r}",
+                    f"a non-empty {key} whenever kind = {self.kind!r}",
+                )
         if self.kind != "moving_gaussian":
             for key in ("velocity", "path", "speed"):
                 value = getattr(self, key)
                 if value is not None and value != ():
-                    raise _Problem(key, f"is set but kind {self.kind!r} does not use it",
-                                   f"no {key} here ({key} is used only by kind 'moving_gaussian')")
+                    raise _Problem(
+                        key,
+                        f"is set but kind {self.kind!r} does not use it",
+                        f"no {key} here ({key} is used only by kind 'moving_gaussian')",
+                    )
         else:
             self._check_motion()
         if mixture:
@@ -406,45 +432,65 @@ class Density(BaseModel):
 
     def _check_motion(self) -> None:
         if self.velocity is None and not self.path:
-            raise _Problem("velocity", "is missing for kind 'moving_gaussian' (and no path)",
-                           "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0")
+            raise _Problem(
+                "velocity",
+                "is missing for kind 'moving_gaussian' (and no path)",
+                "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0",
+            )
         if self.velocity is not None and self.path:
-            raise _Problem("velocity", "and path are both set; a source moves one way",
-                           "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0")
+            raise _Problem(
+                "velocity",
+                "and path are both set; a source moves one way",
+                "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0",
+            )
         if self.path and not (self.speed is not None and self.speed > 0):
-            raise _Problem("speed", "is missing or 0 for a moving_gaussian with a path",
-                           "speed > 0 (m/s along the path)")
+            raise _Problem(
+                "speed",
+                "is missing or 0 for a moving_gaussian with a path",
+                "speed > 0 (m/s along the path)",
+            )
         if not self.path and self.speed is not None:
-            raise _Problem("speed", "is set but the density moves by velocity",
-                           "speed only together with path")
+            raise _Problem(
+                "speed", "is set but the density moves by velocity", "speed only together with path"
+            )
 
     def _check_mixture(self) -> None:
         k = len(self.means)
         for key in ("covs", "weights"):
             n = len(getattr(self, key))
             if n != k:
-                raise _Problem(key, f"has {n} entries but means has {k}",
-                               f"exactly {k} entries, one per mean")
+                raise _Problem(
+                    key, f"has {n} entries but means has {k}", f"exactly {k} entries, one per mean"
+                )
         for i, cov in enumerate(self.covs):
             problem = covariance_problem(cov)
             if problem is not None:
-                raise _Problem(f"covs[{i}]", problem,
-                               "a symmetric [[a, b], [b, c]] with a > 0 and a·c − b² > 0")
+                raise _Problem(
+                    f"covs[{i}]",
+                    problem,
+                    "a symmetric [[a, b], [b, c]] with a > 0 and a·c − b² > 0",
+                )
         if not sum(self.weights) > 0:
             raise _Problem("weights", "sum to 0", "weights ≥ 0 with a positive sum")
 
     def _check_grid(self) -> None:
         widths = {len(row) for row in self.grid}
         if len(widths) != 1 or 0 in widths:
-            raise _Problem("grid", f"rows have lengths {sorted(widths)}",
-                           "a rectangular 2-D list with non-empty rows")
+            raise _Problem(
+                "grid",
+                f"rows have lengths {sorted(widths)}",
+                "a rectangular 2-D list with non-empty rows",
+            )
         if not sum(map(sum, self.grid)) > 0:
             raise _Problem("grid", "is zero everywhere", "values ≥ 0 with a positive sum")
         assert self.extent is not None  # guaranteed by the kind rules above
         xmin, xmax, ymin, ymax = self.extent
         if not (xmin < xmax and ymin < ymax):
-            raise _Problem("extent", f"is {list(self.extent)!r}",
-                           "[xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax")
+            raise _Problem(
+                "extent",
+                f"is {list(self.extent)!r}",
+                "[xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax",
+            )
 
     @property
     def is_static(self) -> bool:
@@ -536,10 +582,17 @@ class Scenario(BaseModel):
         if not isinstance(data, Mapping):
             return data
         ws, bd = data.get("workspace"), data.get("boundary")
-        radius = ws.radius if isinstance(ws, Workspace) else (
-            ws.get("radius") if isinstance(ws, Mapping) else None)
-        ok = (isinstance(radius, int | float) and not isinstance(radius, bool)
-              and math.isfinite(radius) and radius > 0)
+        radius = (
+            ws.radius
+            if isinstance(ws, Workspace)
+            else (ws.get("radius") if isinstance(ws, Mapping) else None)
+        )
+        ok = (
+            isinstance(radius, int | float)
+            and not isinstance(radius, bool)
+            and math.isfinite(radius)
+            and radius > 0
+        )
         if not ok:
             return data
         if isinstance(bd, Mapping) and bd.get("radius_min") is None:
@@ -552,20 +605,26 @@ class Scenario(BaseModel):
     def _cross_table(self) -> Scenario:
         sigma = self.sensors.anchor_sigma
         if isinstance(sigma, tuple) and len(sigma) != self.robots.count:
-            raise _Problem("sensors.anchor_sigma",
-                           f"has {len(sigma)} entries but robots.count is {self.robots.count}",
-                           f"one value for all robots or exactly {self.robots.count} values")
+            raise _Problem(
+                "sensors.anchor_sigma",
+                f"has {len(sigma)} entries but robots.count is {self.robots.count}",
+                f"one value for all robots or exactly {self.robots.count} values",
+            )
         if self.robots.gain * self.dt >= 2.0:
             # The Euler step p ← p + k·dt·(C − p) overshoots the centroid and diverges for
             # k·dt ≥ 2 (it oscillates but converges for 1 < k·dt < 2).
-            raise _Problem("robots.gain",
-                           f"times dt is {self.robots.gain * self.dt:g}, an unstable control step",
-                           "gain · dt < 2 (≤ 1 for no overshoot)")
+            raise _Problem(
+                "robots.gain",
+                f"times dt is {self.robots.gain * self.dt:g}, an unstable control step",
+                "gain · dt < 2 (≤ 1 for no overshoot)",
+            )
         floor = self.boundary.radius_min
         if floor is not None and floor > self.workspace.radius:
-            raise _Problem("boundary.radius_min",
-                           f"is {floor!r}, above workspace.radius {self.workspace.radius!r}",
-                           "0 < radius_min ≤ workspace.radius")
+            raise _Problem(
+                "boundary.radius_min",
+                f"is {floor!r}, above workspace.radius {self.workspace.radius!r}",
+                "0 < radius_min ≤ workspace.radius",
+            )
         return self
 
     @property
@@ -612,9 +671,16 @@ def _schema_text(s: Mapping[str, Any]) -> str:
         return " or ".join(parts)
     kind = s.get("type")
     if kind in ("number", "integer"):
-        bounds = [f"{op} {s[k]}" for k, op in (("exclusiveMinimum", ">"), ("minimum", ">="),
-                                               ("exclusiveMaximum", "<"), ("maximum", "<="))
-                  if k in s]
+        bounds = [
+            f"{op} {s[k]}"
+            for k, op in (
+                ("exclusiveMinimum", ">"),
+                ("minimum", ">="),
+                ("exclusiveMaximum", "<"),
+                ("maximum", "<="),
+            )
+            if k in s
+        ]
         return " ".join(["number" if kind == "number" else "integer", " and ".join(bounds)]).strip()
     if kind == "string":
         return "a string"
@@ -660,8 +726,9 @@ def _locate(loc: Sequence[int | str]) -> tuple[str, type[BaseModel], str | None]
     return key, owner, field
 
 
-def _config_error(source: str, err: ValidationError,
-                  attribute: Mapping[str, str] | None = None) -> ConfigError:
+def _config_error(
+    source: str, err: ValidationError, attribute: Mapping[str, str] | None = None
+) -> ConfigError:
     errors = err.errors(include_url=False)
     first = errors[0]
     # Within a union pydantic reports every branch; among the errors of the first error's key the
@@ -749,14 +816,16 @@ def _parse_toml(text_bytes: bytes, source: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text_bytes.decode("utf-8"))
     except UnicodeDecodeError as exc:
-        raise ConfigError(source, "file", f"is not UTF-8 text ({exc.reason})",
-                          "a UTF-8 encoded TOML file") from None
+        raise ConfigError(
+            source, "file", f"is not UTF-8 text ({exc.reason})", "a UTF-8 encoded TOML file"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         found = _LINE.search(str(exc))
         # No key can be named in a file that does not parse; the line stands in for it.
         where = f"line {found.group(1)}" if found else "end of file"
-        raise ConfigError(source, where, f"invalid TOML: {exc}",
-                          "TOML 1.0 syntax (https://toml.io)") from None
+        raise ConfigError(
+            source, where, f"invalid TOML: {exc}", "TOML 1.0 syntax (https://toml.io)"
+        ) from None
 
 
 _KEY = re.compile(r"[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*")
@@ -775,11 +844,19 @@ def parse_override(text: str) -> tuple[list[str], object]:
     key, sep, raw = text.partition("=")
     key, raw = key.strip(), raw.strip()
     if not sep:
-        raise ConfigError(source, key or "override", "has no '='",
-                          "KEY=VALUE with a dotted KEY such as sensors.anchor_sigma")
+        raise ConfigError(
+            source,
+            key or "override",
+            "has no '='",
+            "KEY=VALUE with a dotted KEY such as sensors.anchor_sigma",
+        )
     if not _KEY.fullmatch(key):
-        raise ConfigError(source, key or "override", "is not a dotted key",
-                          "names such as robots.count, made of letters, digits, '_' and '-'")
+        raise ConfigError(
+            source,
+            key or "override",
+            "is not a dotted key",
+            "names such as robots.count, made of letters, digits, '_' and '-'",
+        )
     value: object
     try:
         parsed = tomllib.loads(f"v = {raw}") if "\n" not in raw and "\r" not in raw else None
@@ -790,32 +867,46 @@ def parse_override(text: str) -> tuple[list[str], object]:
     elif _BARE.fullmatch(raw):
         value = raw
     else:
-        raise ConfigError(source, key, f"value {raw!r} is not a TOML value",
-                          "a TOML value: 0, 0.5, true, \"text\", a bare word, [[0, 0], [1, 1]]")
+        raise ConfigError(
+            source,
+            key,
+            f"value {raw!r} is not a TOML value",
+            'a TOML value: 0, 0.5, true, "text", a bare word, [[0, 0], [1, 1]]',
+        )
     return key.split("."), value
 
 
-def _apply_override(data: dict[str, Any], path: list[str], value: object, text: str,
-                    file_source: str) -> None:
+def _apply_override(
+    data: dict[str, Any], path: list[str], value: object, text: str, file_source: str
+) -> None:
     model: type[BaseModel] = Scenario
     node = data
     for i, seg in enumerate(path):
         dotted = ".".join(path[: i + 1])
         prefix = ".".join(path[:i])
         if seg not in model.model_fields:
-            raise ConfigError(f"override {text!r}", dotted, "unknown key",
-                              f"keys of {_table_name(prefix)}: {_keys_text(model)}")
+            raise ConfigError(
+                f"override {text!r}",
+                dotted,
+                "unknown key",
+                f"keys of {_table_name(prefix)}: {_keys_text(model)}",
+            )
         sub = _submodel(model.model_fields[seg].annotation)
         if i == len(path) - 1:
             node[seg] = value
             return
         if sub is None:
-            raise ConfigError(f"override {text!r}", dotted, "is a value, not a table",
-                              f"{dotted}=VALUE")
+            raise ConfigError(
+                f"override {text!r}", dotted, "is a value, not a table", f"{dotted}=VALUE"
+            )
         child = node.setdefault(seg, {})
         if not isinstance(child, dict):
-            raise ConfigError(file_source, dotted, f"is {_fmt(child)}, not a table",
-                              f"a [{dotted}] table with keys {_keys_text(sub)}")
+            raise ConfigError(
+                file_source,
+                dotted,
+                f"is {_fmt(child)}, not a table",
+                f"a [{dotted}] table with keys {_keys_text(sub)}",
+            )
         node, model = child, sub
 
 
@@ -838,12 +929,19 @@ def load_scenario(name_or_path: str, overrides: Sequence[str] = ()) -> Scenario:
         try:
             raw = Path(text).read_bytes()
         except OSError as exc:
-            raise ConfigError(source, "file", f"cannot be read ({exc.strerror})",
-                              "a readable .toml file or a shipped scenario: "
-                              + ", ".join(shipped)) from None
+            raise ConfigError(
+                source,
+                "file",
+                f"cannot be read ({exc.strerror})",
+                "a readable .toml file or a shipped scenario: " + ", ".join(shipped),
+            ) from None
     else:
-        raise ConfigError(text, "scenario", f"unknown scenario name {text!r}",
-                          ", ".join(shipped) + " or a path to a .toml file")
+        raise ConfigError(
+            text,
+            "scenario",
+            f"unknown scenario name {text!r}",
+            ", ".join(shipped) + " or a path to a .toml file",
+        )
     data = _parse_toml(raw, source)
     attribute: dict[str, str] = {}
     for item in overrides:
@@ -867,6 +965,11 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
 
 def scenario_hash(s: Scenario) -> str:
     """SHA-256 (hex) of the canonical JSON of :func:`scenario_to_dict`: sorted keys, no spaces."""
-    canonical = json.dumps(scenario_to_dict(s), sort_keys=True, separators=(",", ":"),
-                           ensure_ascii=True, allow_nan=False)
+    canonical = json.dumps(
+        scenario_to_dict(s),
+        sort_keys=True,
+        separators=(",", ":"),
+        ensure_ascii=True,
+        allow_nan=False,
+    )
     return hashlib.sha256(canonical.encode("ascii")).hexdigest()

@@ -128,6 +128,7 @@ def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
             lookahead=s.robots.lookahead,
             epsilon=s.convergence.epsilon,
             radius_min=s.boundary.radius_floor(r_star),
+            max_age=s.network.max_age,
         )
         agents.append(CoverageAgent(config))
     return agents

@@ -195,7 +195,9 @@ class MovingGaussian(Density):
     def transformed(self, transform: SE2) -> MovingGaussian:
         path = transform.apply(self.path) if self.path.shape[0] else self.path
         return MovingGaussian(
-            self.base.transformed(transform), transform.apply_vector(self.velocity), path,
+            self.base.transformed(transform),
+            transform.apply_vector(self.velocity),
+            path,
             self.speed,
         )
 

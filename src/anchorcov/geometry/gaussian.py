@@ -37,7 +37,7 @@ Nothing is rasterised or sampled; per (cell, component):
 
 Every contribution to the mass (trapezoids, chords, nodes) is positive, so a cell 12σ out
 (mass ≈ 10⁻³²) is as accurate as one around the mean: measured against independent references
-(tests/test_gaussian.py) the relative error is ≲ 10⁻¹³, growing only as ≈ 5·10⁻¹⁶ × the cell's
+(tests/test_gaussian.py) the relative error is ≲ 10⁻¹³, growing only as ≈ 10⁻¹⁶ × the cell's
 whitened aspect ratio for slivers (their shape itself is only that well represented in
 doubles). Components whose mass is provably below 10⁻²⁵ of what is already accumulated for a
 cell (bound: the half-plane mass Q(d)) are skipped, and so are those that underflow (d > 38.5).

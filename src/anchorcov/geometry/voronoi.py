@@ -91,6 +91,14 @@ def _cell_into(
         which = 1 - which
     if k < 3:
         return 0, which
+    # A sliver left by points closer than floating point can separate may round to a
+    # non-positive area: it has no interior, so it is the empty cell.
+    area2 = 0.0
+    for v in range(k):
+        w = v + 1 if v + 1 < k else 0
+        area2 += src[v, 0] * src[w, 1] - src[w, 0] * src[v, 1]
+    if not area2 > 0.0:
+        return 0, which
     for v in range(k):
         src[v, 0] += px
         src[v, 1] += py
