@@ -37,6 +37,8 @@ __all__ = ["AgentConfig", "CoverageAgent", "anchor_weight"]
 #: large but finite weight.
 SIGMA_FLOOR = 1e-3
 
+_NEVER = (-1, (0.0, 0.0))
+
 
 def anchor_weight(anchor_sigma: float) -> float:
     """Consensus weight ``w_i ∝ 1/σ²_AP,i`` (eq. ``eq:consensus``), floored at ``SIGMA_FLOOR``."""
@@ -85,6 +87,7 @@ class CoverageAgent:
         #: Latest known anchor-relative position of every other robot, with the step at which
         #: that robot measured it: heard directly or relayed by neighbours (multi-hop gossip).
         self._known: dict[int, tuple[int, tuple[float, float]]] = {}
+        self._relayed = False
         self.cell: FloatArray = EMPTY
         self.centroid: FloatArray = np.zeros(2)
         self.converged = False
@@ -98,6 +101,7 @@ class CoverageAgent:
         self._obs = obs
         self._delta = heading_offset(obs.heading, obs.pose.theta)
         self._offset = anchor_offset(obs.position, obs.anchor, self._delta)
+        self._relayed = False
         if self._consensus is None and self.config.consensus is not None:
             c = self.config
             self._consensus = BoundaryConsensus(
@@ -144,9 +148,21 @@ class CoverageAgent:
         known = self._known
         for m in current:
             known[m.robot_id] = (m.step, m.anchor_offset)
-            for j, stamp, ox, oy in m.relay:
-                if j != own and (j not in known or stamp > known[j][0]):
-                    known[j] = (stamp, (ox, oy))
+        if current and not self._relayed:
+            # Relayed positions advance one hop per step: merging them from the first round that
+            # brings messages is enough; later rounds of the step carry the same tables. A table
+            # naming only robots heard directly this step (the complete-graph case) holds
+            # nothing fresher, and the subset test skips it at C speed.
+            direct = {m.robot_id for m in current}
+            direct.add(own)
+            get = known.get
+            for m in current:
+                if m.relay_ids <= direct:
+                    continue
+                for j, stamp, ox, oy in m.relay:
+                    if j not in direct and stamp > get(j, _NEVER)[0]:
+                        known[j] = (stamp, (ox, oy))
+            self._relayed = True
         if self._consensus is not None and not self.consensus_failed:
             try:
                 self._consensus.update(current)

@@ -72,6 +72,7 @@ import numbers
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from itertools import starmap
 from typing import ClassVar
 
@@ -335,6 +336,12 @@ class AgentMessage:
         flood = _flood(self.flood)
         put(self, "flood", flood)
         put(self, "relay", _relay(self.relay, step, len(flood)))
+
+    @cached_property
+    def relay_ids(self) -> frozenset[int]:
+        """The ids in the relay table (computed once per message; every receiver of a decoded
+        message shares it, so a receiver can skip a table that holds nothing new to it)."""
+        return frozenset(entry[0] for entry in self.relay)
 
     def to_bytes(self) -> bytes:
         """Encode with the documented big-endian layout (module docstring)."""

@@ -123,11 +123,17 @@ class Square(ConvexPolygon):
             raise ValueError(f"Square.half_width: must be finite and > 0; got {half_width!r}")
         if not (np.isfinite(c).all() and math.isfinite(angle)):
             raise ValueError("Square: center and angle must be finite")
-        corners = np.array([[-r, -r], [r, -r], [r, r], [-r, r]]) @ rotation(angle).T + c
-        object.__setattr__(self, "center", c)
-        object.__setattr__(self, "half_width", r)
-        object.__setattr__(self, "angle", float(angle))
-        super().__init__(corners)
+        rot = rotation(angle)
+        corners = np.array([[-r, -r], [r, -r], [r, r], [-r, r]]) @ rot.T + c
+        # A square needs none of the general polygon checks: its edges' outward normals are the
+        # rotated axes, in counter-clockwise edge order (bottom, right, top, left).
+        normals = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]) @ rot.T
+        offsets = np.einsum("ij,ij->i", normals, corners)
+        for name, value in (("center", c), ("half_width", r), ("angle", float(angle))):
+            object.__setattr__(self, name, value)
+        for name, arr in (("vertices", corners), ("normals", normals), ("offsets", offsets)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
 
     center: FloatArray
     half_width: float

@@ -27,6 +27,12 @@ def wrap_angle(theta: ArrayLike) -> NDArray[np.float64] | float:
     Angles already in range come back bit for bit (so wrapping is idempotent and exact
     consensus results survive it); others are reduced with ``np.mod``.
     """
+    if isinstance(theta, float):
+        # Scalar fast path (the consensus calls this per neighbour per round): same rule.
+        if -math.pi <= theta < math.pi:
+            return float(theta)
+        w = float(np.mod(theta + math.pi, _TWO_PI)) - math.pi
+        return w - _TWO_PI if w >= math.pi else w
     t = np.asarray(theta, dtype=np.float64)
     inside = (t >= -math.pi) & (t < math.pi)
     wrapped = np.where(inside, t, np.mod(t + math.pi, _TWO_PI) - math.pi)
@@ -37,6 +43,8 @@ def wrap_angle(theta: ArrayLike) -> NDArray[np.float64] | float:
 
 def angle_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64] | float:
     """Signed shortest angular distance ``a − b`` on the circle, in ``[-π, π)``."""
+    if isinstance(a, float) and isinstance(b, float):
+        return wrap_angle(float(a - b))
     return wrap_angle(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
 
 

@@ -203,6 +203,15 @@ def run(
         if spec.stop_on_convergence and converged_step is not None:
             break
 
+    if static_truth:
+        # The run itself may end in a basin the restarts missed: polish its final configuration
+        # with Lloyd too, so H* is the best fixed point known and r(T) ≥ 0 up to tolerance.
+        h_end, _, ok = optimal_cost(
+            world.positions, world.nominal_workspace(), world.density, 0, rngs["metrics"]
+        )
+        if h_end < h_star:
+            optima = [min(h, h_end) for h in optima]
+            star_converged &= ok
     n = len(agents)
     return RunResult(
         method=method,

@@ -32,11 +32,17 @@ def optimal_cost(
     density: Density,
     restarts: int,
     rng: np.random.Generator,
-    tol: float = 1e-10,
+    rel_tol: float = 1e-7,
     max_iter: int = 5000,
 ) -> tuple[float, FloatArray, bool]:
-    """``H*``, its configuration, and whether every Lloyd run reached ``tol``: the best Lloyd
-    fixed point from ``start`` and from ``restarts`` uniform random starts in ``region``."""
+    """``H*``, its configuration, and whether every Lloyd run reached its tolerance: the best
+    Lloyd fixed point from ``start`` and from ``restarts`` uniform random starts in ``region``.
+
+    Lloyd stops when no generator moves more than ``rel_tol`` times the region's size; the cost
+    error is second order in that step (H is stationary at a fixed point), ~1e-14 relative.
+    """
+    size = float(np.sqrt(region.area))
+    tol = rel_tol * size
     best = lloyd(start, region, density, tol=tol, max_iter=max_iter)
     best_cost, best_p, converged = float(best.costs[-1]), best.positions, best.converged
     for _ in range(restarts):
