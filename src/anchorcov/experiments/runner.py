@@ -16,7 +16,7 @@ shift the draws of another.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,8 +154,16 @@ def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None
             )
 
 
-def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
-    """Run one trial of ``method`` on scenario ``s`` with ``seed`` (default: the scenario's)."""
+def simulate(
+    s: Scenario,
+    method: str,
+    seed: int | None = None,
+    observer: Callable[[int, World, Sequence[CoverageAgent]], None] | None = None,
+) -> RunResult:
+    """Run one trial of ``method`` on scenario ``s`` with ``seed`` (default: the scenario's).
+
+    ``observer(step, world, agents)`` is called every step after the robots act (see
+    :func:`anchorcov.sim.engine.run`)."""
     seed = s.seed if seed is None else int(seed)
     preflight(s, [method], [seed])
     start = trial_start(s, seed)
@@ -183,4 +191,5 @@ def simulate(s: Scenario, method: str, seed: int | None = None) -> RunResult:
         seed=seed,
         proposals=start.proposals,
         target=(float(target[0]), float(target[1])),
+        observer=observer,
     )

@@ -10,7 +10,7 @@ the :class:`EngineSpec` from a scenario. The same inputs and streams give bit-id
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -136,13 +136,16 @@ def run(
     seed: int,
     proposals: FloatArray,
     target: tuple[float, float],
+    observer: Callable[[int, World, Sequence[CoverageAgent]], None] | None = None,
 ) -> RunResult:
     """Step the team ``spec.steps`` times and record truth.
 
     Per step: every robot observes; message rounds (each robot's message reaches its current
     neighbours through the bus) until every robot's consensus is locally settled or
     ``spec.max_rounds``; every robot acts; the world integrates. ``rngs`` needs ``network`` and
-    ``metrics`` streams.
+    ``metrics`` streams. ``observer(step, world, agents)``, if given, is called after the robots
+    act and before the world moves (figures and animations read each robot's own view there:
+    ``agent.cell``, ``agent.centroid``, ``agent.team_in_own_frame()``); it must not mutate them.
     """
     bus = InProcessBus(spec.drop, rngs["network"])
     static_truth = world.params.density.is_static and world.params.anchor_waypoints.shape[0] == 0
@@ -194,6 +197,8 @@ def run(
             if used >= spec.max_rounds or all(a.consensus_converged for a in agents):
                 break
         commands = [a.act() for a in agents]
+        if observer is not None:
+            observer(step, world, agents)
         boundaries.append([a.boundary for a in agents])
         rounds_used.append(used)
         if converged_step is None and all(a.converged for a in agents):
