@@ -167,7 +167,7 @@ def test_robot_outside_the_workspace_walks_in():
     s = load_scenario(
         "small",
         [
-            "robots.positions=[[3.0, 3.0], [0.0, 0.0], [0.1, 0.1], [0.2, 0.2]]",
+            "robots.positions=[[3.0, 2.5], [0.0, 0.1], [0.3, -0.2], [-0.2, 0.4]]",
             "steps=300",
             "metrics.restarts=2",
         ],

@@ -149,7 +149,9 @@ def _check_partition(points: np.ndarray, region: ConvexPolygon, rng: np.random.G
     # generator (brute force), and in no other cell's interior.
     q = region.sample(rng, 300)
     d = np.linalg.norm(q[:, None, :] - points[None, :, :], axis=2)
-    unique = len(np.unique(points, axis=0)) == len(points)
+    # Generators closer than the snap lattice (2⁻⁴⁰ of the region's size) are one point.
+    gaps = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+    unique = bool(np.all(gaps[~np.eye(len(points), dtype=bool)] > 1e-10 * math.sqrt(region.area)))
     for c, cell in enumerate(cells):
         if len(cell) < 3:
             continue

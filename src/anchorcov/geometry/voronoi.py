@@ -7,7 +7,10 @@ least twice as far as the farthest vertex of the current cell, because such a po
 cannot cut it (if ``‖v − p_j‖ < ‖v − p_i‖`` then ``‖p_j − p_i‖ < 2‖v − p_i‖``). The result is
 the exact all-pairs cell.
 
-Coincident points (bitwise equal coordinates) are broken by a deterministic rule: the ``m``
+Generators are first snapped to a lattice of spacing ``2⁻⁴⁰`` of the region's size (an exact
+power-of-two rounding, far below any physical resolution): points closer than that are
+indistinguishable, and every remaining bisector is well conditioned. Coincident points (equal
+after the snap) are broken by a deterministic rule: the ``m``
 points of a group, in increasing index order, receive the sectors
 ``[2πk/m, 2π(k+1)/m)`` (k = 0 … m−1, angles from the frame's +x axis) of the group's common cell,
 apex at the shared point. Sectors of angle ≤ π are convex, they partition the common cell, and
@@ -27,7 +30,10 @@ from numpy.typing import ArrayLike
 from .polygon import FloatArray, IntArray, clip_into, unpack
 from .regions import ConvexPolygon
 
-__all__ = ["voronoi_cell", "voronoi_cells", "voronoi_cells_packed"]
+__all__ = ["SNAP_BITS", "voronoi_cell", "voronoi_cells", "voronoi_cells_packed"]
+
+#: Generators closer than 2⁻⁴⁰ (≈ 1e-12) of the region's size are indistinguishable.
+SNAP_BITS = 40
 
 
 @njit(cache=True)
@@ -106,10 +112,26 @@ def _cell_into(
 
 
 @njit(cache=True)
+def _snap(points: FloatArray, region: FloatArray) -> FloatArray:
+    """Generators on a lattice of spacing ``δ = 2^(⌊log₂ span⌋ − SNAP_BITS)`` (``span``: the
+    region's larger extent). δ is a power of two, so the snap is exact arithmetic; afterwards
+    any two generators are either identical or at least δ apart, which keeps every bisector
+    well conditioned, and the grouping into coincident points is transitive."""
+    span = max(region[:, 0].max() - region[:, 0].min(), region[:, 1].max() - region[:, 1].min())
+    delta = 2.0 ** (math.floor(math.log2(span)) - SNAP_BITS)
+    out = np.empty_like(points)
+    for i in range(points.shape[0]):
+        out[i, 0] = np.round(points[i, 0] / delta) * delta
+        out[i, 1] = np.round(points[i, 1] / delta) * delta
+    return out
+
+
+@njit(cache=True)
 def voronoi_cells_packed(
     points: FloatArray, region: FloatArray, indices: IntArray
 ) -> tuple[FloatArray, IntArray]:
     """Cells of ``points[indices]`` among all ``points``, packed as ``(flat, offsets)``."""
+    points = _snap(points, region)
     n = points.shape[0]
     cap = region.shape[0] + n + 3
     buf_a = np.empty((cap, 2))
