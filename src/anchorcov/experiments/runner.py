@@ -89,15 +89,31 @@ def trial_start(s: Scenario, seed: int) -> TrialStart:
     return TrialStart(poses, np.column_stack([radii, angles]), weights, seeds)
 
 
+def reference_boundary(s: Scenario, start: TrialStart) -> tuple[float, float]:
+    """The workspace ``(r, θ)`` that truth is measured on and that CVT covers.
+
+    ``metrics.workspace = "nominal"``: the scenario's ``(r*, θ*)``. ``"agreed"``: the
+    inverse-variance weighted mean of the trial's proposals, the boundary exact consensus
+    agrees on; then CVT, given GPS, covers the same workspace the team agreed on, and the
+    comparison isolates localisation from boundary estimation (Theorem 1's setting).
+    """
+    if getattr(s.metrics, "workspace", "nominal") == "agreed":
+        radii, angles = start.proposals[:, 0], start.proposals[:, 1]
+        r, theta = weighted_circular_mean(radii, angles, start.weights)
+        return float(r), float(theta)
+    return s.workspace.radius, s.workspace.angle
+
+
 def _world_params(s: Scenario, start: TrialStart) -> WorldParams:
+    radius, angle = reference_boundary(s, start)
     return WorldParams(
         initial_poses=start.poses,
         anchor_start=np.asarray(s.anchor.position, dtype=np.float64),
         anchor_waypoints=s.anchor.path[1:],
         anchor_speed=float(s.anchor.speed),
         density=build_density(s),
-        workspace_radius=s.workspace.radius,
-        workspace_angle=s.workspace.angle,
+        workspace_radius=radius,
+        workspace_angle=angle,
         anchor_sigmas=s.sensors.anchor_sigmas(s.robots.count),
         heading_sigma=s.sensors.heading_sigma,
         heading_reference=s.sensors.heading_reference,
@@ -110,10 +126,11 @@ def _world_params(s: Scenario, start: TrialStart) -> WorldParams:
 
 def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
     consensus = ConsensusMethod(s.boundary.consensus) if method == "aoc" else None
-    r_star, theta_star = s.workspace.radius, s.workspace.angle
+    r_star = s.workspace.radius
+    reference = reference_boundary(s, start)
     agents = []
     for i in range(s.robots.count):
-        radius, angle = (r_star, theta_star) if method == "cvt" else start.proposals[i]
+        radius, angle = reference if method == "cvt" else start.proposals[i]
         config = AgentConfig(
             robot_id=i,
             radius=float(radius),
