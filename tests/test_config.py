@@ -32,13 +32,14 @@ MESSAGE = re.compile(
 
 
 def _to_toml(data: dict[str, Any]) -> str:
-    """Write a scenario dict as TOML (JSON scalars and arrays are valid TOML inline values)."""
+    """Write a scenario dict as TOML (JSON scalars and arrays are valid TOML inline values; keys
+    are quoted, since [sweep] keys contain dots)."""
     top = [f"{k} = {json.dumps(v)}" for k, v in data.items() if not isinstance(v, dict)]
     tables = []
     for k, v in data.items():
         if isinstance(v, dict):
             tables.append(f"[{k}]")
-            tables.extend(f"{kk} = {json.dumps(vv)}" for kk, vv in v.items())
+            tables.extend(f"{json.dumps(kk)} = {json.dumps(vv)}" for kk, vv in v.items())
     return "\n".join([*top, *tables]) + "\n"
 
 
@@ -666,6 +667,20 @@ def _scenario_data(draw: st.DrawFn) -> dict[str, Any]:
     network: dict[str, Any] = {"graph": graph, "drop": draw(st.floats(0.0, 1.0))}
     if graph == "disk" or draw(st.booleans()):
         network["range"] = draw(_positive)
+    steps, trials = draw(st.integers(1, 10**6)), draw(st.integers(1, 100))
+    methods = draw(st.permutations(["cvt", "aoc", "aoc-nc"]))[: draw(st.integers(1, 3))]
+    plot = {
+        "frames": sorted(draw(st.sets(st.integers(0, min(steps, 1000)), max_size=5))),
+        "own_frame_robots": draw(st.permutations(range(n)))[: draw(st.integers(0, n))],
+        "trials_shown": draw(st.integers(1, trials)),
+    }
+    # A sweep over a key no other rule depends on, so every point is valid.
+    sweep = draw(
+        st.one_of(
+            st.just({}),
+            st.lists(_positive, min_size=1, max_size=3).map(lambda v: {"convergence.epsilon": v}),
+        )
+    )
     return {
         "name": draw(
             st.text(
@@ -680,10 +695,11 @@ def _scenario_data(draw: st.DrawFn) -> dict[str, Any]:
                 max_size=30,
             )
         ),
-        "steps": draw(st.integers(1, 10**6)),
+        "steps": steps,
         "dt": (dt := draw(_positive)),
         "seed": draw(st.integers(0, 2**64)),
-        "trials": draw(st.integers(1, 100)),
+        "trials": trials,
+        "methods": methods,
         "workspace": {"radius": radius, "angle_deg": draw(_finite)},
         "anchor": {
             "position": draw(_point),
@@ -711,6 +727,8 @@ def _scenario_data(draw: st.DrawFn) -> dict[str, Any]:
         "density": draw(_density()),
         "convergence": {"epsilon": draw(_positive), "stop": draw(st.booleans())},
         "metrics": {"restarts": draw(st.integers(0, 50))},
+        "plot": plot,
+        "sweep": sweep,
     }
 
 

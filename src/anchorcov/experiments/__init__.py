@@ -11,6 +11,7 @@ from .config import (
     Robots,
     Scenario,
     Sensors,
+    SweepPoint,
     Workspace,
     list_scenarios,
     load_scenario,
@@ -18,6 +19,7 @@ from .config import (
     scenario_from_dict,
     scenario_hash,
     scenario_to_dict,
+    sweep_points,
 )
 from .runner import METHODS, build_density, preflight, simulate, trial_start
 
@@ -33,6 +35,7 @@ __all__ = [
     "Robots",
     "Scenario",
     "Sensors",
+    "SweepPoint",
     "Workspace",
     "build_density",
     "list_scenarios",
@@ -43,5 +46,6 @@ __all__ = [
     "scenario_hash",
     "scenario_to_dict",
     "simulate",
+    "sweep_points",
     "trial_start",
 ]

@@ -14,16 +14,34 @@ Scalars are validated strictly (TOML already types its values, so ``count = "4"`
 not a number), floats must be finite, and cross-field rules (list lengths against
 ``robots.count``, positive-definite covariances, a disk graph needs a range, …) are checked on
 load. Connectivity of a disk graph depends on positions and is left to the engine.
+
+Beside the physical tables a scenario names the ``methods`` it compares, optional ``[plot]``
+settings for its figures, and an optional ``[sweep]`` table, the parameter grid of an experiment
+as data: quoted dotted keys (the keys ``--set`` takes) mapped to non-empty lists of values,
+
+    [sweep]
+    "robots.count" = [5, 10, 20]
+    "sensors.anchor_sigma" = [0.0, 0.25]
+
+The grid is the cartesian product in the order the keys appear (the first key varies slowest).
+:func:`sweep_points` expands it; each point is the resolved scenario with that point's values
+applied exactly like ``--set`` overrides and re-validated as a whole, so a sweep is type-checked
+the same way and every point is checked on load. Values are applied to the *resolved* scenario:
+a default derived from another key (``boundary.radius_min`` = 0.1 r*) keeps its base value, so
+sweep it too when it should follow.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
+import itertools
 import json
 import math
 import re
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from importlib.resources.abc import Traversable
@@ -36,6 +54,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    field_serializer,
     field_validator,
     model_validator,
 )
@@ -43,16 +62,20 @@ from pydantic import (
 from ..geometry.density import covariance_problem
 
 __all__ = [
+    "DEFAULT_METHODS",
     "Anchor",
     "Boundary",
     "ConfigError",
     "Convergence",
     "Density",
+    "Method",
     "Metrics",
     "Network",
+    "Plot",
     "Robots",
     "Scenario",
     "Sensors",
+    "SweepPoint",
     "Workspace",
     "list_scenarios",
     "load_scenario",
@@ -60,6 +83,7 @@ __all__ = [
     "scenario_from_dict",
     "scenario_hash",
     "scenario_to_dict",
+    "sweep_points",
 ]
 
 
@@ -543,10 +567,85 @@ class Metrics(BaseModel):
     restarts: Annotated[Int, Field(ge=0)] = Field(
         description="K random restarts of global CVT to estimate H* (NOTES §7)"
     )
+    workspace: Literal["nominal", "agreed"] = Field(
+        default="nominal",
+        description=(
+            "the workspace truth is measured on and CVT covers: 'nominal' is (r*, θ*); 'agreed' "
+            "is the inverse-variance weighted mean of the trial's proposals, the boundary exact "
+            "consensus reaches, which isolates localisation from boundary estimation"
+        ),
+    )
+
+
+class Plot(BaseModel):
+    """What the figures of an experiment show (the simulation ignores this table)."""
+
+    model_config = _FROZEN
+
+    frames: tuple[Annotated[Int, Field(ge=0)], ...] = Field(
+        default=(),
+        description="state indices t (0 … steps) of frame-sequence figures, strictly increasing",
+    )
+    own_frame_robots: tuple[Annotated[Int, Field(ge=0)], ...] = Field(
+        default=(), description="robot ids (0 … count − 1) whose own-frame partitions are drawn"
+    )
+    trials_shown: Annotated[Int, Field(ge=1)] = Field(
+        default=1, description="trials drawn in per-trial figures (1 … trials)"
+    )
+
+    @model_validator(mode="after")
+    def _orderly(self) -> Plot:
+        for i in range(1, len(self.frames)):
+            if self.frames[i] <= self.frames[i - 1]:
+                raise _Problem(
+                    f"frames[{i}]",
+                    f"is {self.frames[i]} after {self.frames[i - 1]}",
+                    "strictly increasing state indices",
+                )
+        seen: set[int] = set()
+        for i, robot in enumerate(self.own_frame_robots):
+            if robot in seen:
+                raise _Problem(
+                    f"own_frame_robots[{i}]", f"repeats robot {robot}", "distinct robot ids"
+                )
+            seen.add(robot)
+        return self
+
+
+# The methods an experiment can compare (the runner's METHODS; see runner.py).
+Method = Literal["cvt", "aoc", "aoc-nc"]
+DEFAULT_METHODS: tuple[Method, ...] = ("cvt", "aoc", "aoc-nc")
+_METHODS_TEXT = ", ".join(json.dumps(m) for m in DEFAULT_METHODS)
+
+# Keys a sweep may not vary: the identity of the scenario, what it compares, the grid itself.
+_UNSWEPT = ("name", "methods", "sweep")
+
+
+def _freeze(value: object) -> object:
+    """Lists (TOML arrays) to tuples, recursively, so sweep values are hashable."""
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value: object) -> object:
+    """Tuples back to lists, recursively: the plain TOML/JSON form of a sweep value."""
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
+
+
+def _value_text(value: object) -> str:
+    """A sweep value as TOML/``--set`` text: ``5``, ``0.25``, ``true``, ``"ring"``, ``[1, 2]``."""
+    return json.dumps(_thaw(value), ensure_ascii=False, default=str)
 
 
 class Scenario(BaseModel):
-    """A complete experiment: run length, randomness and every sub-table."""
+    """A complete experiment: run length, randomness and every sub-table.
+
+    ``sweep`` holds the ``[sweep]`` table as ``((dotted key, (value, ...)), ...)`` in file order
+    (lists frozen to tuples, so the scenario stays hashable); it is written back as a table.
+    """
 
     model_config = _FROZEN
 
@@ -556,6 +655,9 @@ class Scenario(BaseModel):
     dt: PositiveFloat = Field(description="control period, s")
     seed: Annotated[Int, Field(ge=0)] = Field(description="root seed of every trial's streams")
     trials: Annotated[Int, Field(ge=1)]
+    methods: tuple[Method, ...] = Field(
+        default=DEFAULT_METHODS, description="the methods the experiment compares, in order"
+    )
     workspace: Workspace
     anchor: Anchor = Anchor()
     robots: Robots
@@ -565,6 +667,10 @@ class Scenario(BaseModel):
     density: Density
     convergence: Convergence
     metrics: Metrics
+    plot: Plot = Plot()
+    sweep: tuple[tuple[Str, tuple[Any, ...]], ...] = Field(
+        default=(), description="parameter grid: dotted key → non-empty list of values"
+    )
 
     @field_validator("name", "description")
     @classmethod
@@ -573,6 +679,38 @@ class Scenario(BaseModel):
         if "\n" in value or "\r" in value:
             raise _Problem("", "contains a line break", "one line of text")
         return value
+
+    @field_validator("methods")
+    @classmethod
+    def _distinct_methods(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        if not value:
+            raise _Problem("", "is empty", f"a non-empty list of distinct {_METHODS_TEXT}")
+        for i, method in enumerate(value):
+            if method in value[:i]:
+                raise _Problem(
+                    f"[{i}]", f"repeats {method!r}", f"a non-empty list of distinct {_METHODS_TEXT}"
+                )
+        return value
+
+    @field_validator("sweep", mode="before")
+    @classmethod
+    def _sweep_table(cls, value: Any) -> Any:
+        # The table's shape and keys are checked here; the values are checked by validating
+        # every point of the grid (``_sweep_grid``), i.e. exactly as ``--set`` overrides.
+        if not isinstance(value, Mapping):
+            raise _Problem(
+                "",
+                f"is {_fmt(value)}, not a table",
+                'a [sweep] table of quoted dotted keys, e.g. "robots.count" = [5, 10]',
+            )
+        out: list[tuple[str, tuple[Any, ...]]] = []
+        for key, values in value.items():
+            out.append((key, _check_sweep_entry(key, values)))
+        return tuple(out)
+
+    @field_serializer("sweep")
+    def _sweep_as_table(self, value: tuple[tuple[str, tuple[Any, ...]], ...]) -> dict[str, Any]:
+        return {key: [_thaw(v) for v in values] for key, values in value}
 
     @model_validator(mode="before")
     @classmethod
@@ -625,6 +763,39 @@ class Scenario(BaseModel):
                 f"is {floor!r}, above workspace.radius {self.workspace.radius!r}",
                 "0 < radius_min ≤ workspace.radius",
             )
+        self._check_plot()
+        return self
+
+    def _check_plot(self) -> None:
+        for i, frame in enumerate(self.plot.frames):
+            if frame > self.steps:
+                raise _Problem(
+                    f"plot.frames[{i}]",
+                    f"is {frame}, after the last state (steps is {self.steps})",
+                    f"state indices 0 … {self.steps}",
+                )
+        for i, robot in enumerate(self.plot.own_frame_robots):
+            if robot >= self.robots.count:
+                raise _Problem(
+                    f"plot.own_frame_robots[{i}]",
+                    f"is {robot} but robots.count is {self.robots.count}",
+                    f"robot ids 0 … {self.robots.count - 1}",
+                )
+        if self.plot.trials_shown > self.trials:
+            raise _Problem(
+                "plot.trials_shown",
+                f"is {self.plot.trials_shown} but trials is {self.trials}",
+                f"1 … {self.trials}",
+            )
+
+    @model_validator(mode="after")
+    def _sweep_grid(self) -> Scenario:
+        # Runs after every other rule: the base scenario is valid, so a failing point is the
+        # sweep's doing. Every point is validated on load (a grid is small: points × ~50 µs).
+        if self.sweep:
+            base = _point_base(self)
+            for index, overrides, label, picks in _grid(self):
+                _point_scenario(base, index, overrides, label, picks)
         return self
 
     @property
@@ -876,29 +1047,43 @@ def parse_override(text: str) -> tuple[list[str], object]:
     return key.split("."), value
 
 
-def _apply_override(
-    data: dict[str, Any], path: list[str], value: object, text: str, file_source: str
-) -> None:
+def _override_target(path: Sequence[str]) -> tuple[type[BaseModel] | None, tuple[str, str, str]]:
+    """Where an override key lands: (the sub-table model it names or None for a value, and
+    ``("", "", "")``), or ``(None, (dotted key, problem, allowed))`` when no such key exists."""
     model: type[BaseModel] = Scenario
-    node = data
     for i, seg in enumerate(path):
         dotted = ".".join(path[: i + 1])
         prefix = ".".join(path[:i])
         if seg not in model.model_fields:
-            raise ConfigError(
-                f"override {text!r}",
+            return None, (
                 dotted,
                 "unknown key",
                 f"keys of {_table_name(prefix)}: {_keys_text(model)}",
             )
         sub = _submodel(model.model_fields[seg].annotation)
         if i == len(path) - 1:
+            return sub, ("", "", "")
+        if sub is None:
+            return None, (dotted, "is a value, not a table", f"{dotted}=VALUE")
+        model = sub
+    return Scenario, ("", "", "")
+
+
+def _apply_override(
+    data: dict[str, Any], path: list[str], value: object, text: str, file_source: str
+) -> None:
+    _, (bad_key, problem, allowed) = _override_target(path)
+    if bad_key:
+        raise ConfigError(f"override {text!r}", bad_key, problem, allowed)
+    model: type[BaseModel] = Scenario
+    node = data
+    for i, seg in enumerate(path):
+        dotted = ".".join(path[: i + 1])
+        sub = _submodel(model.model_fields[seg].annotation)
+        if i == len(path) - 1:
             node[seg] = value
             return
-        if sub is None:
-            raise ConfigError(
-                f"override {text!r}", dotted, "is a value, not a table", f"{dotted}=VALUE"
-            )
+        assert sub is not None  # _override_target checked the path
         child = node.setdefault(seg, {})
         if not isinstance(child, dict):
             raise ConfigError(
@@ -954,6 +1139,134 @@ def load_scenario(name_or_path: str, overrides: Sequence[str] = ()) -> Scenario:
         raise _config_error(source, exc, attribute) from None
 
 
+# --- sweeps ------------------------------------------------------------------------------------
+
+
+def _check_sweep_entry(key: object, values: object) -> tuple[Any, ...]:
+    """Check one ``[sweep]`` entry's key and list shape; the values as a frozen tuple."""
+    if not isinstance(key, str) or not _KEY.fullmatch(key):
+        raise _Problem(
+            "",
+            f"has the key {_fmt(key)}, which is not a dotted key",
+            'quoted dotted keys of the scenario, e.g. "robots.count" = [5, 10]',
+        )
+    where = f'"{key}"'
+    path = key.split(".")
+    if isinstance(values, Mapping):
+        raise _Problem(
+            where,
+            "is a table (a dotted key in [sweep] must be quoted)",
+            f'"{key}.KEY" = [value, ...] with the dotted key in double quotes',
+        )
+    if path[0] in _UNSWEPT:
+        raise _Problem(
+            where,
+            "cannot be swept",
+            "any override key except " + ", ".join(_UNSWEPT[:-1]) + " and sweep.*",
+        )
+    sub, (bad_key, problem, allowed) = _override_target(path)
+    if bad_key and problem == "unknown key":
+        raise _Problem(where, f"{bad_key} is an unknown key", allowed)
+    if bad_key:  # a key below a value: "robots.count.x"
+        raise _Problem(where, f"{bad_key} {problem}", f"a key naming one value, such as {bad_key}")
+    if sub is not None:
+        first = next(iter(sub.model_fields))
+        raise _Problem(
+            where,
+            "names a table, not a value",
+            f"a dotted key naming one value, such as {key}.{first}",
+        )
+    if not isinstance(values, list | tuple):
+        raise _Problem(where, f"is {_fmt(values)}, not a list", f"a non-empty list of {key} values")
+    if not values:
+        raise _Problem(where, "is an empty list", f"a non-empty list of {key} values")
+    for i, item in enumerate(values):
+        if isinstance(item, Mapping):
+            raise _Problem(
+                f"{where}[{i}]",
+                "is a table",
+                "a TOML value (sweep the keys of a table one by one)",
+            )
+    return tuple(_freeze(v) for v in values)
+
+
+Overrides = tuple[tuple[str, object], ...]
+
+
+def _grid(s: Scenario) -> Iterator[tuple[int, Overrides, str, tuple[int, ...]]]:
+    """(index, overrides, label, position of each value in its list) for every grid point."""
+    if not s.sweep:
+        yield 0, (), "base", ()
+        return
+    keys = [key for key, _ in s.sweep]
+    lists = [list(enumerate(values)) for _, values in s.sweep]
+    for index, combo in enumerate(itertools.product(*lists)):
+        overrides = tuple((key, value) for key, (_, value) in zip(keys, combo, strict=True))
+        label = ", ".join(f"{key}={_value_text(value)}" for key, value in overrides)
+        yield index, overrides, label, tuple(pos for pos, _ in combo)
+
+
+def _point_base(s: Scenario) -> dict[str, Any]:
+    base = scenario_to_dict(s)
+    base["sweep"] = {}
+    return base
+
+
+def _point_scenario(
+    base: Mapping[str, Any], index: int, overrides: Overrides, label: str, picks: tuple[int, ...]
+) -> Scenario:
+    """Validate one grid point; a failure is a :class:`_Problem` naming the key and the point.
+
+    A problem inside a swept key is reported at the sweep entry that gave the value
+    (``sweep."robots.count"[1]``); a cross-field problem at the key the rule names.
+    """
+    data = copy.deepcopy(dict(base))
+    for key, value in overrides:
+        _apply_override(data, key.split("."), _thaw(value), f"{key}={_value_text(value)}", "")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        inner = _config_error("", exc)
+    key = inner.key
+    for (swept, _), pos in zip(overrides, picks, strict=True):
+        if key == swept or key.startswith((swept + ".", swept + "[")):
+            key = f'sweep."{swept}"[{pos}]{key[len(swept) :]}'
+            break
+    raise _Problem(key, f"{inner.problem} at sweep point {index} ({label})", inner.allowed)
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point of a scenario's parameter grid.
+
+    ``overrides`` are the point's ``(dotted key, value)`` pairs in ``[sweep]`` order (values as
+    in the file, lists frozen to tuples); ``label`` is them as ``key=value, ...`` (``"base"``
+    without a sweep); ``scenario`` is the validated scenario of the point, with no sweep.
+    """
+
+    index: int
+    overrides: Overrides
+    label: str
+    scenario: Scenario
+
+
+def sweep_points(s: Scenario) -> list[SweepPoint]:
+    """Expand ``s.sweep`` into its grid, first key varying slowest; one ``"base"`` point (``s``
+    itself) when there is no sweep. A point that does not validate raises :class:`ConfigError`
+    naming the point and the key (loading already checks every point)."""
+    if not s.sweep:
+        return [SweepPoint(0, (), "base", s)]
+    base = _point_base(s)
+    out: list[SweepPoint] = []
+    for index, overrides, label, picks in _grid(s):
+        try:
+            point = _point_scenario(base, index, overrides, label, picks)
+        except _Problem as exc:
+            raise ConfigError(f"scenario {s.name!r}", exc.key, exc.problem, exc.allowed) from None
+        out.append(SweepPoint(index, overrides, label, point))
+    return out
+
+
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     """The resolved scenario (defaults filled in) as JSON-serialisable data, in schema order.
 
@@ -964,9 +1277,15 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
 
 
 def scenario_hash(s: Scenario) -> str:
-    """SHA-256 (hex) of the canonical JSON of :func:`scenario_to_dict`: sorted keys, no spaces."""
+    """SHA-256 (hex) of the canonical JSON of :func:`scenario_to_dict`: sorted keys, no spaces.
+
+    The sweep enters as a list of ``[key, values]`` pairs, not a table, because its key order
+    is the order of the grid points and must not be sorted away.
+    """
+    data = scenario_to_dict(s)
+    data["sweep"] = [[key, values] for key, values in data["sweep"].items()]
     canonical = json.dumps(
-        scenario_to_dict(s),
+        data,
         sort_keys=True,
         separators=(",", ":"),
         ensure_ascii=True,
