@@ -116,3 +116,115 @@ def test_list_and_show(capsys):
     assert "small" in capsys.readouterr().out
     assert main(["show", "small", "--set", "robots.count=5"]) == 0
     assert json.loads(capsys.readouterr().out)["robots"]["count"] == 5
+
+
+# --- sweep, reproduce, plot and animate: the command wiring ------------------------------------
+
+
+class _FakeReports:
+    """Stands in for anchorcov.reports: records what the commands ask of it."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def plot_results(self, results_dir, formats=("png",)):
+        self.calls.append(("plot_results", results_dir, tuple(formats)))
+        return [results_dir / "figures" / f"fig.{f}" for f in formats]
+
+    def write_report(self, results_dir):
+        self.calls.append(("write_report", results_dir))
+        return results_dir / "REPORT.md", results_dir / "REPORT.html"
+
+    def animate(self, scenario, method, seed, out, robot=None):
+        self.calls.append(("animate", scenario.name, scenario.steps, method, seed, out, robot))
+        return out
+
+
+@pytest.fixture
+def fake_reports(monkeypatch):
+    import types
+
+    fake = _FakeReports()
+    module = types.ModuleType("anchorcov.reports")
+    for name in ("plot_results", "write_report", "animate"):
+        setattr(module, name, getattr(fake, name))
+    monkeypatch.setitem(sys.modules, "anchorcov.reports", module)
+    return fake
+
+
+def test_reproduce_sweeps_every_shipped_scenario_then_reports(
+    tmp_path, monkeypatch, capsys, fake_reports
+):
+    from anchorcov.experiments import list_scenarios
+    from anchorcov.experiments import tasks as tasks_module
+
+    seen: dict = {}
+
+    def fake_run_sweeps(scenarios, out, **kw):
+        seen.update(names=[s.name for s in scenarios], out=out, **kw)
+        return []
+
+    monkeypatch.setattr(tasks_module, "run_sweeps", fake_run_sweeps)
+    out = tmp_path / "r"
+    assert main(["reproduce", "--out", str(out), "--trials", "2", "--jobs", "1"]) == 0
+    assert seen["names"] == list(list_scenarios())
+    assert seen["out"] == out and seen["trials"] == 2 and seen["jobs"] == 1
+    assert fake_reports.calls == [("plot_results", out, ("png",)), ("write_report", out)]
+    printed = capsys.readouterr().out
+    assert "REPORT.md" in printed and "REPORT.html" in printed
+
+
+def test_reproduce_only_runs_the_named_scenarios(tmp_path, monkeypatch, capsys, fake_reports):
+    from anchorcov.experiments import tasks as tasks_module
+
+    seen: dict = {}
+    monkeypatch.setattr(
+        tasks_module,
+        "run_sweeps",
+        lambda scenarios, out, **kw: seen.setdefault("names", [s.name for s in scenarios]) and [],
+    )
+    out = tmp_path / "r"
+    assert (
+        main(["reproduce", "--only", "small", "large", "small", "--out", str(out), "--quiet"]) == 0
+    )
+    assert seen["names"] == ["small", "large"]
+    assert capsys.readouterr().out == ""
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--only", "nosuch", "--out", str(out)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nosuch" in err and "small" in err
+
+
+def test_reproduce_without_reports_skips_them_with_a_notice(tmp_path, monkeypatch, capsys):
+    from anchorcov.experiments import tasks as tasks_module
+
+    monkeypatch.setattr(tasks_module, "run_sweeps", lambda scenarios, out, **kw: [])
+    monkeypatch.setitem(sys.modules, "anchorcov.reports", None)
+    assert main(["reproduce", "--only", "small", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "skipped" in err
+
+
+def test_plot_and_animate_are_thin_wrappers(tmp_path, capsys, fake_reports):
+    out = tmp_path / "r"
+    with pytest.raises(SystemExit) as exc:
+        main(["plot", str(out)])
+    assert exc.value.code == 2 and "manifest.json" in capsys.readouterr().err
+    out.mkdir()
+    (out / "manifest.json").write_text("{}")
+    assert main(["plot", str(out), "--svg"]) == 0
+    assert fake_reports.calls[-1] == ("plot_results", out, ("png", "svg"))
+    assert "fig.svg" in capsys.readouterr().out
+
+    gif = tmp_path / "run.gif"
+    argv = ["animate", "small", "--method", "aoc", "--seed", "3", "-o", str(gif)]
+    assert main([*argv, "--robot", "1", "--set", "steps=7"]) == 0
+    assert fake_reports.calls[-1] == ("animate", "small", 7, "aoc", 3, gif, 1)
+    for bad, needle in (
+        (["--robot", "9"], "--robot"),
+        (["-o", str(tmp_path / "run.png")], "-o"),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, *bad])
+        assert exc.value.code == 2 and needle in capsys.readouterr().err

@@ -1,8 +1,20 @@
 """The ``anchorcov`` command line.
 
-``anchorcov run SCENARIO_OR_FILE --method {cvt,aoc,aoc-nc,all} [--seed S] [--trials N]
-[--set KEY=VALUE …] [--json]``, ``anchorcov list``, ``anchorcov show SCENARIO``.
-User errors (bad scenario, bad override, bad argument) print one line on stderr and exit 2.
+- ``anchorcov list``, ``anchorcov show SCENARIO [--set KEY=VALUE …]``
+- ``anchorcov run SCENARIO_OR_FILE --method {cvt,aoc,aoc-nc,all} [--seed S] [--trials N]
+  [--set KEY=VALUE …] [--json]``: simulate and print a table (or JSON lines); writes nothing.
+- ``anchorcov sweep SCENARIO [--trials N] [--jobs J] [--out DIR] [--dask tcp://HOST:PORT]
+  [--set KEY=VALUE …] [--quiet]``: every (sweep point, method, seed) task into ``DIR``
+  (default ``results/``); resumable, a rerun skips finished tasks.
+- ``anchorcov reproduce [--trials N] [--jobs J] [--out DIR] [--only NAME …] [--dask …]
+  [--quiet]``: sweep every shipped scenario (or the named ones), then draw the figures and
+  write the report.
+- ``anchorcov plot RESULTS_DIR [--svg]``, ``anchorcov animate SCENARIO --method M [--seed S]
+  -o FILE.gif|.mp4 [--robot I] [--set KEY=VALUE …]``.
+
+User errors (bad scenario, bad override, bad argument, unusable results directory) print one
+line on stderr and exit 2; Ctrl-C during a sweep keeps the finished tasks, prints one line and
+exits 130.
 """
 
 from __future__ import annotations
@@ -11,12 +23,20 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
-from typing import Any, NoReturn
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from . import __version__
 
+if TYPE_CHECKING:
+    from .experiments.config import Scenario
+
 EXIT_USAGE = 2
+EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+_METHODS = ("cvt", "aoc", "aoc-nc")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,7 +77,67 @@ def _build_parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print a scenario's resolved configuration as JSON")
     show.add_argument("scenario")
     show.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+
+    sweep = sub.add_parser("sweep", help="run every task of a scenario into a results directory")
+    sweep.add_argument(
+        "scenario", help="a shipped scenario name (see `anchorcov list`) or a .toml file"
+    )
+    _add_sweep_options(sweep)
+    sweep.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one scenario key (repeatable); part of the configuration's hash",
+    )
+
+    reproduce = sub.add_parser(
+        "reproduce", help="sweep the shipped scenarios, then draw the figures and the report"
+    )
+    _add_sweep_options(reproduce)
+    reproduce.add_argument(
+        "--only", nargs="+", default=None, metavar="NAME", help="only these shipped scenarios"
+    )
+
+    plot = sub.add_parser("plot", help="draw the figures of a results directory")
+    plot.add_argument("results_dir", help="a directory written by `sweep` or `reproduce`")
+    plot.add_argument("--svg", action="store_true", help="write SVG files beside the PNG files")
+
+    animate = sub.add_parser("animate", help="render one run as a GIF or MP4")
+    animate.add_argument("scenario")
+    animate.add_argument("--method", required=True, choices=list(_METHODS))
+    animate.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
+    animate.add_argument(
+        "-o", "--output", required=True, metavar="FILE", help="FILE.gif or FILE.mp4"
+    )
+    animate.add_argument(
+        "--robot", type=int, default=None, help="also draw robot I's own view of the partition"
+    )
+    animate.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE"
+    )
     return p
+
+
+def _add_sweep_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--trials", type=int, default=None, help="seeds per point (default: the scenario's)"
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="local worker processes (default: the cores available; 1 runs in this process)",
+    )
+    p.add_argument("--out", default="results", metavar="DIR", help="results directory")
+    p.add_argument(
+        "--dask",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="run the tasks on this running Dask scheduler instead of local processes",
+    )
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 def _fail(message: str) -> NoReturn:
@@ -141,17 +221,217 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_sweep_args(args: argparse.Namespace) -> None:
+    if args.trials is not None and args.trials < 1:
+        _fail(f"--trials: must be ≥ 1; got {args.trials}")
+    if args.jobs is not None and args.jobs < 1:
+        _fail(f"--jobs: must be ≥ 1; got {args.jobs}")
+    if args.dask is not None:
+        from .experiments.tasks import SweepError, parse_dask_address
+
+        if args.jobs is not None:
+            _fail("--jobs: not used with --dask (the cluster's workers set the parallelism)")
+        try:
+            args.dask = parse_dask_address(args.dask)
+        except SweepError as exc:
+            _fail(str(exc))
+
+
+@contextmanager
+def _progress(quiet: bool) -> Iterator[Callable[[int, int], None] | None]:
+    """A rich progress bar (done / total, elapsed, ETA) on stderr, or None when quiet.
+
+    Only a terminal gets the bar: in a log or a pipe it would be noise."""
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if quiet or not console.is_terminal:
+        yield None
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    bar = Progress(
+        TextColumn("tasks"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("elapsed"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+    )
+    ids: list[Any] = []
+
+    def update(done: int, total: int) -> None:
+        if not ids:
+            ids.append(bar.add_task("tasks", total=total))
+        bar.update(ids[0], completed=done, total=total)
+
+    with bar:
+        yield update
+
+
+def _sweep(args: argparse.Namespace, scenarios: Sequence[Scenario]) -> int:
+    """Run the sweeps; one-line errors (exit 2), Ctrl-C → one line, exit 130."""
+    from .experiments.config import ConfigError
+    from .experiments.results import ResultsError
+    from .experiments.tasks import SweepError, TaskFailed, run_sweeps
+    from .sim import SimulationError
+
+    finished = [0]
+    try:
+        with _progress(args.quiet) as show:
+
+            def count(done: int, total: int) -> None:
+                finished[0] = done
+                if show is not None:
+                    show(done, total)
+
+            reports = run_sweeps(
+                scenarios,
+                Path(args.out),
+                trials=args.trials,
+                jobs=args.jobs,
+                dask=args.dask,
+                progress=count,
+            )
+    except KeyboardInterrupt:
+        print(
+            f"anchorcov: interrupted; {finished[0]} task(s) finished in this run are kept in "
+            f"{args.out} (rerun the same command to resume)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    except TaskFailed as exc:
+        if isinstance(exc.cause, ConfigError | SimulationError):
+            _fail(str(exc))
+        print(f"anchorcov: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except (ResultsError, SweepError) as exc:
+        _fail(str(exc))
+    if not args.quiet:
+        for r in reports:
+            print(
+                f"{r.scenario}: {r.tasks_run} task(s) run, {r.tasks_skipped} already finished "
+                f"→ {r.summary_csv}"
+            )
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .experiments.config import load_scenario
+
+    _check_sweep_args(args)
+    return _sweep(args, [load_scenario(args.scenario, args.overrides)])
+
+
+def _reports() -> Any | None:
+    """The :mod:`anchorcov.reports` module, or None while it is not part of the install."""
+    import importlib
+
+    try:
+        return importlib.import_module("anchorcov.reports")
+    except ModuleNotFoundError as exc:
+        # Only the package itself (or one of its own modules) missing means "not installed"; a
+        # missing third-party dependency inside it is a real error and propagates.
+        if exc.name is not None and exc.name.startswith("anchorcov.reports"):
+            return None
+        raise
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .experiments.config import list_scenarios, load_scenario
+
+    _check_sweep_args(args)
+    shipped = list(list_scenarios())
+    names = shipped if args.only is None else list(dict.fromkeys(args.only))
+    for name in names:
+        if name not in shipped:
+            _fail(f"--only: unknown scenario {name!r}; allowed: {', '.join(shipped)}")
+    code = _sweep(args, [load_scenario(name) for name in names])
+    if code != 0:
+        return code
+    reports = _reports()
+    if reports is None:
+        if not args.quiet:
+            print(
+                "anchorcov: note: figures and report skipped (anchorcov.reports is not installed)",
+                file=sys.stderr,
+            )
+        return 0
+    out = Path(args.out)
+    written = [*reports.plot_results(out), *reports.write_report(out)]
+    if not args.quiet:
+        for path in written:
+            print(path)
+    return 0
+
+
+def _need_reports() -> Any:
+    reports = _reports()
+    if reports is None:
+        _fail("anchorcov.reports is not installed; allowed: `sweep` and `run` without it")
+    return reports
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    folder = Path(args.results_dir)
+    if not (folder / "manifest.json").is_file():
+        _fail(f"{folder}: no manifest.json; allowed: a directory written by `anchorcov sweep`")
+    reports = _need_reports()
+    formats = ("png", "svg") if args.svg else ("png",)
+    for path in reports.plot_results(folder, formats):
+        print(path)
+    return 0
+
+
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from .experiments.config import load_scenario
+
+    output = Path(args.output)
+    if output.suffix.lower() not in (".gif", ".mp4"):
+        _fail(f"-o: must end in .gif or .mp4; got {args.output!r}")
+    if args.seed is not None and args.seed < 0:
+        _fail(f"--seed: must be ≥ 0; got {args.seed}")
+    scenario = load_scenario(args.scenario, args.overrides)
+    if args.robot is not None and not 0 <= args.robot < scenario.robots.count:
+        _fail(f"--robot: must be in 0…{scenario.robots.count - 1}; got {args.robot}")
+    seed = scenario.seed if args.seed is None else args.seed
+    reports = _need_reports()
+    print(reports.animate(scenario, args.method, seed, output, robot=args.robot))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``anchorcov`` console script."""
     from .experiments.config import ConfigError
     from .sim import SimulationError
 
     args = _build_parser().parse_args(argv)
-    handlers = {"run": _cmd_run, "list": _cmd_list, "show": _cmd_show}
+    handlers = {
+        "run": _cmd_run,
+        "list": _cmd_list,
+        "show": _cmd_show,
+        "sweep": _cmd_sweep,
+        "reproduce": _cmd_reproduce,
+        "plot": _cmd_plot,
+        "animate": _cmd_animate,
+    }
     try:
         return handlers[args.command](args)
     except (ConfigError, SimulationError) as exc:
         _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    except OSError as exc:
+        # Files the figures, report or animation could not read or write.
+        where = f"{exc.filename}: " if exc.filename else ""
+        _fail(f"{where}{exc.strerror or str(exc).splitlines()[0]}")
     except KeyboardInterrupt:
         print("anchorcov: interrupted", file=sys.stderr)
         return 130

@@ -1,0 +1,467 @@
+"""Sweeps as tasks: every (scenario, sweep point, method, trial seed) is one task.
+
+:func:`run_task` is the only code that runs in a worker. It is a top-level function of plain,
+picklable data (a :class:`Task` holds the point's validated :class:`Scenario`), so the same task
+runs unchanged in this process, in a local ``spawn`` process pool or on a Dask distributed
+cluster. Workers only compute; the calling process writes every file (the worker may be on
+another machine, and one writer keeps the atomic-write and finished-marker rules in one place),
+so the files do not depend on which executor ran the task.
+
+:func:`run_sweeps` plans the tasks of one or more scenarios, refuses a results directory made
+with another configuration before anything runs, skips finished tasks, runs the rest and writes
+them as they finish (see :mod:`anchorcov.experiments.results` for the layout).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import multiprocessing
+import os
+import re
+import signal
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .config import Scenario, scenario_to_dict
+from .results import (
+    PointInfo,
+    ResultsDir,
+    ResultsError,
+    step_columns,
+    steps_table,
+    task_id,
+    timestamp,
+)
+from .runner import METHODS, preflight, simulate
+
+__all__ = [
+    "SweepError",
+    "SweepPlan",
+    "SweepReport",
+    "Task",
+    "TaskFailed",
+    "TaskOutput",
+    "default_jobs",
+    "parse_dask_address",
+    "plan_sweep",
+    "run_sweeps",
+    "run_task",
+]
+
+Progress = Callable[[int, int], None]
+"""``progress(done, total)``: called once with ``done = 0`` and after every finished task."""
+
+_DASK_ADDRESS = re.compile(
+    r"(?P<scheme>tcp|tls)://(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):(?P<port>\d{1,5})"
+)
+_DASK_CONNECT_TIMEOUT_S = 10
+
+
+class SweepError(Exception):
+    """A sweep that cannot start or go on (bad executor settings, unreachable cluster).
+
+    The message is one line."""
+
+
+class TaskFailed(SweepError):
+    """A task raised in its worker; ``cause`` is the worker's exception (None if it died)."""
+
+    def __init__(self, message: str, cause: BaseException | None = None) -> None:
+        super().__init__(message)
+        self.cause = cause
+
+
+# --- tasks ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: a method on a sweep point's scenario with one trial seed."""
+
+    scenario_name: str
+    point: int
+    method: str
+    seed: int
+    scenario: Scenario  # the point's scenario (base with the point's overrides applied)
+
+    @property
+    def task_id(self) -> str:
+        """``<scenario>/<method>/p<point>-s<seed>``."""
+        return task_id(self.scenario_name, self.method, self.point, self.seed)
+
+
+@dataclass(frozen=True)
+class TaskOutput:
+    """What a worker sends back: per-state columns, ``RunResult.summary()`` and its run time."""
+
+    task_id: str
+    columns: dict[str, np.ndarray]
+    summary: dict[str, Any]
+    wall_s: float
+
+
+def run_task(task: Task) -> TaskOutput:
+    """Simulate one task (the function every executor runs)."""
+    start = time.perf_counter()
+    result = simulate(task.scenario, task.method, task.seed)
+    columns = step_columns(result)
+    return TaskOutput(task.task_id, columns, result.summary(), time.perf_counter() - start)
+
+
+class _Point(NamedTuple):
+    """A sweep point, for a config module that has no ``[sweep]`` table support yet."""
+
+    index: int
+    overrides: tuple[tuple[str, object], ...]
+    label: str
+    scenario: Scenario
+
+
+def _sweep_points(base: Scenario) -> list[Any]:
+    try:
+        from .config import sweep_points  # type: ignore[attr-defined]
+    except ImportError:
+        return [_Point(0, (), "base", base)]
+    return list(sweep_points(base))
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """Every task of one scenario: its sweep points × methods × seeds."""
+
+    base: Scenario
+    points: tuple[Any, ...]  # SweepPoint(index, overrides, label, scenario)
+    infos: tuple[PointInfo, ...]
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+
+    @property
+    def name(self) -> str:
+        return self.base.name
+
+    def tasks(self) -> list[Task]:
+        """The tasks, seed-major within each point so that an early stop leaves whole trials."""
+        return [
+            Task(self.name, int(p.index), m, s, p.scenario)
+            for p in self.points
+            for s in self.seeds
+            for m in self.methods
+        ]
+
+    def info(self, point: int) -> PointInfo:
+        return next(i for i in self.infos if i.index == point)
+
+
+def plan_sweep(base: Scenario, trials: int | None = None) -> SweepPlan:
+    """Plan a sweep of ``base``: its points, methods (default all three) and ``trials`` seeds
+    from ``base.seed`` (default ``base.trials``). Refuses (before anything runs) what a task
+    would refuse midway, e.g. a disconnected initial graph under boundary consensus."""
+    n = base.trials if trials is None else int(trials)
+    if n < 1:
+        raise SweepError(f"trials: must be ≥ 1; got {n}")
+    methods = tuple(getattr(base, "methods", METHODS))
+    seeds = tuple(range(base.seed, base.seed + n))
+    points = tuple(_sweep_points(base))
+    for p in points:
+        preflight(p.scenario, methods, seeds)
+    infos = tuple(PointInfo.of(p) for p in points)
+    return SweepPlan(base, points, infos, methods, seeds)
+
+
+# --- executors ------------------------------------------------------------------------------------
+
+
+def default_jobs() -> int:
+    """Worker processes of the local pool: the cores this process may use."""
+    count = getattr(os, "process_cpu_count", os.cpu_count)()
+    return max(1, count or 1)
+
+
+def parse_dask_address(text: str) -> str:
+    """Check a scheduler address ``tcp://HOST:PORT`` (or ``tls://``); SweepError if malformed."""
+    found = _DASK_ADDRESS.fullmatch(text.strip())
+    if found is None or not 1 <= int(found.group("port")) <= 65535:
+        raise SweepError(
+            f"--dask: malformed scheduler address {text!r}; allowed: tcp://HOST:PORT "
+            "(e.g. tcp://10.0.0.5:8786), PORT in 1…65535"
+        )
+    return text.strip()
+
+
+def _failed(task: Task, exc: BaseException) -> TaskFailed:
+    detail = str(exc).splitlines()[0] if str(exc) else ""
+    return TaskFailed(f"task {task.task_id} failed: {type(exc).__name__}: {detail}", exc)
+
+
+def _inline(tasks: Sequence[Task]) -> Iterator[tuple[Task, TaskOutput]]:
+    # One job needs no pool: running here avoids spawning and keeps debuggers and profilers usable.
+    for task in tasks:
+        try:
+            output = run_task(task)
+        except Exception as exc:
+            raise _failed(task, exc) from exc
+        yield task, output
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C in a terminal reaches the whole process group; the parent alone decides what stops.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel pending tasks and end the workers now (running tasks are abandoned).
+
+    Called while another exception (Ctrl-C, a failed task or write) propagates: that one is the
+    news, so a worker that is already gone is not an error here."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    terminate = getattr(pool, "terminate_workers", None)  # Python ≥ 3.14
+    if terminate is not None:
+        with contextlib.suppress(ProcessLookupError, ValueError):
+            terminate()
+        return
+    # Before 3.14 the pool has no public way to end a running task; its processes are the only
+    # handle, and an abandoned task writes nothing (the parent writes all files).
+    for proc in processes:
+        with contextlib.suppress(ProcessLookupError, ValueError):
+            proc.terminate()
+    for proc in processes:
+        with contextlib.suppress(ValueError):
+            proc.join(timeout=5)
+
+
+def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOutput]]:
+    pool = ProcessPoolExecutor(
+        max_workers=min(jobs, len(tasks)),
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_ignore_sigint,
+    )
+    finished = False
+    try:
+        pending: dict[Future[TaskOutput], Task] = {pool.submit(run_task, t): t for t in tasks}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                task = pending.pop(future)
+                try:
+                    output = future.result()
+                except BrokenProcessPool as exc:
+                    raise TaskFailed(
+                        f"task {task.task_id}: a worker process died ({exc}); "
+                        "out of memory? try fewer --jobs",
+                        None,
+                    ) from None
+                except Exception as exc:
+                    raise _failed(task, exc) from exc
+                yield task, output
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool)
+
+
+def _dask(tasks: Sequence[Task], address: str) -> Iterator[tuple[Task, TaskOutput]]:
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(address, timeout=_DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise SweepError(f"--dask: cannot reach a Dask scheduler at {address}: {first}") from None
+    futures: list[Any] = []
+    finished = False
+    try:
+        by_key: dict[str, Task] = {}
+        for task in tasks:
+            future = client.submit(run_task, task, pure=False)
+            by_key[future.key] = task
+            futures.append(future)
+        for future in as_completed(futures, loop=client.loop):
+            task = by_key[future.key]
+            try:
+                output = future.result()
+            except Exception as exc:
+                raise _failed(task, exc) from exc
+            future.release()
+            yield task, output
+        finished = True
+    finally:
+        # The cluster is someone else's: cancel our tasks, leave its workers running. A lost
+        # connection makes these calls fail in many ways (comm, timeout, OS errors); that is no
+        # news next to what ended the sweep, and the scheduler drops a gone client's tasks.
+        if not finished and futures:
+            with contextlib.suppress(Exception):
+                client.cancel(futures)
+        with contextlib.suppress(Exception):
+            client.close(timeout=10)
+
+
+def _execute(
+    tasks: Sequence[Task], jobs: int, dask: str | None
+) -> Iterator[tuple[Task, TaskOutput]]:
+    # A generator itself (not a function returning one), so that closing it always closes the
+    # executor it delegates to, even when there is nothing to run.
+    if not tasks:
+        return
+    if dask is not None:
+        yield from _dask(tasks, dask)
+    elif jobs == 1:
+        yield from _inline(tasks)
+    else:
+        yield from _local_pool(tasks, jobs)
+
+
+# --- sweeps ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class SweepReport:
+    """What one scenario's sweep did."""
+
+    scenario: str
+    tasks_total: int
+    tasks_skipped: int
+    tasks_run: int = 0
+    summary_csv: Path | None = None
+    status: str = "complete"
+    started: str = ""
+    plan: SweepPlan | None = field(default=None, repr=False)
+
+
+def _adopt_recorded_trials(results: ResultsDir, base: Scenario) -> Scenario:
+    """``base``, or the recorded configuration when the two differ only in ``trials``.
+
+    ``trials`` only says how many seeds to run, not what any task computes, so more (or fewer)
+    trials may go into the same directory; keeping the recorded value keeps every hash stable.
+    """
+    recorded = results.recorded_config(base.name)
+    if recorded is None or "trials" not in recorded or recorded["trials"] == base.trials:
+        return base
+    if {**scenario_to_dict(base), "trials": recorded["trials"]} != recorded:
+        return base
+    return base.model_copy(update={"trials": recorded["trials"]})
+
+
+def run_sweeps(
+    scenarios: Sequence[Scenario],
+    out: Path | str,
+    *,
+    trials: int | None = None,
+    jobs: int | None = None,
+    dask: str | None = None,
+    progress: Progress | None = None,
+) -> list[SweepReport]:
+    """Run every unfinished task of ``scenarios`` and write them into ``out``.
+
+    ``trials`` seeds per scenario (default each scenario's ``trials``); ``jobs`` local worker
+    processes (default :func:`default_jobs`; 1 runs in this process) or ``dask`` the address of
+    a running Dask scheduler. Finished tasks are skipped; each finished task is written as soon
+    as it arrives, so an interruption (KeyboardInterrupt, a failure) keeps them. After the run,
+    every scenario's ``summary.csv`` is rebuilt and the run is recorded in the manifest.
+
+    Raises ResultsError (unusable or mixed directory), SweepError/TaskFailed, ConfigError or
+    SimulationError (refused before anything runs) and lets KeyboardInterrupt through.
+    """
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise SweepError(f"jobs: must be ≥ 1; got {jobs}")
+    if dask is not None:
+        dask = parse_dask_address(dask)
+    results = ResultsDir(out)
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise SweepError(f"scenarios: names must be distinct; got {', '.join(names)}")
+    # The seed count comes from the scenario as given, before a recorded trial count replaces it.
+    plans = [
+        plan_sweep(_adopt_recorded_trials(results, s), s.trials if trials is None else trials)
+        for s in scenarios
+    ]
+    for plan in plans:
+        results.check(plan.base)
+    reports: list[SweepReport] = []
+    todo: list[Task] = []
+    for plan in plans:
+        results.register(plan.base, plan.infos, plan.methods, plan.seeds)
+        results.prepare(plan.name, plan.methods)
+        tasks = plan.tasks()
+        left = [
+            t for t in tasks if not results.is_finished(t.scenario_name, t.method, t.point, t.seed)
+        ]
+        reports.append(
+            SweepReport(
+                plan.name, len(tasks), len(tasks) - len(left), started=timestamp(), plan=plan
+            )
+        )
+        todo.extend(left)
+    by_name = {r.scenario: r for r in reports}
+    status = "failed"
+    done = 0
+    if progress is not None:
+        progress(0, len(todo))
+    try:
+        with contextlib.closing(_execute(todo, jobs, dask)) as outputs:
+            for task, output in outputs:
+                report = by_name[task.scenario_name]
+                assert report.plan is not None
+                _write(results, report.plan, task, output)
+                report.tasks_run += 1
+                done += 1
+                if progress is not None:
+                    progress(done, len(todo))
+        status = "complete"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    finally:
+        _finish(results, reports, status)
+    return reports
+
+
+def _write(results: ResultsDir, plan: SweepPlan, task: Task, output: TaskOutput) -> None:
+    info = plan.info(task.point)
+    summary = {
+        **output.summary,
+        "scenario": task.scenario_name,
+        "point": task.point,
+        "point_label": info.label,
+        "overrides": info.overrides,
+        "method": task.method,
+        "seed": task.seed,
+        "task_id": task.task_id,
+        "config_hash": info.hash,
+        "wall_s": _finite(output.wall_s),
+    }
+    results.write_task(
+        task.scenario_name, task.method, task.point, task.seed, steps_table(output.columns), summary
+    )
+
+
+def _finite(value: float) -> float:
+    return float(value) if math.isfinite(value) else 0.0
+
+
+def _finish(results: ResultsDir, reports: Sequence[SweepReport], status: str) -> None:
+    """Record every scenario's run and rebuild its summary.csv, whatever ended the sweep."""
+    problem: ResultsError | None = None
+    for report in reports:
+        report.status = status
+        try:
+            results.record_run(
+                report.scenario, report.started, report.tasks_run, report.tasks_skipped, status
+            )
+            report.summary_csv = results.write_summary_csv(report.scenario)
+        except ResultsError as exc:
+            problem = problem or exc
+    # A write problem here is news only if nothing else went wrong first.
+    if problem is not None and status == "complete":
+        raise problem

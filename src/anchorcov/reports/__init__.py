@@ -1,0 +1,48 @@
+"""Figures, a Markdown/HTML report and animations from a results directory.
+
+A results directory is what the sweep runner writes::
+
+    OUT/manifest.json
+    OUT/<scenario>/tasks/<method>/p<point>-s<seed>.parquet   per-step rows of one task
+    OUT/<scenario>/tasks/<method>/p<point>-s<seed>.json      the task's summary (finished tasks)
+    OUT/<scenario>/summary.csv                               one row per finished task
+
+:func:`plot_results` draws the paper's figures (Figs. N4_0.1std, N6_0.1std, N4_orientation,
+scalability_exp, noise_exp, N4_targetTracking, N4_dynamicAP) into ``OUT/figures/``;
+:func:`write_report` writes ``OUT/REPORT.md`` and a standalone ``OUT/REPORT.html``, with the
+section "The paper's claims, measured"; :func:`animate` renders one run as a GIF or MP4.
+Everything draws with matplotlib's Agg canvas: no screen is needed.
+"""
+
+from .animate import animate
+from .figures import (
+    METHOD_COLORS,
+    METHOD_LABELS,
+    FigureFile,
+    GrowthFit,
+    Results,
+    ScenarioResults,
+    Task,
+    draw_figures,
+    fit_growth_exponent,
+    load_results,
+    plot_results,
+)
+from .report import markdown_to_html, write_report
+
+__all__ = [
+    "METHOD_COLORS",
+    "METHOD_LABELS",
+    "FigureFile",
+    "GrowthFit",
+    "Results",
+    "ScenarioResults",
+    "Task",
+    "animate",
+    "draw_figures",
+    "fit_growth_exponent",
+    "load_results",
+    "markdown_to_html",
+    "plot_results",
+    "write_report",
+]
