@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import types
 
 import pytest
 
@@ -131,8 +132,13 @@ class _FakeReports:
         self.calls.append(("plot_results", results_dir, tuple(formats)))
         return [results_dir / "figures" / f"fig.{f}" for f in formats]
 
-    def write_report(self, results_dir):
-        self.calls.append(("write_report", results_dir))
+    def draw_figures(self, results_dir, formats=("png",)):
+        self.calls.append(("draw_figures", results_dir, tuple(formats)))
+        paths = [results_dir / "figures" / f"fig.{f}" for f in formats]
+        return [types.SimpleNamespace(paths=[p]) for p in paths]
+
+    def write_report(self, results_dir, figures=None):
+        self.calls.append(("write_report", results_dir, figures is not None))
         return results_dir / "REPORT.md", results_dir / "REPORT.html"
 
     def animate(self, scenario, method, seed, out, robot=None):
@@ -142,11 +148,9 @@ class _FakeReports:
 
 @pytest.fixture
 def fake_reports(monkeypatch):
-    import types
-
     fake = _FakeReports()
     module = types.ModuleType("anchorcov.reports")
-    for name in ("plot_results", "write_report", "animate"):
+    for name in ("plot_results", "draw_figures", "write_report", "animate"):
         setattr(module, name, getattr(fake, name))
     monkeypatch.setitem(sys.modules, "anchorcov.reports", module)
     return fake
@@ -169,7 +173,8 @@ def test_reproduce_sweeps_every_shipped_scenario_then_reports(
     assert main(["reproduce", "--out", str(out), "--trials", "2", "--jobs", "1"]) == 0
     assert seen["names"] == list(list_scenarios())
     assert seen["out"] == out and seen["trials"] == 2 and seen["jobs"] == 1
-    assert fake_reports.calls == [("plot_results", out, ("png",)), ("write_report", out)]
+    # Figures are drawn once and handed to the report (no second drawing).
+    assert fake_reports.calls == [("draw_figures", out, ("png",)), ("write_report", out, True)]
     printed = capsys.readouterr().out
     assert "REPORT.md" in printed and "REPORT.html" in printed
 

@@ -367,7 +367,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             )
         return 0
     out = Path(args.out)
-    written = [*reports.plot_results(out), *reports.write_report(out)]
+    # Draw once: the report embeds the figures just drawn instead of redrawing them.
+    figures = reports.draw_figures(out, ("png",))
+    written = [p for f in figures for p in f.paths]
+    written += reports.write_report(out, figures)
     if not args.quiet:
         for path in written:
             print(path)

@@ -165,7 +165,11 @@ def run(
             # from the previous optimum carried along with the workspace (restarts are spent
             # once, at t = 0).
             shifted = p_star + (region.center - optimum_center)
-            h_star, p_star, ok = optimal_cost(shifted, region, density, 0, rngs["metrics"])
+            # Tracking tolerance: the previous optimum is a close warm start, and the cost error
+            # is second order in the Lloyd step (1e-6 of the size → ~1e-12 relative).
+            h_star, p_star, ok = optimal_cost(
+                shifted, region, density, 0, rngs["metrics"], rel_tol=1e-6
+            )
             star_converged &= ok
             optimum_center = region.center
         cost, dist = coverage_state(world.positions, region, density)
