@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 reproduce: $(STAMP)
-	$(BIN)/anchorcov run small --method all
+	$(BIN)/anchorcov reproduce --out results
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests
