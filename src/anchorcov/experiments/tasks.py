@@ -26,11 +26,11 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
-from .config import Scenario, scenario_to_dict
+from .config import Scenario, SweepPoint, scenario_to_dict, sweep_points
 from .results import (
     PointInfo,
     ResultsDir,
@@ -40,7 +40,7 @@ from .results import (
     task_id,
     timestamp,
 )
-from .runner import METHODS, preflight, simulate
+from .runner import preflight, simulate
 
 __all__ = [
     "SweepError",
@@ -116,29 +116,12 @@ def run_task(task: Task) -> TaskOutput:
     return TaskOutput(task.task_id, columns, result.summary(), time.perf_counter() - start)
 
 
-class _Point(NamedTuple):
-    """A sweep point, for a config module that has no ``[sweep]`` table support yet."""
-
-    index: int
-    overrides: tuple[tuple[str, object], ...]
-    label: str
-    scenario: Scenario
-
-
-def _sweep_points(base: Scenario) -> list[Any]:
-    try:
-        from .config import sweep_points  # type: ignore[attr-defined]
-    except ImportError:
-        return [_Point(0, (), "base", base)]
-    return list(sweep_points(base))
-
-
 @dataclass(frozen=True)
 class SweepPlan:
     """Every task of one scenario: its sweep points × methods × seeds."""
 
     base: Scenario
-    points: tuple[Any, ...]  # SweepPoint(index, overrides, label, scenario)
+    points: tuple[SweepPoint, ...]
     infos: tuple[PointInfo, ...]
     methods: tuple[str, ...]
     seeds: tuple[int, ...]
@@ -167,9 +150,9 @@ def plan_sweep(base: Scenario, trials: int | None = None) -> SweepPlan:
     n = base.trials if trials is None else int(trials)
     if n < 1:
         raise SweepError(f"trials: must be ≥ 1; got {n}")
-    methods = tuple(getattr(base, "methods", METHODS))
+    methods = tuple(base.methods)
     seeds = tuple(range(base.seed, base.seed + n))
-    points = tuple(_sweep_points(base))
+    points = tuple(sweep_points(base))
     for p in points:
         preflight(p.scenario, methods, seeds)
     infos = tuple(PointInfo.of(p) for p in points)
