@@ -30,6 +30,7 @@ from scipy import stats
 
 from .figures import (
     FigureFile,
+    PointSpec,
     Results,
     ScenarioResults,
     Task,
@@ -162,6 +163,11 @@ class _Context:
         return f'table "{scenario}"'
 
 
+def _place(data: ScenarioResults, point: PointSpec) -> str:
+    """How a claim names a sweep point: the scenario, plus the label when there are several."""
+    return f"{data.name} ({point.label})" if len(data.points) > 1 else data.name
+
+
 def _claim_cost_vs_cvt(ctx: _Context) -> str:
     parts, verdicts = [], []
     for name in ("small", "large"):
@@ -171,14 +177,12 @@ def _claim_cost_vs_cvt(ctx: _Context) -> str:
             continue
         for point in data.run_points():
             aoc, cvt = _paired(data, point.index, "aoc", "cvt")
-            where = f"{name}{f' ({point.label})' if len(data.points) > 1 else ''}"
+            where = _place(data, point)
             if aoc.size == 0:
                 parts.append(f"{where}: not run (needs finished aoc and cvt trials of one seed)")
                 continue
             rel, per = _relative(aoc, cvt)
-            fig = ctx.figure(
-                name, f"_p{point.index}_coverage" if len(data.points) > 1 else "_coverage"
-            )
+            fig = ctx.coverage_figure(data, point.index)
             holds = abs(rel) <= COMPARABLE_PERCENT
             verdicts.append(holds)
             parts.append(
@@ -200,16 +204,14 @@ def _claim_no_consensus(ctx: _Context) -> str:
             parts.append(f"{name}: not run")
             continue
         for point in data.run_points():
-            where = f"{name}{f' ({point.label})' if len(data.points) > 1 else ''}"
+            where = _place(data, point)
             nc_c, cvt = _paired(data, point.index, "aoc-nc", "cvt")
             nc_a, aoc = _paired(data, point.index, "aoc-nc", "aoc")
             if nc_a.size == 0:
                 parts.append(f"{where}: not run (needs finished aoc-nc and aoc trials of one seed)")
                 continue
             rel_a, per_a = _relative(nc_a, aoc)
-            fig = ctx.figure(
-                name, f"_p{point.index}_coverage" if len(data.points) > 1 else "_coverage"
-            )
+            fig = ctx.coverage_figure(data, point.index)
             holds = bool(nc_a.mean() > aoc.mean())
             verdicts.append(holds)
             worse = int(np.sum(nc_a > aoc))
