@@ -434,14 +434,22 @@ def new_figure(width: float, height: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, out_dir: Path, stem: str, formats: Sequence[str]) -> tuple[Path, ...]:
+def _save(
+    data: ScenarioResults,
+    fig: Figure,
+    out_dir: Path,
+    stem: str,
+    caption: str,
+    formats: Sequence[str],
+) -> FigureFile:
+    """Write ``fig`` as ``out_dir/stem.<fmt>`` for every format; the record the report links."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in formats:
         path = out_dir / f"{stem}.{fmt}"
         fig.savefig(path, format=fmt, dpi=110)
         paths.append(path)
-    return tuple(paths)
+    return FigureFile(data.name, stem, caption, tuple(paths))
 
 
 def method_color(method: str) -> str:
@@ -653,7 +661,7 @@ def plot_coverage(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) 
             f"{data.name}{label}: initial positions, final positions and cells of CVT, AOC "
             f"without consensus and AOC (seed {seed}), and r(t) mean ± 1 std over trials"
         )
-        files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+        files.append(_save(data, fig, out_dir, stem, caption, formats))
     return files
 
 
@@ -868,7 +876,7 @@ def plot_orientation(
             f"{data.name}: initial global view and robots {robots}' own-frame partitions at step "
             f"{final.step} ({method_label(method)}, seed {seed})"
         )
-        files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+        files.append(_save(data, fig, out_dir, stem, caption, formats))
     return files
 
 
@@ -947,7 +955,7 @@ def plot_frames(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) ->
             f"{data.name}: frames at steps {[sn.step for sn in snaps]} "
             f"({method_label(method)}, seed {seed}): density, anchor, workspace and true cells"
         )
-        files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+        files.append(_save(data, fig, out_dir, stem, caption, formats))
     return files
 
 
@@ -1067,7 +1075,7 @@ def plot_scalability(
     )
     stem = f"{data.name}_curves"
     caption = f"{data.name}: H(t) and R(t) for each N, mean over trials"
-    files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+    files.append(_save(data, fig, out_dir, stem, caption, formats))
     fig = _final_against(
         data,
         values,
@@ -1081,7 +1089,7 @@ def plot_scalability(
     )
     stem = f"{data.name}_vs_n"
     caption = f"{data.name}: final H and R(T) against N, mean ± 1 std over trials"
-    files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+    files.append(_save(data, fig, out_dir, stem, caption, formats))
     return files
 
 
@@ -1135,7 +1143,7 @@ def plot_noise(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) -> 
     )
     stem = f"{data.name}_curves"
     caption = f"{data.name}: H(t) and R(t) for each σ_AP, mean over trials"
-    files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+    files.append(_save(data, fig, out_dir, stem, caption, formats))
     fig = _final_against(
         data,
         values,
@@ -1145,7 +1153,7 @@ def plot_noise(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) -> 
     )
     stem = f"{data.name}_regret"
     caption = f"{data.name}: final regret against σ_AP per method, mean ± 1 std over trials"
-    files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+    files.append(_save(data, fig, out_dir, stem, caption, formats))
     method = growth_method(data)
     growth = noise_growth(data, method) if method else []
     fig = new_figure(7, 5)
@@ -1193,7 +1201,7 @@ def plot_noise(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) -> 
         f"{data.name}: R(T) against T on log-log axes per σ_AP > 0 with fitted exponents and "
         "a √T reference line"
     )
-    files.append(FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats)))
+    files.append(_save(data, fig, out_dir, stem, caption, formats))
     return files
 
 
@@ -1222,7 +1230,7 @@ def plot_generic(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) -
     )
     stem = f"{data.name}_curves"
     caption = f"{data.name}: H(t) and R(t) per method and sweep point, mean over trials"
-    return [FigureFile(data.name, stem, caption, _save(fig, out_dir, stem, formats))]
+    return [_save(data, fig, out_dir, stem, caption, formats)]
 
 
 FIGURES: dict[str, Callable[[ScenarioResults, Path, Sequence[str]], list[FigureFile]]] = {
