@@ -201,16 +201,6 @@ def test_reproduce_only_runs_the_named_scenarios(tmp_path, monkeypatch, capsys, 
     assert len(err.splitlines()) == 1 and "nosuch" in err and "small" in err
 
 
-def test_reproduce_without_reports_skips_them_with_a_notice(tmp_path, monkeypatch, capsys):
-    from anchorcov.experiments import tasks as tasks_module
-
-    monkeypatch.setattr(tasks_module, "run_sweeps", lambda scenarios, out, **kw: [])
-    monkeypatch.setitem(sys.modules, "anchorcov.reports", None)
-    assert main(["reproduce", "--only", "small", "--out", str(tmp_path / "r")]) == 0
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "skipped" in err
-
-
 def test_plot_and_animate_are_thin_wrappers(tmp_path, capsys, fake_reports):
     out = tmp_path / "r"
     with pytest.raises(SystemExit) as exc:

@@ -332,18 +332,12 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return _sweep(args, [load_scenario(args.scenario, args.overrides)])
 
 
-def _reports() -> Any | None:
-    """The :mod:`anchorcov.reports` module, or None while it is not part of the install."""
+def _reports() -> Any:
+    """:mod:`anchorcov.reports`, imported on first use: matplotlib stays out of the other
+    commands' start-up."""
     import importlib
 
-    try:
-        return importlib.import_module("anchorcov.reports")
-    except ModuleNotFoundError as exc:
-        # Only the package itself (or one of its own modules) missing means "not installed"; a
-        # missing third-party dependency inside it is a real error and propagates.
-        if exc.name is not None and exc.name.startswith("anchorcov.reports"):
-            return None
-        raise
+    return importlib.import_module("anchorcov.reports")
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -359,13 +353,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if code != 0:
         return code
     reports = _reports()
-    if reports is None:
-        if not args.quiet:
-            print(
-                "anchorcov: note: figures and report skipped (anchorcov.reports is not installed)",
-                file=sys.stderr,
-            )
-        return 0
     out = Path(args.out)
     # Draw once: the report embeds the figures just drawn instead of redrawing them.
     figures = reports.draw_figures(out, ("png",))
@@ -377,18 +364,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _need_reports() -> Any:
-    reports = _reports()
-    if reports is None:
-        _fail("anchorcov.reports is not installed; allowed: `sweep` and `run` without it")
-    return reports
-
-
 def _cmd_plot(args: argparse.Namespace) -> int:
     folder = Path(args.results_dir)
     if not (folder / "manifest.json").is_file():
         _fail(f"{folder}: no manifest.json; allowed: a directory written by `anchorcov sweep`")
-    reports = _need_reports()
+    reports = _reports()
     formats = ("png", "svg") if args.svg else ("png",)
     for path in reports.plot_results(folder, formats):
         print(path)
@@ -407,7 +387,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     if args.robot is not None and not 0 <= args.robot < scenario.robots.count:
         _fail(f"--robot: must be in 0…{scenario.robots.count - 1}; got {args.robot}")
     seed = scenario.seed if args.seed is None else args.seed
-    reports = _need_reports()
+    reports = _reports()
     print(reports.animate(scenario, args.method, seed, output, robot=args.robot))
     return 0
 
