@@ -20,6 +20,7 @@ The contract is 10⁻⁹ relative on mass, cost and centroid (centroid error rel
 diameter); the general-polygon tests assert 10⁻¹⁰ (errors measured are ~10⁻¹³ or smaller).
 """
 
+import itertools
 import math
 
 import mpmath as mp
@@ -35,9 +36,16 @@ from anchorcov.geometry.gaussian import (
     _GK15_WG,
     _GK15_WK,
     _GK15_X,
+    MODE_ACCURATE,
+    MODE_AUTO,
     _tail_moments,
     gaussian_mixture_moments,
     gaussian_polygon_moments,
+    mixture_centroid_moments_into,
+    mixture_moments_into,
+    mixture_moments_table,
+    owens_t,
+    prepare_mixture,
 )
 
 RTOL = 1e-10  # general polygons (the contract is 1e-9)
@@ -748,6 +756,282 @@ def test_tail_recurrence_against_mpmath(x: float) -> None:
             ]
         for g, r in zip(got, ref, strict=True):
             assert g == pytest.approx(float(r), rel=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------
+# The fast path (boundary integrals) and its fallback
+# ---------------------------------------------------------------------------------------------
+
+
+def _single(
+    poly: np.ndarray, p: np.ndarray, mean: np.ndarray, cov: np.ndarray, mode: int = MODE_AUTO
+) -> tuple[Moments, np.ndarray]:
+    """Moments of one cell for one component, and the kernel's path counters."""
+    table = prepare_mixture(mean[None], cov[None], np.ones(1))
+    m, f, c, stats = mixture_moments_table(
+        poly, np.array([0, len(poly)]), p[None], table, mode=mode
+    )
+    return (float(m[0]), f[0], float(c[0])), stats
+
+
+@pytest.mark.parametrize("affine", list(AFFINE))
+@pytest.mark.parametrize("rect", ["unit", "mean_outside", "large_100sigma"])
+def test_fast_path_is_taken_and_exact(rect: str, affine: str) -> None:
+    poly, p, mu, cov, ref = _affine_case(rect, affine)
+    res, stats = _single(poly, p, mu, cov)
+    assert stats[0] == 1 and stats[1] == 0  # accepted on the fast path
+    assert max(errors(res, ref, poly)) <= RTOL_EXACT
+
+
+@pytest.mark.parametrize("name", ["hexagon_mean_just_outside", "large_hexagon_mean_inside"])
+def test_fast_path_hard_polygons_vs_cubature(name: str) -> None:
+    poly, mean, cov = HARD[name]
+    p = _about(poly)
+    res, stats = _single(poly, p, mean, cov)
+    assert stats[0] == 1
+    assert max(errors(res, cubature_ld(poly, p, mean, cov), poly)) <= RTOL_EXACT
+
+
+def test_fast_path_random_cells_vs_cubature() -> None:
+    """Random convex cells of 0.3–2σ within 0–4σ, anisotropic and correlated Σ."""
+    rng = np.random.default_rng(7)
+    accepted = 0
+    for i in range(14):
+        cov = _cov(1.0, rng.uniform(0.3, 1.0), rng.uniform(0, math.pi)) * rng.uniform(0.5, 2.0)
+        if i % 2:
+            cov = _corr(rng.uniform(0.5, 2.0), rng.uniform(0.5, 2.0), rng.uniform(-0.9, 0.9))
+        pts = rng.normal(size=(7, 2))
+        shape = pts[ConvexHull(pts).vertices] * rng.uniform(0.3, 1.0)
+        poly = _place(shape, cov, _M0, rng.uniform(-2.8, 2.8, 2))
+        p = _about(poly)
+        res, stats = _single(poly, p, _M0, cov)
+        if stats[0] == 1:
+            accepted += 1
+            assert max(errors(res, cubature_ld(poly, p, _M0, cov), poly)) <= RTOL_EXACT
+    assert accepted >= 6
+
+
+@pytest.mark.parametrize("rect", ["tail_12", "tail_corner", "tiny_1e-4"])
+def test_fast_path_falls_back_where_it_cannot_certify(rect: str) -> None:
+    """Far tails and tiny cells cancel in the boundary sums: the accurate kernel takes over."""
+    poly, p, mu, cov, ref = _affine_case(rect, "corr_0.95")
+    res, stats = _single(poly, p, mu, cov)
+    assert stats[0] == 0 and stats[1] == 1
+    assert max(errors(res, ref, poly)) <= RTOL_EXACT
+    acc = _single(poly, p, mu, cov, MODE_ACCURATE)[0]
+    assert res[0] == acc[0] and res[2] == acc[2] and np.array_equal(res[1], acc[1])
+
+
+def test_fast_path_mixture_tail_component_is_not_redone() -> None:
+    """A component far in its tail is judged against the cell's mixture mass."""
+    poly = HEX * 0.6 + [1.0, 0.5]
+    means = np.array([[0.0, 0.0], [5.0, 0.0]])
+    covs = np.array([np.eye(2), np.eye(2)])
+    table = prepare_mixture(means, covs, np.ones(2))
+    about = poly.mean(axis=0)[None]
+    mixed = mixture_moments_table(poly, np.array([0, 6]), about, table)
+    assert mixed[3][0] == 2 and mixed[3][1] == 0
+    # On its own a tail component is redone accurately once its boundary sums cancel beyond
+    # the budget (6.5σ out; at 5σ the closed-form edge integrals now certify it as it is).
+    far = prepare_mixture(np.array([[6.5, 0.0]]), np.eye(2)[None], np.ones(1))
+    alone = mixture_moments_table(poly, np.array([0, 6]), about, far)
+    assert alone[3][1] == 1
+    ref = mixture_moments_table(poly, np.array([0, 6]), about, table, mode=MODE_ACCURATE)
+    assert mixed[0][0] == pytest.approx(ref[0][0], rel=1e-13)
+    assert mixed[2][0] == pytest.approx(ref[2][0], rel=1e-13)
+
+
+def test_prepare_mixture_matches_40_digit_cholesky() -> None:
+    covs = np.array([_corr(1.0, 2.0, 0.9997), _cov(100.0, 0.01, 0.3), np.eye(2) * 3.0])
+    table = prepare_mixture(np.zeros((3, 2)), covs, np.ones(3))
+    with mp.workdps(40):
+        for k in range(3):
+            s11, s21, s22 = (
+                mp.mpf(float(x)) for x in (covs[k, 0, 0], covs[k, 1, 0], covs[k, 1, 1])
+            )
+            l11 = mp.sqrt(s11)
+            l21 = s21 / l11
+            l22 = mp.sqrt(s22 - l21 * l21)
+            for col, exact in zip((3, 4, 5), (l11, l21, l22), strict=True):
+                assert abs(table[k, col] - exact) <= 1.2e-16 * abs(exact)
+            for col, exact in zip((6, 8, 10), (1 / l11, -l21 / (l11 * l22), 1 / l22), strict=True):
+                pair = mp.mpf(float(table[k, col])) + mp.mpf(float(table[k, col + 1]))
+                assert abs(pair - exact) <= 1e-24 * abs(exact)  # ≫ double precision
+
+
+def test_mixture_moments_into_from_njit_code() -> None:
+    from numba import njit
+
+    @njit
+    def run(flat, offsets, about, table, mass, first, cost):  # type: ignore[no-untyped-def]
+        mixture_moments_into(flat, offsets, about, table, mass, first, cost)
+
+    flat, offsets, about = _batch()
+    weights = np.array([0.5, 2.0, 1.25])
+    n = len(offsets) - 1
+    mass, first, cost = np.empty(n), np.empty((n, 2)), np.empty(n)
+    run(
+        flat,
+        offsets.astype(np.int64),
+        about,
+        prepare_mixture(MEANS, COVS, weights),
+        mass,
+        first,
+        cost,
+    )
+    ref = gaussian_mixture_moments(flat, offsets, about, MEANS, COVS, weights)
+    for a, b in zip((mass, first, cost), ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_gaussian_mixture_density_uses_its_cached_table() -> None:
+    from anchorcov.geometry import GaussianMixture
+
+    flat, offsets, about = _batch()
+    weights = np.array([0.5, 2.0, 1.25])
+    phi = GaussianMixture(MEANS, COVS, weights)
+    got = phi.moments_packed(flat, offsets, about)
+    ref = gaussian_mixture_moments(flat, offsets, about, phi.means, phi.covs, weights)
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+# ---------------------------------------------------------------------------------------------
+# Owen's T and the centroid-only mode
+# ---------------------------------------------------------------------------------------------
+
+
+def _owens_t_mp(h: float, a: float) -> mp.mpf:
+    """T(h, a) = (1/2π) e^{−h²/2} ∫₀^{atan a} e^{−h² tan²θ / 2} dθ (x = tan θ), 40 digits.
+
+    The factor e^{−h²/2} is taken out so that mpmath's absolute tolerance stays relative, and
+    the θ range is split every 1/h where the integrand decays.
+    """
+    with mp.workdps(40):
+        h, a = mp.mpf(h), mp.mpf(a)
+        th = mp.atan(a)
+        pts = [mp.mpf(0)]
+        k = 1
+        while h > 1 and k / h < th and k < 60:
+            pts.append(k / h)
+            k += 1
+        pts.append(th)
+        val = mp.quad(lambda t: mp.exp(-h * h * mp.tan(t) ** 2 / 2), pts)
+        return val * mp.exp(-h * h / 2) / (2 * mp.pi)
+
+
+_OT_H = [0.0, 1e-10, 1e-5, 0.02, 0.05, 0.3, 0.67, 0.7, 1.0, 1.65, 2.35, 3.38, 4.0, 7.0, 15.0, 38.0]
+_OT_A = [1e-8, 1e-3, 0.05, 0.3, 0.8, 0.99999, 1.0, 1.000001, 1.1, 2.0, 20.0, 1e8]
+
+
+@pytest.mark.parametrize("h", _OT_H)
+def test_owens_t_against_mpmath(h: float) -> None:
+    for a in _OT_A:
+        ref = _owens_t_mp(h, a)
+        if ref < mp.mpf(1e-300):
+            continue
+        got = owens_t(h, a)
+        assert abs(got - float(ref)) <= 1e-15 * float(ref), (h, a, got, float(ref))
+        # Even in h, odd in a.
+        assert owens_t(-h, -a) == -got
+
+
+def test_owens_t_special_values() -> None:
+    assert owens_t(0.0, 1.0) == pytest.approx(0.125, rel=1e-16)
+    assert owens_t(1.3, 0.0) == 0.0
+    q = 0.5 * erfc(2.0 / math.sqrt(2.0))
+    assert owens_t(2.0, math.inf) == pytest.approx(0.5 * q, rel=1e-15)
+
+
+def _centroid_batch() -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(3)
+    cells = []
+    for i in range(60):
+        r = rng.uniform(0.1, 2.0)
+        pts = rng.normal(size=(7, 2)) * r + rng.uniform(-3.5, 3.5, 2)
+        cells.append(pts[ConvexHull(pts).vertices])
+        if i % 10 == 0:  # hexagons around a mean too
+            cells.append(HEX * r + MEANS[i % 3])
+    flat = np.concatenate(cells)
+    offsets = np.cumsum([0] + [len(c) for c in cells])
+    about = np.array([c.mean(axis=0) + 0.1 * (c[0] - c.mean(axis=0)) for c in cells])
+    return flat, offsets, about
+
+
+def test_centroid_only_mode_matches_full_mode() -> None:
+    flat, offsets, about = _centroid_batch()
+    table = prepare_mixture(MEANS, COVS, np.array([1.0, 0.7, 0.5]))
+    full = mixture_moments_table(flat, offsets, about, table)
+    ref = mixture_moments_table(flat, offsets, about, table, mode=MODE_ACCURATE)
+    cen = mixture_moments_table(flat, offsets, about, table, need_cost=False)
+    assert np.all(np.isnan(cen[2]))
+    np.testing.assert_allclose(cen[0], full[0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(cen[0], ref[0], rtol=1e-12, atol=0)
+    diam = np.array([np.ptp(flat[a:b], axis=0).max() for a, b in itertools.pairwise(offsets)])
+    for r in (full, ref):
+        cen_err = np.linalg.norm(cen[1] / cen[0][:, None] - r[1] / r[0][:, None], axis=1)
+        assert np.all(cen_err <= 1e-12 * diam)
+    # Without the cost most (cell, component) pairs stay on the fast path (this batch mixes
+    # big cells over several means with small ones next to them: ≈ 25% are redone).
+    fast, redone = cen[3][0], cen[3][1]
+    assert fast >= 0.6 * (fast + redone) and redone <= full[3][1]
+    # The njit sibling without a cost array gives the same numbers.
+    n = len(offsets) - 1
+    mass, first = np.empty(n), np.empty((n, 2))
+    mixture_centroid_moments_into(flat, offsets.astype(np.int64), about, table, mass, first)
+    np.testing.assert_array_equal(mass, cen[0])
+    np.testing.assert_array_equal(first, cen[1])
+
+
+@pytest.mark.parametrize("rect", ["tail_12", "tiny_1e-4"])
+def test_centroid_only_mode_still_falls_back(rect: str) -> None:
+    poly, p, mu, cov, ref = _affine_case(rect, "corr_0.95")
+    table = prepare_mixture(mu[None], cov[None], np.ones(1))
+    m, f, c, stats = mixture_moments_table(
+        poly, np.array([0, len(poly)]), p[None], table, need_cost=False
+    )
+    assert stats[0] == 0 and stats[1] == 1
+    assert math.isnan(c[0])
+    e = errors((float(m[0]), f[0], float(ref[2])), ref, poly)
+    assert e[0] <= RTOL_EXACT and e[2] <= RTOL_EXACT
+
+
+def test_sliver_with_the_mean_on_a_vertex_falls_back() -> None:
+    """An edge ending at the mean has no certifiable fan angle: the accurate kernel is used."""
+    cell = np.array([[-0.5, -0.4], [0.7, -0.3], [0.4, 0.6], [-0.6, 0.5]])
+    table = prepare_mixture(np.array([[-0.6, 0.5]]), np.array([[[0.05, 0.0], [0.0, 0.4]]]), [1.0])
+    got = mixture_moments_table(cell, np.array([0, 4]), cell.mean(axis=0)[None], table)
+    acc = mixture_moments_table(
+        cell, np.array([0, 4]), cell.mean(axis=0)[None], table, MODE_ACCURATE
+    )
+    assert got[3][1] == 1
+    assert got[0][0] == acc[0][0]
+
+
+def test_gaussian_mixture_moments_packed_need_cost() -> None:
+    from anchorcov.geometry import GaussianMixture, MovingGaussian, Uniform
+
+    flat, offsets, about = _batch()
+    phi = GaussianMixture(MEANS, COVS, np.array([0.5, 2.0, 1.25]))
+    full = phi.moments_packed(flat, offsets, about)
+    cen = phi.moments_packed(flat, offsets, about, need_cost=False)
+    assert np.all(np.isnan(cen[2])) and not np.any(np.isnan(full[2]))
+    np.testing.assert_allclose(cen[0], full[0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(cen[1] / cen[0][:, None], full[1] / full[0][:, None], atol=1e-12)
+    uni = Uniform().moments_packed(flat, offsets, about, need_cost=False)
+    assert not np.any(np.isnan(uni[2]))
+    # MovingGaussian.at reuses the base table with moved means, bit for bit.
+    moving = MovingGaussian(phi, velocity=np.array([0.3, -0.2]))
+    now = moving.at(1.5)
+    fresh = GaussianMixture(phi.means + np.array([0.3, -0.2]) * 1.5, phi.covs, phi.weights)
+    np.testing.assert_array_equal(now._table, fresh._table)
+    np.testing.assert_array_equal(now.means, fresh.means)
+    for a, b in zip(
+        now.moments_packed(flat, offsets, about),
+        fresh.moments_packed(flat, offsets, about),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
 
 
 def _report() -> None:

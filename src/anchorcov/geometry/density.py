@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-from .gaussian import gaussian_mixture_moments
+from .gaussian import mixture_moments_table, prepare_mixture
 from .path import polyline_position
 from .polygon import FloatArray, IntArray, _moments_about, clip_into, uniform_moments_packed
 from .se2 import SE2
@@ -31,8 +31,15 @@ class Density(ABC):
     """A non-negative importance density φ on the plane."""
 
     @abstractmethod
-    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
-        """``(mass (N,), first (N, 2), cost (N,))`` of packed cells about ``about (N, 2)``."""
+    def moments_packed(
+        self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
+    ) -> Moments:
+        """``(mass (N,), first (N, 2), cost (N,))`` of packed cells about ``about (N, 2)``.
+
+        ``need_cost=False`` is a hint that only mass and first moment (the centroid) will be
+        used: a density may then skip the cost and return anything in its place (Gaussian
+        mixtures return NaN; uniform and raster densities ignore the hint).
+        """
 
     @abstractmethod
     def transformed(self, transform: SE2) -> Density:
@@ -61,7 +68,9 @@ class Uniform(Density):
         if not (math.isfinite(self.level) and self.level > 0):
             raise ValueError(f"Uniform.level: must be finite and > 0; got {self.level!r}")
 
-    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+    def moments_packed(
+        self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
+    ) -> Moments:
         mass, first, cost = uniform_moments_packed(flat, offsets, about)
         if self.level != 1.0:
             mass, first, cost = mass * self.level, first * self.level, cost * self.level
@@ -124,15 +133,46 @@ class GaussianMixture(Density):
     means: FloatArray
     covs: FloatArray
     weights: FloatArray
+    # The prepared table of :func:`~anchorcov.geometry.gaussian.prepare_mixture` (whitening
+    # factors in double-double), made once here so that moment calls skip the factorisation.
+    _table: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         mu, sigma, w = _check_mixture(self.means, self.covs, self.weights)
         for name, arr in (("means", mu), ("covs", sigma), ("weights", w)):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        table = prepare_mixture(mu, sigma, w)
+        object.__setattr__(self, "_table", table)
 
-    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
-        return gaussian_mixture_moments(flat, offsets, about, self.means, self.covs, self.weights)
+    def moments_packed(
+        self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
+    ) -> Moments:
+        mass, first, cost, _ = mixture_moments_table(
+            flat, offsets, about, self._table, need_cost=need_cost
+        )
+        return mass, first, cost
+
+    def shifted(self, offset: ArrayLike) -> GaussianMixture:
+        """This mixture with every mean moved by ``offset (2,)`` (same covariances, weights).
+
+        Only the means change, so the prepared table is copied with its mean columns moved
+        (bit-identical to preparing it afresh: the whitening factors depend on Σ alone) instead
+        of being refactorised and the inputs revalidated.
+        """
+        d = np.asarray(offset, dtype=np.float64).reshape(2)
+        if not np.isfinite(d).all():
+            raise ValueError("GaussianMixture.shifted: offset must be finite")
+        mu = self.means + d
+        mu.setflags(write=False)
+        out = object.__new__(GaussianMixture)
+        table = self._table.copy()
+        table[:, 0:2] = mu
+        object.__setattr__(out, "means", mu)
+        object.__setattr__(out, "covs", self.covs)
+        object.__setattr__(out, "weights", self.weights)
+        object.__setattr__(out, "_table", table)
+        return out
 
     def transformed(self, transform: SE2) -> GaussianMixture:
         r = transform.rotation
@@ -183,14 +223,17 @@ class MovingGaussian(Density):
         return self.velocity * t
 
     def at(self, t: float) -> GaussianMixture:
-        return GaussianMixture(self.base.means + self.offset(t), self.base.covs, self.base.weights)
+        # Only the means move: reuse the base mixture's validated, factorised table.
+        return self.base.shifted(self.offset(t))
 
     @property
     def is_static(self) -> bool:
         return not (np.any(self.velocity) or (self.path.shape[0] and self.speed > 0))
 
-    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
-        return self.base.moments_packed(flat, offsets, about)
+    def moments_packed(
+        self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
+    ) -> Moments:
+        return self.base.moments_packed(flat, offsets, about, need_cost)
 
     def transformed(self, transform: SE2) -> MovingGaussian:
         path = transform.apply(self.path) if self.path.shape[0] else self.path
@@ -288,7 +331,9 @@ class GridDensity(Density):
         object.__setattr__(self, "values", v)
         object.__setattr__(self, "extent", (xmin, xmax, ymin, ymax))
 
-    def moments_packed(self, flat: FloatArray, offsets: IntArray, about: FloatArray) -> Moments:
+    def moments_packed(
+        self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
+    ) -> Moments:
         xmin, xmax, ymin, ymax = self.extent
         ny, nx = self.values.shape
         to_grid = self.pose.inverse()

@@ -7,7 +7,31 @@ module returns the integrals that Lloyd's algorithm needs: the mass and first mo
 
     M = ∫_V φ,   F = ∫_V (q − p) φ,   H = ∫_V ½‖q − p‖² φ.
 
-Nothing is rasterised or sampled; per (cell, component):
+Nothing is rasterised or sampled. The mixture is prepared once (:func:`prepare_mixture`: a
+float64 table with each Σ_k's Cholesky factor and its inverse in double-double arithmetic) and
+:func:`mixture_moments_into` (njit, callable from other numba code) fills the moments. Per
+(cell, component) there are two paths:
+
+* **Fast path (default).** Green's theorem in the whitened frame turns mass, first and second
+  moments into edge integrals of φ₂, sφ₂ and φ₂/r², with φ₂ = φ(h)φ(s) on an edge at distance
+  h from the mean. Short edges (≤ 2 a priori resolved panels; ≤ 8 for edges shorter than 0.6)
+  use 8-point Gauss–Legendre; longer ones the closed forms ∫φ₂ ds = φ(h)(Φ(s_b) − Φ(s_a)),
+  ∫sφ₂ ds = φ(h)(φ(s_a) − φ(s_b)) and the mass fan sgn h·[T(|h|, s_b/|h|) − T(|h|, s_a/|h|)]
+  with Owen's T (:func:`owens_t`, Patefield & Tandy 2000, ≈ 10⁻¹⁶ relative); see
+  :func:`_fast_component`. Alongside each sum it accumulates a rounding bound, propagated to
+  bounds on mass, first moment and cost.
+* **Accurate path (fallback).** After the fast pass over a cell's components, any component
+  whose weighted bound exceeds 10⁻¹¹ / (components done) of the cell's *mixture* mass (a lower
+  bound), mass × diameter, or cost is redone by the kernel described below (10⁻¹¹ leaves a
+  100× margin to the 10⁻⁹ contract). Boundary sums cancel for cells far in a component's
+  tail, tiny cells, edges ending at the mean, and small cells containing the mean (there the
+  cost is (trΣ + |p − μ|²)/δ² times more sensitive to the mass than it is large), so those
+  are the cells redone; a tail component next to a dominant one is not.
+* **Centroid-only mode** (``need_cost=False``): mass and first moment only, certified on
+  their own bounds; the cost is not formed (NaN), so the cost cancellation of small cells no
+  longer sends them to the accurate kernel. This is what Lloyd's controller needs.
+
+The accurate kernel, per (cell, component):
 
 1. **Whitening.** With Σ = L Lᵀ, z = L⁻¹(q − μ) maps 𝒩(μ, Σ) dq to the standard normal
    φ(z₁)φ(z₂) dz, keeps the cell a convex polygon and maps moments back linearly. L and L⁻¹
@@ -43,16 +67,24 @@ doubles). Components whose mass is provably below 10⁻²⁵ of what is already 
 cell (bound: the half-plane mass Q(d)) are skipped, and so are those that underflow (d > 38.5).
 """
 
-import decimal
 import math
 
 import numpy as np
 from numba import njit
 
-__all__ = ["gaussian_mixture_moments", "gaussian_polygon_moments"]
+__all__ = [
+    "gaussian_mixture_moments",
+    "gaussian_polygon_moments",
+    "mixture_centroid_moments_into",
+    "mixture_moments_into",
+    "owens_t",
+    "prepare_mixture",
+]
 
 _INV_SQRT_2PI = 0.3989422804014327
 _INV_SQRT2 = 0.7071067811865476
+_INV_SQRT2_LO = -4.833646656726463e-17  # 1/√2 − _INV_SQRT2
+_INV_SQRT_PI = 0.5641895835477563
 
 # Half-width of the band |v| ≤ _V_CLIP that is integrated: 2Q(10.5) ≈ 10⁻²⁵ relative.
 _V_CLIP = 10.5
@@ -263,19 +295,6 @@ def _panel(sl: np.ndarray, d: float, out: np.ndarray) -> None:
     out[9] = abs(k0 - g0) * s
     out[10] = (abs(k1 - g1) + abs(k2 - g2)) * s
     out[11] = (abs(k3 - g3) + abs(k4 - g4) + abs(k5 - g5)) * s
-
-
-@njit(cache=True, error_model="numpy")
-def _two_prod(a: float, b: float) -> tuple[float, float]:
-    """a·b = p + e exactly (Dekker's splitting; no FMA needed)."""
-    p = a * b
-    t = 134217729.0 * a
-    ah = t - (t - a)
-    al = a - ah
-    t = 134217729.0 * b
-    bh = t - (t - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
 
 
 @njit(cache=True, error_model="numpy")
@@ -491,8 +510,12 @@ def _component(
     brk: np.ndarray,
     sl: np.ndarray,
     pan: np.ndarray,
+    need_cost: bool = True,
 ) -> tuple[float, float, float, float]:
     """(mass, first x, first y, cost) of one cell for one normalised component, about p.
+
+    With ``need_cost`` False the refinement stops on the mass and first-moment targets alone
+    (the returned cost is then only as accurate as those panels make it).
 
     z[:, :n] and geo are the whitened cell and its nearest point from :func:`_whiten_nearest`
     (relative to the cell's vertex mean (x0, y0)). ``pan`` rows are panels: (trapezoid, τ0,
@@ -600,12 +623,15 @@ def _component(
         s0 = max(_TOL * t0, _TINY)
         s1 = max(_TOL * (t1 + t0 * ell), _TINY)
         s2 = max(_TOL * t2, _TINY)
+        if not need_cost:
+            e2 = 0.0
         if not (e0 > s0 or e1 > s1 or e2 > s2):
             break
+        c2 = 1.0 / s2 if need_cost else 0.0
         worst = 0
         wmax = -1.0
         for i in range(npan):
-            r = pan[i, 9] / s0 + pan[i, 10] / s1 + pan[i, 11] / s2
+            r = pan[i, 9] / s0 + pan[i, 10] / s1 + pan[i, 11] * c2
             if r > wmax:
                 wmax = r
                 worst = i
@@ -659,21 +685,642 @@ def _component(
     return m0, fx + m0 * dqx, fy + m0 * dqy, max(cost, 0.0)
 
 
+# ---------------------------------------------------------------------------------------------
+# Fast path (see the module docstring): boundary integrals with a rounding bound.
+# ---------------------------------------------------------------------------------------------
+
+_INV_2PI = 0.15915494309189535
+_EPS = 2.0**-53
+# Panel criteria (see the module docstring): log-variation of φ₂ per panel and the distance of
+# the poles of 1/r² from the panel in half-widths.
+_LOG_VAR = 1.5
+_POLE_RATIO = 4.5
+# Edges covered by at most this many Gauss–Legendre panels use quadrature, longer ones the
+# closed forms (Φ differences and Owen's T), which cost about two panels. Edges shorter than
+# _SHORT_EDGE (whitened) take up to _QUAD_PANELS_SHORT panels: near the mean their T
+# difference cancels (the fan angle is small against T), which quadrature does not.
+_QUAD_PANELS = 2
+_QUAD_PANELS_SHORT = 8
+_SHORT_EDGE = 0.6
+# Edge parts with r² > d² + _DROP_R2 are dropped (φ₂ < e^{−45} of the cell's peak).
+_DROP_R2 = 90.0
+
+
 @njit(cache=True, error_model="numpy")
-def _mixture_kernel(
+def _panel_end(s0: float, hi: float, hh: float) -> float:
+    """End of the quadrature panel that starts at s0 on an edge at squared distance hh.
+
+    The panel keeps the log-variation of φ₂ below _LOG_VAR and its half-width below 1/_POLE_RATIO
+    of the distance from the poles s = ±i·h of 1/r² (so 8-point Gauss–Legendre is exact to
+    ≲ 10⁻¹⁶ relative). Returns s0 itself when no panel fits (a pole on the edge).
+    """
+    a0 = abs(s0)
+    step = 0.5 * (math.sqrt(a0 * a0 + 4.0 * _LOG_VAR) - a0)
+    s1 = min(s0 + step, hi)
+    dist = s0 if s0 > 0.0 else (-s1 if s1 < 0.0 else 0.0)
+    pole = math.sqrt(hh + dist * dist)
+    if 0.5 * (s1 - s0) > pole / _POLE_RATIO:
+        # Shrinking the panel only moves it away from the poles: still satisfied.
+        s1 = s0 + 2.0 * pole / _POLE_RATIO
+    return s1 if s1 > s0 else s0
+
+
+@njit(cache=True, error_model="numpy")
+def _fast_component(
+    z: np.ndarray,
+    n: int,
+    ox: float,
+    oy: float,
+    d: float,
+    res: np.ndarray,
+    need_cost: bool = True,
+) -> bool:
+    """Whitened moments of one cell for the standard normal, about the cell's vertex mean.
+
+    ``z[0:2, :n]`` are the whitened vertices relative to the vertex mean c and (ox, oy) = −c
+    the whitened mean; d is the distance from the mean to the cell (0 when inside). Fills
+    ``res`` with (M, F1, F2, S11, S12, S22, eM, eZ, eG): F = ∫ x φ₂, S = ∫ x xᵀ φ₂ (x = z − c),
+    and bounds on the rounding errors of the three independently summed quantities they are
+    made of: M, Z = ∫ z φ₂ = −∮ φ₂ n (each component) and G = ∮ x_i φ₂ n_j (each entry).
+    F = Z − cM and S = (I + c cᵀ) M − c Zᵀ + … − G are exact linear combinations of them, so
+    the caller propagates the three bounds with the actual coefficients (cancellations between
+    the M parts included). With ``need_cost`` False, S and eG are left 0.
+
+    Per edge, with z = h n + s t on the edge (h its signed distance from the mean, s ∈ [s_a,
+    s_b] along it) and φ₂(z) = φ(h) φ(s):
+
+    * ∫ φ₂ ds = φ(h) (Φ(s_b) − Φ(s_a)), ∫ s φ₂ ds = φ(h) (φ(s_a) − φ(s_b)),
+    * the mass fan h ∫ φ₂ / r² ds = sgn h · [T(|h|, s_b/|h|) − T(|h|, s_a/|h|)] (Owen's T),
+      so that M = [mean inside] − Σ_e fan_e (the angles Σ Δθ/2π sum to the indicator).
+
+    An edge that :func:`_panel_end` covers with at most _QUAD_PANELS panels is integrated by
+    8-point Gauss–Legendre (cheaper there, and free of the cancellation of Φ and T
+    differences over a short edge); longer ones use the closed forms. Always returns True (the
+    signature is kept for the caller's fallback logic).
+    """
+    zx = z[0]
+    zy = z[1]
+    cx = -ox
+    cy = -oy
+    area2 = 0.0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        area2 += zx[i] * zy[j] - zx[j] * zy[i]
+    sgn = 1.0 if area2 > 0.0 else -1.0
+    r2_max = d * d + _DROP_R2
+    inside = True
+    msum = 0.0  # Σ fans
+    mabs = 0.0  # Σ |quadrature fans| (times eta below)
+    merr = 0.0  # error bounds of the closed-form fans
+    gx = 0.0  # ∮ φ₂ n
+    gy = 0.0
+    aabs = 0.0
+    aerr = 0.0
+    g11 = 0.0  # ∮ x_i φ₂ n_j
+    g12 = 0.0
+    g21 = 0.0
+    g22 = 0.0
+    gabs = 0.0
+    gerr = 0.0
+    rr_max = 0.0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        ax = zx[i]
+        ay = zy[i]
+        dx = zx[j] - ax
+        dy = zy[j] - ay
+        ell = math.sqrt(dx * dx + dy * dy)
+        if not ell > 0.0:
+            continue
+        tx = dx / ell
+        ty = dy / ell
+        # Outward normal (for either orientation) and the edge line relative to the mean.
+        nx = sgn * ty
+        ny = -sgn * tx
+        pax = ax + cx
+        pay = ay + cy
+        h = nx * pax + ny * pay
+        if not h > 0.0:
+            inside = False
+        hh = h * h
+        if hh >= r2_max:
+            continue
+        s_a = tx * pax + ty * pay
+        s_cut = math.sqrt(r2_max - hh)
+        lo = max(s_a, -s_cut)
+        hi = min(s_a + ell, s_cut)
+        if not hi > lo:
+            continue
+        # Plan the panels; more than _QUAD_PANELS (or a pole on the edge): closed form.
+        nq = _QUAD_PANELS_SHORT if ell <= _SHORT_EDGE else _QUAD_PANELS
+        npan = 0
+        s0 = lo
+        while s0 < hi and npan <= nq:
+            s1 = _panel_end(s0, hi, hh)
+            if not s1 > s0:
+                npan = nq + 1
+                break
+            npan += 1
+            s0 = s1
+        if npan <= nq:
+            e_a = 0.0  # ∫ φ₂ ds
+            e_b = 0.0  # ∫ λ φ₂ ds
+            e_c = 0.0  # ∫ φ₂ / r² ds
+            s0 = lo
+            while s0 < hi:
+                s1 = _panel_end(s0, hi, hh)
+                half = 0.5 * (s1 - s0)
+                mid = 0.5 * (s1 + s0)
+                for k in range(8):
+                    s = mid + half * _GL8_X[k]
+                    r2 = hh + s * s
+                    f = _GL8_W[k] * half * _INV_2PI * math.exp(-0.5 * r2)
+                    e_a += f
+                    e_b += f * ((s - s_a) / ell)
+                    e_c += f / r2
+                    rr_max = max(rr_max, r2)
+                s0 = s1
+            msum += h * e_c
+            mabs += abs(h) * e_c
+            gx += nx * e_a
+            gy += ny * e_a
+            aabs += e_a
+            if need_cost:
+                # x on the edge = a + λ Δ: ∮ x_i φ₂ n_j = Σ_e n_j (a_i e_a + Δ_i e_b).
+                px = ax * e_a + dx * e_b
+                py = ay * e_a + dy * e_b
+                g11 += px * nx
+                g12 += px * ny
+                g21 += py * nx
+                g22 += py * ny
+                gabs += (abs(ax) + abs(ay)) * e_a + (abs(dx) + abs(dy)) * e_b
+            continue
+        # Closed forms. Per-term relative error: erfc, Owen's T and exp (a few ulp each) at
+        # arguments rounded from h and s (≲ 2 r² ulp), and the few operations combining them.
+        eta_c = _EPS * (16.0 + 2.0 * (hh + max(lo * lo, hi * hi)))
+        ph = _INV_SQRT_2PI * math.exp(-0.5 * hh)
+        flo = _INV_SQRT_2PI * math.exp(-0.5 * lo * lo)
+        fhi = _INV_SQRT_2PI * math.exp(-0.5 * hi * hi)
+        if lo >= 0.0:
+            qa = _upper_tail(lo)
+            qb = _upper_tail(hi)
+            dphi = qa - qb
+        elif hi <= 0.0:
+            qa = _upper_tail(-hi)
+            qb = _upper_tail(-lo)
+            dphi = qa - qb
+        else:
+            qa = _upper_tail(-lo)
+            qb = _upper_tail(hi)
+            dphi = (1.0 - qa) - qb
+            qa += 1.0
+        e_a = ph * dphi
+        # |s| φ(s) ε is what rounding s costs Φ(s).
+        ea_err = eta_c * ph * (qa + qb + (1.0 + abs(lo)) * flo + (1.0 + abs(hi)) * fhi)
+        gx += nx * e_a
+        gy += ny * e_a
+        aerr += ea_err
+        # The fan is the angle the edge subtends at the mean (damped by e^{−r²/2}); moving the
+        # edge line by δ (the rounding of h and s, ≲ 16 ε |z|) turns it by up to
+        # δ (|s|+|h|)/r² per end. Unbounded (so: fallback) for an edge ending at the mean.
+        r2lo = hh + lo * lo
+        r2hi = hh + hi * hi
+        if not (r2lo > 0.0 and r2hi > 0.0):
+            merr = math.inf
+        else:
+            delta = 16.0 * _EPS * (abs(ax) + abs(ay) + abs(cx) + abs(cy) + abs(lo) + abs(hi))
+            merr += delta * _INV_2PI * ((abs(lo) + abs(h)) / r2lo + (abs(hi) + abs(h)) / r2hi)
+        if h != 0.0:
+            ha = abs(h)
+            tl = owens_t(ha, lo / ha)
+            tu = owens_t(ha, hi / ha)
+            msum += math.copysign(1.0, h) * (tu - tl)
+            # a ∂T/∂a ≤ φ(h)/(2√(2π)) bounds the effect of rounding s/|h|.
+            merr += eta_c * (abs(tl) + abs(tu)) + 4.0 * _EPS * ph
+        if need_cost:
+            # x on the edge = f + s t with f = h n − c the foot of the mean's perpendicular.
+            s1m = ph * (flo - fhi)
+            fx = h * nx - cx
+            fy = h * ny - cy
+            px = fx * e_a + tx * s1m
+            py = fy * e_a + ty * s1m
+            g11 += px * nx
+            g12 += px * ny
+            g21 += py * nx
+            g22 += py * ny
+            fa = abs(fx) + abs(fy)
+            gerr += fa * (ea_err + eta_c * abs(e_a)) + eta_c * 2.0 * ph * (flo + fhi)
+    ind = 1.0 if inside else 0.0
+    m = ind - msum
+    # ∫ x φ₂ = −∮ φ₂ n − c M.
+    f1 = -gx - cx * m
+    f2 = -gy - cy * m
+    # Per-term relative error of the quadrature terms: exp (1 ulp), r² from the rounded h and s
+    # (≈ 4 r² ulp in the exponent, so 2 r² ulp in φ₂), the 8-node sums and the panel sums
+    # (≲ 12 ulp together).
+    eta = _EPS * (16.0 + 2.0 * rr_max)
+    e_m = eta * (ind + mabs) + merr + _EPS * abs(m)
+    e_z = eta * aabs + aerr
+    res[0] = m
+    res[1] = f1
+    res[2] = f2
+    res[6] = e_m
+    res[7] = e_z
+    if need_cost:
+        res[3] = m - cx * f1 - g11
+        res[5] = m - cy * f2 - g22
+        res[4] = 0.5 * ((-cy * f1 - g12) + (-cx * f2 - g21))
+        res[8] = eta * gabs + gerr
+    else:
+        res[3] = 0.0
+        res[4] = 0.0
+        res[5] = 0.0
+        res[8] = 0.0
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _two_sum(a: float, b: float) -> tuple[float, float]:
+    s = a + b
+    z = s - a
+    return s, (a - (s - z)) + (b - z)
+
+
+@njit(cache=True, error_model="numpy")
+def _two_prod(a: float, b: float) -> tuple[float, float]:
+    """a·b = p + e exactly (Dekker's splitting; no FMA needed)."""
+    p = a * b
+    t = 134217729.0 * a
+    ah = t - (t - a)
+    al = a - ah
+    t = 134217729.0 * b
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@njit(cache=True, error_model="numpy")
+def _dd_mul(ah: float, al: float, bh: float, bl: float) -> tuple[float, float]:
+    p, e = _two_prod(ah, bh)
+    e += ah * bl + al * bh
+    return _two_sum(p, e)
+
+
+@njit(cache=True, error_model="numpy")
+def _dd_div(ah: float, al: float, bh: float, bl: float) -> tuple[float, float]:
+    """(a / b) to ~10⁻³² relative: one Newton-style correction of the double quotient."""
+    q1 = ah / bh
+    ph, pl = _dd_mul(q1, 0.0, bh, bl)
+    rh, rl = _two_sum(ah, -ph)
+    rl += al - pl
+    q2 = (rh + rl) / bh
+    return _two_sum(q1, q2)
+
+
+@njit(cache=True, error_model="numpy")
+def _dd_sqrt(ah: float, al: float) -> tuple[float, float]:
+    s = math.sqrt(ah)
+    ph, pl = _two_prod(s, s)
+    rh, rl = _two_sum(ah, -ph)
+    rl += al - pl
+    return _two_sum(s, (rh + rl) / (2.0 * s))
+
+
+@njit(cache=True, error_model="numpy")
+def _whitening_row(s11: float, s12: float, s21: float, s22: float, out: np.ndarray) -> bool:
+    """(l11, l21, l22, w11, w11', w21, w21', w22, w22') for Σ = L Lᵀ, L⁻¹ = W = w + w'.
+
+    The Cholesky factor of the symmetrised Σ in double-double arithmetic (≈ 32 digits), so
+    strongly correlated or anisotropic covariances lose nothing to rounding in the
+    factorisation: L rounded to double maps moments back, W (double-double pairs) whitens.
+    Returns False when Σ is not positive definite.
+    """
+    if not (s11 > 0.0):
+        return False
+    # (s12 + s21) / 2 exactly as a double-double.
+    bh, bl = _two_sum(s12, s21)
+    bh *= 0.5
+    bl *= 0.5
+    l11h, l11l = _dd_sqrt(s11, 0.0)
+    l21h, l21l = _dd_div(bh, bl, l11h, l11l)
+    qh, ql = _dd_mul(l21h, l21l, l21h, l21l)
+    rh, rl = _two_sum(s22, -qh)
+    rh, rl = _two_sum(rh, rl - ql)
+    if not (rh > 0.0):
+        return False
+    l22h, l22l = _dd_sqrt(rh, rl)
+    w11h, w11l = _dd_div(1.0, 0.0, l11h, l11l)
+    w22h, w22l = _dd_div(1.0, 0.0, l22h, l22l)
+    ph, pl = _dd_mul(l11h, l11l, l22h, l22l)
+    w21h, w21l = _dd_div(-l21h, -l21l, ph, pl)
+    out[0] = l11h
+    out[1] = l21h
+    out[2] = l22h
+    out[3] = w11h
+    out[4] = w11l
+    out[5] = w21h
+    out[6] = w21l
+    out[7] = w22h
+    out[8] = w22l
+    return True
+
+
+# ---------------------------------------------------------------------------------------------
+# Owen's T function (Patefield & Tandy 2000), for the closed-form edge fans of the fast path.
+# ---------------------------------------------------------------------------------------------
+
+# Region boundaries in h and a and the 8 × 15 selection table of Patefield & Tandy (2000),
+# zero-based: region code → (method, order). The orders are those of their extended-precision
+# variant (Boost's 64-bit table), one to three terms more than the double-precision table, so
+# that the truncation error stays well below the 10⁻¹⁶ of the rounding in every region.
+_OT_HRANGE = np.array(
+    [0.02, 0.06, 0.09, 0.125, 0.26, 0.4, 0.6, 1.6, 1.7, 2.33, 2.4, 3.36, 3.4, 4.8]
+)
+_OT_ARANGE = np.array([0.025, 0.09, 0.15, 0.36, 0.5, 0.9, 0.99999])
+_OT_SELECT = np.array(
+    [
+        [0, 0, 1, 12, 12, 12, 12, 12, 12, 12, 12, 15, 15, 15, 8],
+        [0, 1, 1, 2, 2, 4, 4, 13, 13, 14, 14, 15, 15, 15, 8],
+        [1, 1, 2, 2, 2, 4, 4, 14, 14, 14, 14, 15, 15, 15, 9],
+        [1, 1, 2, 4, 4, 4, 4, 6, 6, 15, 15, 15, 15, 15, 9],
+        [1, 2, 2, 4, 4, 5, 5, 7, 7, 16, 16, 16, 11, 11, 10],
+        [1, 2, 4, 4, 4, 5, 5, 7, 7, 16, 16, 16, 11, 11, 11],
+        [1, 2, 3, 3, 5, 5, 7, 7, 16, 16, 16, 16, 16, 11, 11],
+        [1, 2, 3, 3, 5, 5, 17, 17, 17, 17, 16, 16, 16, 11, 11],
+    ],
+    dtype=np.int64,
+)
+_OT_METHOD = np.array([1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 3, 4, 4, 4, 4, 5, 6], dtype=np.int64)
+_OT_ORDER = np.array(
+    [3, 4, 5, 6, 8, 11, 13, 19, 10, 20, 30, 20, 7, 10, 11, 23, 0, 0], dtype=np.int64
+)
+# T3: Chebyshev-economised coefficients of the series in h⁻² (Patefield & Tandy, double
+# precision: the 31-term extended-precision set amplifies rounding ~100× in doubles at h ≈ 3.4).
+_OT_C2 = np.array(
+    [
+        0.99999999999999987510,
+        -0.99999999999988796462,
+        0.99999999998290743652,
+        -0.99999999896282500134,
+        0.99999996660459362918,
+        -0.99999933986272476760,
+        0.99999125611136965852,
+        -0.99991777624463387686,
+        0.99942835555870132569,
+        -0.99697311720723000295,
+        0.98751448037275303682,
+        -0.95915857980572882813,
+        0.89246305511006708555,
+        -0.76893425990463999675,
+        0.58893528468484693250,
+        -0.38380345160440256652,
+        0.20317601701045299653,
+        -0.82813631607004984866e-01,
+        0.24167984735759576523e-01,
+        -0.44676566663971825242e-02,
+        0.39141169402373836468e-03,
+    ]
+)
+# T5: 19-point Gauss–Legendre on [0, 1] in x² (squared nodes, weights / 2π).
+_OT_PTS = np.array(
+    [
+        0.0016634282895983227941,
+        0.014904509242697054183,
+        0.04103478879005817919,
+        0.079359853513391511008,
+        0.1288612130237615133,
+        0.18822336642448518856,
+        0.25586876186122962384,
+        0.32999972011807857222,
+        0.40864620815774761438,
+        0.48971819306044782365,
+        0.57106118513245543894,
+        0.6505134942981533829,
+        0.72596367859928091618,
+        0.79540665919549865924,
+        0.85699701386308739244,
+        0.90909804422384697594,
+        0.95032536436570154409,
+        0.97958418733152273717,
+        0.99610366384229088321,
+    ]
+)
+_OT_WTS = np.array(
+    [
+        0.012975111395684900835,
+        0.012888764187499150078,
+        0.012716644398857307844,
+        0.012459897461364705691,
+        0.012120231988292330388,
+        0.011699908404856841158,
+        0.011201723906897224448,
+        0.010628993848522759853,
+        0.0099855296835573320047,
+        0.0092756136096132857933,
+        0.0085039700881139589055,
+        0.0076757344408814561254,
+        0.0067964187616556459109,
+        0.005871875456524750363,
+        0.0049082589542498110071,
+        0.0039119870792519721409,
+        0.0028897090921170700834,
+        0.0018483371329504443947,
+        0.00079623320100438873578,
+    ]
+)
+
+
+@njit(cache=True, error_model="numpy")
+def _exp_half_sq(x: float) -> float:
+    """exp(−x²/2) with x² formed exactly: plain exp(−0.5·x·x) is off by ≈ x²/2 ulp."""
+    p, e = _two_prod(x, x)
+    return math.exp(-0.5 * p) * (1.0 - 0.5 * e)
+
+
+@njit(cache=True, error_model="numpy")
+def _q_acc(x: float) -> float:
+    """Q(x) = ½ erfc(x/√2) with x/√2 in double-double (erfc amplifies its rounding by 2x²/2)."""
+    xh, xl = _dd_mul(x, 0.0, _INV_SQRT2, _INV_SQRT2_LO)
+    q = 0.5 * math.erfc(xh)
+    if xl != 0.0 and q > 0.0:
+        q -= _INV_SQRT_PI * math.exp(-xh * xh) * xl
+    return q
+
+
+@njit(cache=True, error_model="numpy")
+def _znorm1(x: float) -> float:
+    """Φ(x) − ½ = ½ erf(x/√2), relatively accurate near 0."""
+    return 0.5 * math.erf(x * _INV_SQRT2)
+
+
+@njit(cache=True, error_model="numpy")
+def _owens_t_core(h: float, a: float, ah: float, znorm1_ah: float) -> float:
+    """T(h, a) for h ≥ 0, 0 ≤ a ≤ 1 (``ah`` = a·h; ``znorm1_ah`` = Φ(ah) − ½ or NaN).
+
+    Methods of Patefield & Tandy (2000): T1 the series in a with incomplete-gamma coefficients
+    (small h), T2 and T3 the series in h⁻² (large h, small a; T3 economised), T4 the series
+    in a² for large h, T5 19-point Gauss–Legendre in x², T6 the expansion about a = 1.
+    """
+    if h == 0.0:
+        return math.atan(a) * _INV_2PI
+    if a == 0.0:
+        return 0.0
+    if a == 1.0:
+        return 0.5 * _q_acc(-h) * _q_acc(h)
+    ih = 14
+    for i in range(14):
+        if h <= _OT_HRANGE[i]:
+            ih = i
+            break
+    ia = 7
+    for i in range(7):
+        if a <= _OT_ARANGE[i]:
+            ia = i
+            break
+    code = _OT_SELECT[ia, ih]
+    meth = _OT_METHOD[code]
+    m = _OT_ORDER[code]
+    if meth == 1:
+        hs = -0.5 * h * h
+        dhs = math.exp(hs)
+        a2 = a * a
+        j = 1
+        jj = 1.0
+        aj = a * _INV_2PI
+        dj = math.expm1(hs)
+        gj = hs * dhs
+        val = math.atan(a) * _INV_2PI
+        while True:
+            val += dj * aj / jj
+            if m <= j:
+                return val
+            j += 1
+            jj += 2.0
+            aj *= a2
+            dj = gj - dj
+            gj *= hs / j
+    if meth == 2 or meth == 3:
+        if not znorm1_ah == znorm1_ah:
+            znorm1_ah = _znorm1(ah)
+        hs = h * h
+        a2 = a * a
+        y = 1.0 / hs
+        vi = a * _exp_half_sq(ah) * _INV_SQRT_2PI
+        z = znorm1_ah / h
+        val = 0.0
+        if meth == 2:
+            maxii = m + m + 1
+            ii = 1
+            while True:
+                val += z
+                if maxii <= ii:
+                    return val * _exp_half_sq(h) * _INV_SQRT_2PI
+                z = y * (vi - ii * z)
+                vi *= -a2
+                ii += 2
+        ii = 1.0
+        for i in range(_OT_C2.shape[0]):
+            val += z * _OT_C2[i]
+            z = y * (ii * z - vi)
+            vi *= a2
+            ii += 2.0
+        return val * _exp_half_sq(h) * _INV_SQRT_2PI
+    if meth == 4:
+        maxii = m + m + 1
+        hs = h * h
+        a2 = -a * a
+        ii = 1
+        ai = a * _exp_half_sq(h) * _exp_half_sq(a * h) * _INV_2PI
+        yi = 1.0
+        val = 0.0
+        while True:
+            val += ai * yi
+            if maxii <= ii:
+                return val
+            ii += 2
+            yi = (1.0 - hs * yi) / ii
+            ai *= a2
+    if meth == 5:
+        a2 = a * a
+        hs = -0.5 * h * h
+        val = 0.0
+        for i in range(_OT_PTS.shape[0]):
+            r = 1.0 + a2 * _OT_PTS[i]
+            val += _OT_WTS[i] * math.exp(hs * r) / r
+        return val * a
+    normh = _q_acc(h)
+    y = 1.0 - a
+    r = math.atan2(y, 1.0 + a)
+    val = 0.5 * normh * (1.0 - normh)
+    if r != 0.0:
+        val -= r * math.exp(-0.5 * y * h * h / r) * _INV_2PI
+    return val
+
+
+@njit(cache=True, error_model="numpy")
+def owens_t(h: float, a: float) -> float:
+    """Owen's T function T(h, a) = (1/2π) ∫₀^a exp(−h²(1 + x²)/2) / (1 + x²) dx.
+
+    Even in h, odd in a; for |a| > 1 the reflection (Owen 1956, eq. 2.3)
+    T(h, a) = ½Q(h) + ½Q(ah) − Q(h)Q(ah) − T(ah, 1/a) (h, a ≥ 0, Q the upper tail; written
+    with Φ − ½ for small h) reduces to 0 ≤ a ≤ 1. Relative accuracy ≈ 10⁻¹⁶ (tested against
+    mpmath over h ∈ [0, 38], a ∈ [10⁻⁸, 10⁸]).
+    """
+    h = abs(h)
+    fa = abs(a)
+    if not fa > 1.0:
+        val = _owens_t_core(h, fa, fa * h, math.nan)
+    elif fa == math.inf:
+        val = 0.5 * _q_acc(h)
+    else:
+        fah = fa * h
+        if h <= 0.67:
+            nh = _znorm1(h)
+            val = 0.25 - nh * _znorm1(fah) - _owens_t_core(fah, 1.0 / fa, h, nh)
+        else:
+            qh = _q_acc(h)
+            qah = _q_acc(fah)
+            val = 0.5 * (qh + qah) - qh * qah - _owens_t_core(fah, 1.0 / fa, h, 0.5 - qh)
+    return -val if a < 0.0 else val
+
+
+# Fast-path acceptance: the rounding bounds of the accepted components, summed, stay below
+# this fraction of the cell's mixture mass, mass × diameter (first moment) and cost.
+_FAST_TOL = 1e-11
+# Kernel modes (``_mixture_core``): choose per component, always accurate, always fast.
+MODE_AUTO = 0
+MODE_ACCURATE = 1
+MODE_FAST = 2
+# Columns of a prepared mixture table row: mean (2), weight, then the 9 whitening numbers
+# (l11, l21, l22, w11, w11', w21, w21', w22, w22') that ``_whiten`` / ``_component`` read.
+TABLE_COLS = 12
+
+
+@njit(cache=True, error_model="numpy")
+def _mixture_core(
     flat: np.ndarray,
     offsets: np.ndarray,
     about: np.ndarray,
-    means: np.ndarray,
-    whit: np.ndarray,
-    weights: np.ndarray,
+    table: np.ndarray,
     mass: np.ndarray,
     first: np.ndarray,
     cost: np.ndarray,
+    stats: np.ndarray,
+    mode: int,
+    need_cost: bool,
 ) -> None:
-    """Fill (mass, first, cost) for every cell; ``whit`` rows are from :func:`_whitening`."""
+    """Fill (mass, first, cost) for every cell; ``table`` rows are from :func:`prepare_mixture`.
+
+    Per cell, components are visited in decreasing order of their mass bound w·Q(d) and the
+    negligible ones skipped. Each remaining one is first done on the fast path
+    (:func:`_fast_component`); then every component whose rounding bound, times its
+    weight, exceeds _FAST_TOL / (number done) of the cell's mixture mass (lower bound), mass ×
+    diameter or cost is redone by the accurate kernel :func:`_component`. ``stats`` counts
+    (fast accepted, redone accurately, skipped) (cell, component) pairs, then how many
+    redone ones failed the mass, first-moment and cost criteria.
+    """
     ncell = offsets.shape[0] - 1
-    ncomp = means.shape[0]
+    ncomp = table.shape[0]
     nmax = 3
     for c in range(ncell):
         nmax = max(nmax, offsets[c + 1] - offsets[c])
@@ -685,87 +1332,282 @@ def _mixture_kernel(
     pan = np.empty((_INIT_MAX * (2 * nmax + 2) + _MAX_PANELS, 12))
     bound = np.empty(ncomp)
     order = np.empty(ncomp, dtype=np.int64)
+    res = np.empty(9)
+    # Per visited component: mass, first x, first y, cost, bounds on each, fast flag.
+    part = np.empty((ncomp, 9))
     for c in range(ncell):
         lo = offsets[c]
         hi = offsets[c + 1]
         mass[c] = 0.0
         first[c, 0] = 0.0
         first[c, 1] = 0.0
-        cost[c] = 0.0
+        # Centroid-only calls leave the cost NaN, so that a caller cannot mistake it for one.
+        cost[c] = 0.0 if need_cost else math.nan
         if hi - lo < 3:
             continue
+        nv = hi - lo
         cell = flat[lo:hi]
         x0 = 0.0
         y0 = 0.0
-        for i in range(hi - lo):
+        xlo = math.inf
+        xhi = -math.inf
+        ylo = math.inf
+        yhi = -math.inf
+        for i in range(nv):
             x0 += cell[i, 0]
             y0 += cell[i, 1]
-        x0 /= hi - lo
-        y0 /= hi - lo
-        # Visit components in decreasing order of their mass bound w·Q(d) (the cell lies in
-        # the half-plane beyond its nearest point), so negligible ones can be skipped.
+            xlo = min(xlo, cell[i, 0])
+            xhi = max(xhi, cell[i, 0])
+            ylo = min(ylo, cell[i, 1])
+            yhi = max(yhi, cell[i, 1])
+        x0 /= nv
+        y0 /= nv
+        # A lower bound on the diameter: the scale of the centroid's error target.
+        diam = max(xhi - xlo, yhi - ylo)
+        px = about[c, 0]
+        py = about[c, 1]
+        dqx = x0 - px
+        dqy = y0 - py
+        dq = abs(dqx) + abs(dqy)
         for k in range(ncomp):
-            _whiten_nearest(cell, x0, y0, means[k, 0], means[k, 1], whit[k], zbuf[k], geo[k])
+            row = table[k, 3:]
+            _whiten_nearest(cell, x0, y0, table[k, 0], table[k, 1], row, zbuf[k], geo[k])
             dk = geo[k, 4]
-            bound[k] = weights[k] * _upper_tail(dk) if dk <= _D_UNDERFLOW else 0.0
+            bound[k] = table[k, 2] * _upper_tail(dk) if dk <= _D_UNDERFLOW else 0.0
             order[k] = k
         for i in range(1, ncomp):
             j = i
             while j > 0 and bound[order[j - 1]] < bound[order[j]]:
                 order[j - 1], order[j] = order[j], order[j - 1]
                 j -= 1
+        # Pass 1: fast path for every component that is not negligible.
         acc = 0.0
+        hacc = 0.0
+        ndone = 0
         for i in range(ncomp):
             k = order[i]
             if not bound[k] > _SKIP_RATIO * acc:
                 break
-            m0, fx, fy, h = _component(
-                zbuf[k],
-                hi - lo,
-                geo[k],
-                x0,
-                y0,
-                about[c, 0],
-                about[c, 1],
-                whit[k],
-                work,
-                brk,
-                sl,
-                pan,
+            ndone += 1
+            if geo[k, 5] == 0.0 or not geo[k, 4] <= _D_UNDERFLOW:
+                part[i, :] = 0.0
+                part[i, 8] = 1.0
+                continue
+            ok = False
+            if mode != MODE_ACCURATE:
+                ok = _fast_component(zbuf[k], nv, geo[k, 2], geo[k, 3], geo[k, 4], res, need_cost)
+            part[i, 8] = 1.0 if ok else 0.0
+            if not ok:
+                part[i, 0:8] = 0.0
+                continue
+            row = table[k, 3:]
+            l11 = row[0]
+            l21 = row[1]
+            l22 = row[2]
+            m0 = res[0]
+            f1 = res[1]
+            f2 = res[2]
+            # Back to the plane: q − q0 = L x, first about p = L F + (q0 − p) M.
+            lf1 = l11 * f1
+            lf2 = l21 * f1 + l22 * f2
+            w = table[k, 2]
+            e_m = res[6]
+            e_z = res[7]
+            pmx = px - table[k, 0]
+            pmy = py - table[k, 1]
+            e_f = (
+                (abs(l11) + abs(l21) + abs(l22)) * e_z
+                + (abs(pmx) + abs(pmy)) * e_m
+                + 2.0 * _EPS * (abs(lf1) + abs(lf2) + dq * abs(m0))
             )
-            wk = weights[k]
-            mass[c] += wk * m0
-            first[c, 0] += wk * fx
-            first[c, 1] += wk * fy
-            cost[c] += wk * h
-            acc += wk * m0
+            part[i, 0] = m0
+            part[i, 1] = lf1 + m0 * dqx
+            part[i, 2] = lf2 + m0 * dqy
+            part[i, 4] = e_m
+            part[i, 5] = e_f
+            part[i, 7] = w
+            acc += max(w * (m0 - e_m), 0.0)
+            if not need_cost:
+                part[i, 3] = 0.0
+                part[i, 6] = 0.0
+                continue
+            g11 = l11 * l11 + l21 * l21
+            g12 = l21 * l22
+            g22 = l22 * l22
+            second = g11 * res[3] + 2.0 * g12 * res[4] + g22 * res[5]
+            cross = 2.0 * (dqx * lf1 + dqy * lf2)
+            dd2 = (dqx * dqx + dqy * dqy) * m0
+            h = 0.5 * (second + cross + dd2)
+            # First-order error propagation from the bounds on M, Z and G (see
+            # _fast_component): with dq = q0 − p, Lc = q0 − μ,
+            #   δ(2H) = δM (tr Σ + |p − μ|²) + (2dq − Lc)ᵀ L δZ − Σ g_ij δG_ij,
+            #   δF_plane = L δZ + (μ − p) δM,
+            # plus the rounding of the final combinations.
+            e_g = res[8]
+            vx = 2.0 * dqx - (x0 - table[k, 0])
+            vy = 2.0 * dqy - (y0 - table[k, 1])
+            e_h = 0.5 * (
+                (g11 + g22 + pmx * pmx + pmy * pmy) * e_m
+                + (abs(vx * l11 + vy * l21) + abs(vy * l22)) * e_z
+                + (g11 + 2.0 * abs(g12) + g22) * e_g
+                + 4.0 * _EPS * (abs(second) + abs(cross) + dd2)
+            )
+            part[i, 3] = h
+            part[i, 6] = e_h
+            hacc += max(w * (h - e_h), 0.0)
+        # Pass 2: keep the fast results whose bounds fit the budget; redo the rest.
+        share = _FAST_TOL / max(ndone, 1)
+        for i in range(ndone):
+            k = order[i]
+            w = table[k, 2]
+            if part[i, 8] == 1.0 and geo[k, 5] != 0.0 and geo[k, 4] <= _D_UNDERFLOW:
+                bad_m = not w * part[i, 4] <= share * acc
+                bad_f = not w * part[i, 5] <= share * acc * diam
+                bad_h = need_cost and not w * part[i, 6] <= share * hacc
+                keep = mode == MODE_FAST or not (bad_m or bad_f or bad_h)
+                if not keep:
+                    stats[3] += bad_m
+                    stats[4] += bad_f
+                    stats[5] += bad_h
+                if keep:
+                    stats[0] += 1
+                    mass[c] += w * part[i, 0]
+                    first[c, 0] += w * part[i, 1]
+                    first[c, 1] += w * part[i, 2]
+                    cost[c] += w * max(part[i, 3], 0.0)
+                    continue
+            elif part[i, 8] == 1.0:
+                continue  # zero area or underflow: contributes exactly nothing
+            stats[1] += 1
+            m0, fx, fy, h = _component(
+                zbuf[k], nv, geo[k], x0, y0, px, py, table[k, 3:], work, brk, sl, pan, need_cost
+            )
+            mass[c] += w * m0
+            first[c, 0] += w * fx
+            first[c, 1] += w * fy
+            cost[c] += w * h
+        stats[2] += ncomp - ndone
 
 
-def _whitening(cov: np.ndarray) -> np.ndarray:
-    """(l11, l21, l22, w11, w11', w21, w21', w22, w22') for Σ = L Lᵀ, L⁻¹ = W = w + w'.
+@njit(cache=True, error_model="numpy")
+def mixture_moments_into(
+    flat: np.ndarray,
+    offsets: np.ndarray,
+    about: np.ndarray,
+    table: np.ndarray,
+    mass: np.ndarray,
+    first: np.ndarray,
+    cost: np.ndarray,
+    need_cost: bool = True,
+) -> None:
+    """Fill preallocated ``mass (N,)``, ``first (N, 2)``, ``cost (N,)`` for packed cells.
 
-    L (rounded to double) maps moments back; W, kept as double-double pairs, whitens. Both
-    come from a 40-digit Cholesky factorisation of the (symmetrised) Σ, so that strongly
-    correlated or anisotropic covariances lose nothing to rounding in the factorisation.
+    The njit entry point (callable from other numba code): ``flat (V, 2)`` float64 vertices,
+    ``offsets (N + 1,)`` int64, ``about (N, 2)``, ``table`` from :func:`prepare_mixture`.
+    Same definitions and accuracy as :func:`gaussian_mixture_moments` (which validates its
+    input; this does not). With ``need_cost=False`` only mass and first moment are computed
+    and certified (``cost`` is filled with NaN): the centroid p + first / mass is all that
+    Lloyd's controller needs, and without the cost far fewer cells need the accurate kernel.
     """
-    with decimal.localcontext() as ctx:
-        ctx.prec = 40
-        s11 = decimal.Decimal(float(cov[0, 0]))
-        s21 = (decimal.Decimal(float(cov[1, 0])) + decimal.Decimal(float(cov[0, 1]))) / 2
-        s22 = decimal.Decimal(float(cov[1, 1]))
-        if not (s11.is_finite() and s21.is_finite() and s22.is_finite() and s11 > 0):
-            raise ValueError("gaussian_mixture_moments: covs must be finite positive definite")
-        l11 = s11.sqrt()
-        l21 = s21 / l11
-        rest = s22 - l21 * l21
-        if not rest > 0:
-            raise ValueError("gaussian_mixture_moments: covs must be positive definite")
-        l22 = rest.sqrt()
-        out = [float(l11), float(l21), float(l22)]
-        for x in (1 / l11, -l21 / (l11 * l22), 1 / l22):
-            hi = float(x)
-            out += [hi, float(x - decimal.Decimal(hi))]
-    return np.array(out)
+    stats = np.zeros(6, dtype=np.int64)
+    _mixture_core(flat, offsets, about, table, mass, first, cost, stats, MODE_AUTO, need_cost)
+
+
+@njit(cache=True, error_model="numpy")
+def mixture_centroid_moments_into(
+    flat: np.ndarray,
+    offsets: np.ndarray,
+    about: np.ndarray,
+    table: np.ndarray,
+    mass: np.ndarray,
+    first: np.ndarray,
+) -> None:
+    """:func:`mixture_moments_into` with ``need_cost=False``, without a cost array."""
+    cost = np.empty(mass.shape[0])
+    stats = np.zeros(6, dtype=np.int64)
+    _mixture_core(flat, offsets, about, table, mass, first, cost, stats, MODE_AUTO, False)
+
+
+@njit(cache=True, error_model="numpy")
+def _prepare_table(mu: np.ndarray, sigma: np.ndarray, w: np.ndarray, table: np.ndarray) -> int:
+    """Fill ``table``; returns the index of the first non-positive-definite Σ, or −1."""
+    for k in range(mu.shape[0]):
+        table[k, 0] = mu[k, 0]
+        table[k, 1] = mu[k, 1]
+        table[k, 2] = w[k]
+        if not _whitening_row(
+            sigma[k, 0, 0], sigma[k, 0, 1], sigma[k, 1, 0], sigma[k, 1, 1], table[k, 3:]
+        ):
+            return k
+    return -1
+
+
+def prepare_mixture(means: np.ndarray, covs: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The float64 table ``(K, 12)`` that :func:`mixture_moments_into` reads, one row a component.
+
+    Row k is (μ_k, w_k, l11, l21, l22, w11, w11', w21, w21', w22, w22'): the Cholesky factor
+    L of the symmetrised Σ_k and its inverse as double-double pairs, computed in double-double
+    arithmetic (:func:`_whitening_row`). Raises ValueError (with the messages of
+    :func:`gaussian_mixture_moments`) for a covariance that is not finite positive definite
+    or a weight that is negative or not finite.
+    """
+    mu = np.ascontiguousarray(means, dtype=np.float64).reshape(-1, 2)
+    k = mu.shape[0]
+    sigma = np.ascontiguousarray(covs, dtype=np.float64).reshape(k, 2, 2)
+    w = np.ascontiguousarray(weights, dtype=np.float64).reshape(k)
+    if np.any(~(w >= 0.0)) or not np.all(np.isfinite(w)):
+        raise ValueError("gaussian_mixture_moments: weights must be finite and non-negative")
+    table = np.empty((k, TABLE_COLS))
+    if k == 0:
+        return table
+    if not np.all(np.isfinite(sigma)) or np.any(~(sigma[:, 0, 0] > 0.0)):
+        raise ValueError("gaussian_mixture_moments: covs must be finite positive definite")
+    if _prepare_table(mu, sigma, w, table) >= 0:
+        raise ValueError("gaussian_mixture_moments: covs must be positive definite")
+    return table
+
+
+def _check_cells(
+    flat: np.ndarray, offsets: np.ndarray, about: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    flat_a = np.ascontiguousarray(flat, dtype=np.float64).reshape(-1, 2)
+    off = np.ascontiguousarray(offsets, dtype=np.int64).reshape(-1)
+    n = off.shape[0] - 1
+    if n < 0:
+        raise ValueError("gaussian_mixture_moments: offsets must have at least one entry")
+    if n > 0 and (off[0] < 0 or off[-1] > flat_a.shape[0] or np.any(np.diff(off) < 0)):
+        raise ValueError("gaussian_mixture_moments: offsets must be non-decreasing within flat")
+    p = np.ascontiguousarray(about, dtype=np.float64).reshape(n, 2)
+    return flat_a, off, p
+
+
+def mixture_moments_table(
+    flat: np.ndarray,
+    offsets: np.ndarray,
+    about: np.ndarray,
+    table: np.ndarray,
+    mode: int = MODE_AUTO,
+    need_cost: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(mass, first, cost, stats) for a prepared ``table``; ``stats`` = (fast, accurate, skipped).
+
+    ``mode`` forces a path for tests and measurements: MODE_AUTO (the default choice),
+    MODE_ACCURATE (always the accurate kernel) or MODE_FAST (fast path wherever it runs,
+    accepted whatever its bound says: for checking the bound). ``need_cost=False``: the
+    centroid-only mode of :func:`mixture_moments_into` (cost NaN). ``stats[3:6]`` count the
+    redone components that failed the mass, first-moment and cost criteria.
+    """
+    flat_a, off, p = _check_cells(flat, offsets, about)
+    n = off.shape[0] - 1
+    mass = np.zeros(n)
+    first = np.zeros((n, 2))
+    cost = np.zeros(n)
+    stats = np.zeros(6, dtype=np.int64)
+    if n > 0 and table.shape[0] > 0:
+        _mixture_core(flat_a, off, p, table, mass, first, cost, stats, mode, bool(need_cost))
+    elif not need_cost:
+        cost[:] = math.nan
+    return mass, first, cost, stats
 
 
 def gaussian_mixture_moments(
@@ -787,32 +1629,12 @@ def gaussian_mixture_moments(
     * cost_c  = ∫_{V_c} ½‖q − p_c‖² φ(q) dq (eq. ``tarditionalLLoydCost``, with the ½).
 
     Empty cells give exactly 0, 0, 0; the result is never NaN or inf for finite input
-    (contributions below the double range underflow to 0). Relative accuracy ≈ 10⁻¹³ or better
+    (contributions below the double range underflow to 0). Relative accuracy ≈ 10⁻¹² or better
     on mass, cost and centroid (relative to the cell's diameter); see the module docstring.
     """
-    flat_a = np.ascontiguousarray(flat, dtype=np.float64).reshape(-1, 2)
-    off = np.ascontiguousarray(offsets, dtype=np.int64).reshape(-1)
-    n = off.shape[0] - 1
-    if n < 0:
-        raise ValueError("gaussian_mixture_moments: offsets must have at least one entry")
-    if n > 0 and (off[0] < 0 or off[-1] > flat_a.shape[0] or np.any(np.diff(off) < 0)):
-        raise ValueError("gaussian_mixture_moments: offsets must be non-decreasing within flat")
-    p = np.ascontiguousarray(about, dtype=np.float64).reshape(n, 2)
-    mu = np.ascontiguousarray(means, dtype=np.float64).reshape(-1, 2)
-    k = mu.shape[0]
-    sigma = np.asarray(covs, dtype=np.float64).reshape(k, 2, 2)
-    w = np.ascontiguousarray(weights, dtype=np.float64).reshape(k)
-    if np.any(~(w >= 0.0)) or not np.all(np.isfinite(w)):
-        raise ValueError("gaussian_mixture_moments: weights must be finite and non-negative")
-    whit = np.empty((k, 9))
-    for c in range(k):
-        whit[c] = _whitening(sigma[c])
-    mass = np.zeros(n)
-    first = np.zeros((n, 2))
-    cost = np.zeros(n)
-    if n > 0 and k > 0:
-        _mixture_kernel(flat_a, off, p, mu, whit, w, mass, first, cost)
-    return mass, first, cost
+    flat_a, off, p = _check_cells(flat, offsets, about)
+    table = prepare_mixture(means, covs, weights)
+    return mixture_moments_table(flat_a, off, p, table)[:3]
 
 
 def gaussian_polygon_moments(
