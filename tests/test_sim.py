@@ -210,3 +210,27 @@ def test_moving_anchor_carries_the_workspace():
     shift = r.positions[-1].mean(axis=0) - r.positions[0].mean(axis=0)
     assert np.linalg.norm(shift - (r.anchor[-1] - r.anchor[0])) < 0.25
     assert r.regret[-1] < 0.05 * r.optimal[-1]
+
+
+@pytest.mark.parametrize(
+    ("n", "side", "reach"),
+    [
+        (1, 1.0, 0.5),
+        (2, 0.1, 1.0),
+        (50, 10.0, 2.0),
+        (400, 20.0, 1.5),
+        (60, 1e4, 3.0),
+        (30, 0.0, 1.0),
+    ],
+)
+def test_disk_graph_equals_all_pairs(n: int, side: float, reach: float) -> None:
+    """The binned disk graph links exactly the pairs within range (ties included)."""
+    rng = np.random.default_rng(n)
+    pts = rng.uniform(0.0, side, (n, 2))
+    if n >= 50:
+        pts[1] = pts[0] + [reach, 0.0]  # exactly at the range: linked
+        pts[2] = pts[0] + [0.0, reach * (1 + 1e-15)]  # just beyond: not linked
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    expected = d <= reach
+    np.fill_diagonal(expected, False)
+    np.testing.assert_array_equal(adjacency("disk", pts, reach), expected)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,16 @@ from ..sim.network import adjacency, is_connected
 from ..sim.world import World, WorldParams
 from .config import Scenario
 
-__all__ = ["METHODS", "TrialStart", "build_density", "preflight", "simulate", "trial_start"]
+__all__ = [
+    "METHODS",
+    "Trial",
+    "TrialStart",
+    "build_density",
+    "preflight",
+    "prepare",
+    "simulate",
+    "trial_start",
+]
 
 METHODS = ("cvt", "aoc", "aoc-nc")
 _STREAMS = ("positions", "headings", "radius", "angle", "sensors", "network", "metrics")
@@ -171,16 +181,23 @@ def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None
             )
 
 
-def simulate(
-    s: Scenario,
-    method: str,
-    seed: int | None = None,
-    observer: Callable[[int, World, Sequence[CoverageAgent]], None] | None = None,
-) -> RunResult:
-    """Run one trial of ``method`` on scenario ``s`` with ``seed`` (default: the scenario's).
+@dataclass(frozen=True, eq=False)
+class Trial:
+    """Everything one run of ``method`` needs, built from a scenario and a seed (nothing run)."""
 
-    ``observer(step, world, agents)`` is called every step after the robots act (see
-    :func:`anchorcov.sim.engine.run`)."""
+    scenario: Scenario
+    method: str
+    seed: int
+    start: TrialStart
+    world: World
+    agents: list[CoverageAgent]
+    spec: EngineSpec
+    rngs: dict[str, np.random.Generator]
+    target: tuple[float, float]
+
+
+def prepare(s: Scenario, method: str, seed: int | None = None, *, batched: bool = True) -> Trial:
+    """Build the world, the agents and the engine spec of one trial (see :func:`simulate`)."""
     seed = s.seed if seed is None else int(seed)
     preflight(s, [method], [seed])
     start = trial_start(s, seed)
@@ -196,17 +213,46 @@ def simulate(
         exact_global=method == "cvt",
         require_connected=method == "aoc",
         stop_on_convergence=s.convergence.stop,
+        batched=batched,
     )
     rngs = {k: np.random.default_rng(start.seeds[k]) for k in ("network", "metrics")}
     target = weighted_circular_mean(start.proposals[:, 0], start.proposals[:, 1], start.weights)
-    return run(
+    return Trial(
+        s,
+        method,
+        seed,
+        start,
         world,
         _agents(s, method, start),
         spec,
         rngs,
+        (float(target[0]), float(target[1])),
+    )
+
+
+def simulate(
+    s: Scenario,
+    method: str,
+    seed: int | None = None,
+    observer: Callable[[int, World, Sequence[Any]], None] | None = None,
+    *,
+    batched: bool = True,
+) -> RunResult:
+    """Run one trial of ``method`` on scenario ``s`` with ``seed`` (default: the scenario's).
+
+    ``observer(step, world, agents)`` is called every step after the robots act (see
+    :func:`anchorcov.sim.engine.run`). ``batched=False`` forces the per-agent path (the
+    reference) even where the batched team path (:mod:`anchorcov.sim.team`) supports the set-up;
+    both give the same results to rounding."""
+    t = prepare(s, method, seed, batched=batched)
+    return run(
+        t.world,
+        t.agents,
+        t.spec,
+        t.rngs,
         method=method,
-        seed=seed,
-        proposals=start.proposals,
-        target=(float(target[0]), float(target[1])),
+        seed=t.seed,
+        proposals=t.start.proposals,
+        target=t.target,
         observer=observer,
     )

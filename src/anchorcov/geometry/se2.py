@@ -14,9 +14,19 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["SE2", "angle_difference", "rotation", "wrap_angle"]
+__all__ = [
+    "SE2",
+    "angle_difference",
+    "rotation",
+    "se2_apply",
+    "se2_compose",
+    "se2_inverse",
+    "wrap_angle",
+    "wrap_scalar",
+]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -39,6 +49,21 @@ def wrap_angle(theta: ArrayLike) -> NDArray[np.float64] | float:
     # np.mod can round a value just below −π up to exactly π; keep the half-open range.
     wrapped = np.where(wrapped >= math.pi, wrapped - _TWO_PI, wrapped)
     return float(wrapped) if wrapped.ndim == 0 else wrapped
+
+
+@njit(cache=True)
+def wrap_scalar(theta: float) -> float:
+    """:func:`wrap_angle` for one float inside compiled code, bit for bit the same rule
+    (``np.mod`` is ``fmod`` plus the divisor when the remainder is negative)."""
+    if -math.pi <= theta < math.pi:
+        return theta
+    m = np.fmod(theta + math.pi, _TWO_PI)
+    if m < 0.0:
+        m += _TWO_PI
+    w = m - math.pi
+    if w >= math.pi:
+        w -= _TWO_PI
+    return w
 
 
 def angle_difference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64] | float:
@@ -119,3 +144,40 @@ class SE2:
         """``T_ba`` from ``T_ab``."""
         c, s = math.cos(self.theta), math.sin(self.theta)
         return SE2(-(c * self.x + s * self.y), s * self.x - c * self.y, -self.theta)
+
+
+# -- batches of transforms: (N, 3) arrays of (x, y, θ), one SE2 per row ---------------------------
+
+
+def se2_compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Row-wise ``a ∘ b`` (first ``b``, then ``a``) of ``(N, 3)`` transform arrays, θ wrapped;
+    the same arithmetic as :meth:`SE2.compose`."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 0] + c * b[:, 0] - s * b[:, 1]
+    out[:, 1] = a[:, 1] + s * b[:, 0] + c * b[:, 1]
+    out[:, 2] = wrap_angle(a[:, 2] + b[:, 2])
+    return out
+
+
+def se2_inverse(a: ArrayLike) -> NDArray[np.float64]:
+    """Row-wise inverse of an ``(N, 3)`` transform array (as :meth:`SE2.inverse`)."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    out = np.empty_like(a)
+    out[:, 0] = -(c * a[:, 0] + s * a[:, 1])
+    out[:, 1] = s * a[:, 0] - c * a[:, 1]
+    out[:, 2] = wrap_angle(-a[:, 2])
+    return out
+
+
+def se2_apply(a: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
+    """Map points by each row's transform: ``(N, 3)`` with points ``(2,)`` (one point for every
+    transform) or ``(N, 2)`` (point i by transform i) → ``(N, 2)``."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    p = np.asarray(points, dtype=np.float64)
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    px, py = (p[0], p[1]) if p.ndim == 1 else (p[:, 0], p[:, 1])
+    return np.column_stack([c * px - s * py + a[:, 0], s * px + c * py + a[:, 1]])

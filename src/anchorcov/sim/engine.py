@@ -20,7 +20,8 @@ from ..agent.agent import CoverageAgent
 from ..geometry import wrap_angle
 from ..geometry.polygon import FloatArray
 from .metrics import coverage_state, optimal_cost
-from .network import InProcessBus, adjacency, is_connected
+from .network import InProcessBus, adjacency, is_connected, neighbours
+from .team import BatchedTeam, batch_problem
 from .world import World
 
 __all__ = ["EngineSpec", "RunResult", "SimulationError", "run"]
@@ -48,6 +49,9 @@ class EngineSpec:
     exact_global: bool = False
     require_connected: bool = False
     stop_on_convergence: bool = False
+    #: Step the team as arrays (:class:`~anchorcov.sim.team.BatchedTeam`) where it supports the
+    #: set-up; ``False`` always runs one :class:`CoverageAgent` per robot (the reference).
+    batched: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,7 +140,7 @@ def run(
     seed: int,
     proposals: FloatArray,
     target: tuple[float, float],
-    observer: Callable[[int, World, Sequence[CoverageAgent]], None] | None = None,
+    observer: Callable[[int, World, Sequence[Any]], None] | None = None,
 ) -> RunResult:
     """Step the team ``spec.steps`` times and record truth.
 
@@ -145,7 +149,14 @@ def run(
     ``spec.max_rounds``; every robot acts; the world integrates. ``rngs`` needs ``network`` and
     ``metrics`` streams. ``observer(step, world, agents)``, if given, is called after the robots
     act and before the world moves (figures and animations read each robot's own view there:
-    ``agent.cell``, ``agent.centroid``, ``agent.team_in_own_frame()``); it must not mutate them.
+    ``agent.cell``, ``agent.centroid``, ``agent.team_in_own_frame()``, ``agent.workspace()``);
+    on the batched path ``agents`` are :class:`~anchorcov.sim.team.RobotView` objects with the
+    same members. It must not mutate them.
+
+    Where :func:`~anchorcov.sim.team.batch_problem` allows it and ``spec.batched``, the team is
+    stepped as arrays (:class:`~anchorcov.sim.team.BatchedTeam`); otherwise one
+    :class:`CoverageAgent` per robot exchanges encoded messages over the bus. The two agree to
+    rounding; ``extra["team_path"]`` says which ran.
     """
     bus = InProcessBus(spec.drop, rngs["network"])
     static_truth = world.params.density.is_static and world.params.anchor_waypoints.shape[0] == 0
@@ -182,30 +193,61 @@ def run(
 
     snapshot()
     converged_step: int | None = None
+    configs = [a.config for a in agents]
+    team = (
+        BatchedTeam(configs, complete_graph=spec.graph == "complete")
+        if spec.batched and batch_problem(configs, spec.drop) is None
+        else None
+    )
+    batched_messages = 0
+    # Graphs that follow robot ids do not change: computed once.
+    static_graph = spec.graph in ("complete", "ring", "line")
+    graph = neighbours(spec.graph, world.positions, spec.comm_range) if static_graph else None
+    links = adjacency(spec.graph, world.positions, spec.comm_range)
     for step in range(spec.steps):
-        for agent, obs in zip(agents, world.observe(exact_global=spec.exact_global), strict=True):
-            agent.observe(obs)
-        links = adjacency(spec.graph, world.positions, spec.comm_range)
-        if step == 0 and spec.require_connected and not is_connected(links):
+        if not static_graph:
+            graph = neighbours(spec.graph, world.positions, spec.comm_range)
+            links = None
+        if (
+            step == 0
+            and spec.require_connected
+            and not is_connected(adjacency(spec.graph, world.positions, spec.comm_range))
+        ):
             raise SimulationError(
                 f"network: the initial {spec.graph} graph is disconnected, but boundary "
                 "consensus needs a connected graph; allowed: a larger network.range or "
                 "another network.graph"
             )
-        used = 0
-        while True:
-            inbox = bus.deliver([a.message(used) for a in agents], links)
-            for agent, received in zip(agents, inbox, strict=True):
-                agent.receive(received)
-            used += 1
-            if used >= spec.max_rounds or all(a.consensus_converged for a in agents):
-                break
-        commands = [a.act() for a in agents]
-        if observer is not None:
-            observer(step, world, agents)
-        boundaries.append([a.boundary for a in agents])
+        assert graph is not None
+        if team is not None:
+            team.observe(world.observe_team(exact_global=spec.exact_global))
+            used = team.exchange(graph, spec.max_rounds)
+            batched_messages += used * int(graph[1].shape[0])
+            commands = team.act()
+            if observer is not None:
+                observer(step, world, team.views())
+            boundaries.append(team.boundary)
+            all_converged = bool(team.converged.all())
+        else:
+            if links is None:
+                links = adjacency(spec.graph, world.positions, spec.comm_range)
+            for agent, obs in zip(agents, world.observe(spec.exact_global), strict=True):
+                agent.observe(obs)
+            used = 0
+            while True:
+                inbox = bus.deliver([a.message(used) for a in agents], links)
+                for agent, received in zip(agents, inbox, strict=True):
+                    agent.receive(received)
+                used += 1
+                if used >= spec.max_rounds or all(a.consensus_converged for a in agents):
+                    break
+            commands = [a.act() for a in agents]
+            if observer is not None:
+                observer(step, world, agents)
+            boundaries.append([a.boundary for a in agents])
+            all_converged = all(a.converged for a in agents)
         rounds_used.append(used)
-        if converged_step is None and all(a.converged for a in agents):
+        if converged_step is None and all_converged:
             converged_step = step
         world.advance(commands, spec.dt)
         snapshot()
@@ -240,9 +282,12 @@ def run(
         converged_step=converged_step,
         consensus=any(a.config.consensus is not None for a in agents),
         extra={
-            "messages_sent": bus.sent,
-            "messages_delivered": bus.delivered,
+            "messages_sent": bus.sent + batched_messages,
+            "messages_delivered": bus.delivered + batched_messages,
             "consensus_failures": sum(a.consensus_failed for a in agents),
             "optimum_converged": bool(star_converged),
+            # Which implementation stepped the team: "batched" (arrays) or "agents" (one
+            # CoverageAgent per robot, the reference); they agree to rounding.
+            "team_path": "agents" if team is None else "batched",
         },
     )

@@ -2,44 +2,130 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 from ..agent.consensus import graph_diameter, is_connected
 from ..agent.messages import AgentMessage
 from ..geometry.polygon import FloatArray
 
-__all__ = ["GRAPHS", "InProcessBus", "adjacency", "graph_diameter", "is_connected"]
+__all__ = [
+    "GRAPHS",
+    "InProcessBus",
+    "adjacency",
+    "graph_diameter",
+    "is_connected",
+    "neighbours",
+]
 
 GRAPHS = ("complete", "ring", "line", "disk")
 
 
-def adjacency(kind: str, positions: FloatArray, comm_range: float | None = None) -> np.ndarray:
-    """Symmetric boolean adjacency (no self loops) of the chosen graph over robots in id order.
+def neighbours(
+    kind: str, positions: FloatArray, comm_range: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The chosen graph over robots in id order as CSR rows ``(indptr, indices)``: robot *i*'s
+    neighbours are ``indices[indptr[i]:indptr[i + 1]]``, ascending, never *i* itself.
 
-    ``disk`` links robots within ``comm_range`` of each other (true positions: it changes as
-    they move); ``ring`` and ``line`` follow robot ids.
+    ``disk`` links robots within ``comm_range`` of each other (``hypot(Δx, Δy) ≤ range`` on
+    true positions: it changes as they move); ``ring`` and ``line`` follow robot ids. Every
+    graph is undirected.
     """
-    n = positions.shape[0]
-    a = np.zeros((n, n), dtype=bool)
+    p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
+    n = p.shape[0]
     if kind == "complete":
-        a[:] = True
-    elif kind in ("ring", "line"):
+        ids = np.arange(n, dtype=np.int64)
+        indices = np.broadcast_to(ids, (n, n))[~np.eye(n, dtype=bool)]
+        return np.arange(n + 1, dtype=np.int64) * (n - 1), indices
+    if kind in ("ring", "line"):
+        a = np.zeros((n, n), dtype=bool)
         idx = np.arange(n - 1)
         a[idx, idx + 1] = True
         if kind == "ring" and n > 2:
             a[n - 1, 0] = True
         a |= a.T
-    elif kind == "disk":
+        np.fill_diagonal(a, False)
+        rows, cols = np.nonzero(a)
+        indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+        return indptr, cols.astype(np.int64)
+    if kind == "disk":
         if comm_range is None or not comm_range > 0:
             raise ValueError("network.range: a disk graph needs range > 0")
-        d = np.hypot(*(positions[:, None, :] - positions[None, :, :]).transpose(2, 0, 1))
-        a = d <= comm_range
-    else:
-        raise ValueError(f"network.graph: unknown {kind!r}; allowed: {', '.join(GRAPHS)}")
-    np.fill_diagonal(a, False)
+        return _disk_neighbours(p, float(comm_range))
+    raise ValueError(f"network.graph: unknown {kind!r}; allowed: {', '.join(GRAPHS)}")
+
+
+def adjacency(kind: str, positions: FloatArray, comm_range: float | None = None) -> np.ndarray:
+    """:func:`neighbours` as a symmetric boolean ``(N, N)`` matrix (no self loops)."""
+    indptr, indices = neighbours(kind, positions, comm_range)
+    n = indptr.shape[0] - 1
+    a = np.zeros((n, n), dtype=bool)
+    a[np.repeat(np.arange(n), np.diff(indptr)), indices] = True
     return a
+
+
+@njit(cache=True)
+def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """Disk-graph CSR rows with a grid of bins of side ≥ ``reach``: each robot is compared only
+    with the robots of the 3 × 3 bins around its own, O(N + pairs) for a spread-out team."""
+    n = p.shape[0]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    if n < 2:
+        return indptr, np.zeros(0, dtype=np.int64)
+    x0 = p[:, 0].min()
+    y0 = p[:, 1].min()
+    # Bins: enough to cover the points, at most ~2N of them so sparse teams stay O(N).
+    cols = min(int((p[:, 0].max() - x0) / reach) + 1, 2 * n + 1)
+    rows = min(int((p[:, 1].max() - y0) / reach) + 1, 2 * n + 1)
+    side_x = max(reach, (p[:, 0].max() - x0) / cols * (1.0 + 1e-12))
+    side_y = max(reach, (p[:, 1].max() - y0) / rows * (1.0 + 1e-12))
+    bx = np.empty(n, dtype=np.int64)
+    by = np.empty(n, dtype=np.int64)
+    start = np.zeros(cols * rows + 1, dtype=np.int64)
+    for i in range(n):
+        bx[i] = min(int((p[i, 0] - x0) / side_x), cols - 1)
+        by[i] = min(int((p[i, 1] - y0) / side_y), rows - 1)
+        start[by[i] * cols + bx[i] + 1] += 1
+    for b in range(cols * rows):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        b = by[i] * cols + bx[i]
+        members[fill[b]] = i
+        fill[b] += 1
+    # d² screens the pairs; only those within a relative 1e-9 of the range are decided by
+    # hypot, the definition (so the result is exactly ``hypot(Δx, Δy) <= reach``).
+    lo2 = reach * reach * (1.0 - 1e-9)
+    hi2 = reach * reach * (1.0 + 1e-9)
+    found = np.empty(n, dtype=np.int64)
+    chunks = []
+    for i in range(n):
+        count = 0
+        for gy in range(max(by[i] - 1, 0), min(by[i] + 2, rows)):
+            for gx in range(max(bx[i] - 1, 0), min(bx[i] + 2, cols)):
+                b = gy * cols + gx
+                for m in range(start[b], start[b + 1]):
+                    j = members[m]
+                    if j == i:
+                        continue
+                    dx = p[i, 0] - p[j, 0]
+                    dy = p[i, 1] - p[j, 1]
+                    d2 = dx * dx + dy * dy
+                    if d2 < lo2 or (d2 <= hi2 and math.hypot(dx, dy) <= reach):
+                        found[count] = j
+                        count += 1
+        row = np.sort(found[:count])
+        chunks.append(row)
+        indptr[i + 1] = indptr[i] + count
+    indices = np.empty(indptr[n], dtype=np.int64)
+    for i in range(n):
+        indices[indptr[i] : indptr[i + 1]] = chunks[i]
+    return indptr, indices
 
 
 class InProcessBus:

@@ -21,16 +21,19 @@ of where it is and of where the anchor is by the same amount (``tests/test_sim.p
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..agent.observation import Command, Observation
-from ..geometry import SE2, Density, Square, polyline_position, wrap_angle
+from ..geometry import SE2, Density, Square, polyline_position
 from ..geometry.polygon import FloatArray
-from .dynamics import integrate
+from ..geometry.se2 import se2_inverse, wrap_scalar
+from .dynamics import integrate_all
 
-__all__ = ["World", "WorldParams"]
+__all__ = ["TeamObservation", "World", "WorldParams"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +56,96 @@ class WorldParams:
     max_turn_rate: float
 
 
+@njit(cache=True)
+def _sense(
+    poses: FloatArray,
+    to_odom: FloatArray,
+    drift: FloatArray,
+    anchor: FloatArray,
+    sigmas: FloatArray,
+    noise: FloatArray,
+    heading_base: FloatArray,
+    initial: bool,
+    odom: FloatArray,
+    own_from_world: FloatArray,
+    anchor_own: FloatArray,
+    heading: FloatArray,
+) -> None:
+    """Every robot's odometry pose ``(O_i ← world) ∘ x_i`` plus drift, the transform
+    ``O_i ← world`` its sensors place things with, its noisy anchor estimate and its heading
+    in the common reference (``initial``: ``heading_base + θ_odom``; compass: ``ψ_i +
+    heading_base``, the noise). The same arithmetic as :meth:`SE2.compose`/``inverse``/``apply``.
+    """
+    for i in range(poses.shape[0]):
+        ax, ay, at = to_odom[i, 0], to_odom[i, 1], to_odom[i, 2]
+        bx, by, bt = poses[i, 0], poses[i, 1], poses[i, 2]
+        c, s = math.cos(at), math.sin(at)
+        ox = ax + c * bx - s * by + drift[i, 0]
+        oy = ay + s * bx + c * by + drift[i, 1]
+        ot = wrap_scalar(at + bt)
+        odom[i, 0], odom[i, 1], odom[i, 2] = ox, oy, ot
+        # world → body: the inverse of the true pose.
+        cb, sb = math.cos(bt), math.sin(bt)
+        ix = -(cb * bx + sb * by)
+        iy = sb * bx - cb * by
+        it = wrap_scalar(-bt)
+        co, so = math.cos(ot), math.sin(ot)
+        tx = ox + co * ix - so * iy
+        ty = oy + so * ix + co * iy
+        tt = wrap_scalar(ot + it)
+        own_from_world[i, 0], own_from_world[i, 1], own_from_world[i, 2] = tx, ty, tt
+        ct, st = math.cos(tt), math.sin(tt)
+        anchor_own[i, 0] = ct * anchor[0] - st * anchor[1] + tx + sigmas[i] * noise[i, 0]
+        anchor_own[i, 1] = st * anchor[0] + ct * anchor[1] + ty + sigmas[i] * noise[i, 1]
+        if initial:
+            heading[i] = wrap_scalar(heading_base[i] + ot)
+        else:
+            heading[i] = wrap_scalar(bt + heading_base[i])
+
+
+@dataclass(frozen=True, eq=False)
+class TeamObservation:
+    """Every robot's :class:`Observation` at one step as arrays; row *i* is robot *i*'s own frame.
+
+    ``own_from_world`` (N, 3) is the transform ``O_i ← world`` with which robot *i*'s sensors
+    place what they see: it senses the density ``φ_i(x) = φ(T⁻¹x)``. Only the simulator's batched
+    team path reads it (to integrate ``φ_i`` over a cell it maps back to the world frame, which
+    is the same integral); the robot's own view is :meth:`split`.
+    """
+
+    step: int
+    time: float
+    odometry: FloatArray  # (N, 3) odometry pose x, y, θ in each robot's own frame
+    anchor: FloatArray  # (N, 2) anchor estimate ⁱp_AP, own frame
+    anchor_sigma: FloatArray  # (N,) σ_AP per axis
+    heading: FloatArray  # (N,) heading in the common heading reference
+    heading_sigma: float
+    density: Density  # the world-frame density at this step
+    own_from_world: FloatArray  # (N, 3) T_{O_i ← world}
+
+    def split(self) -> list[Observation]:
+        """One :class:`Observation` per robot, each with the density in that robot's frame."""
+        out = []
+        for i in range(self.odometry.shape[0]):
+            t = self.own_from_world[i]
+            density = self.density
+            if t[0] != 0.0 or t[1] != 0.0 or t[2] != 0.0:
+                density = density.transformed(SE2(t[0], t[1], t[2]))
+            out.append(
+                Observation(
+                    self.step,
+                    self.time,
+                    SE2(*self.odometry[i]),
+                    self.anchor[i],
+                    float(self.anchor_sigma[i]),
+                    float(self.heading[i]),
+                    self.heading_sigma,
+                    density,
+                )
+            )
+        return out
+
+
 class World:
     """Truth, sensors and dynamics for ``N`` robots.
 
@@ -72,7 +165,7 @@ class World:
         self.time = 0.0
         self.step_index = 0
         # T_{O_i ← world}: the inverse of each robot's true starting pose.
-        self._to_odom = [SE2(*p).inverse() for p in self.poses]
+        self._to_odom = se2_inverse(self.poses)
         self._drift = np.zeros((self.n, 2))
         # "initial": each robot is told its starting heading once, with one draw of noise, and
         # carries it forward with its odometry, so its frame-to-reference rotation error is fixed.
@@ -81,6 +174,13 @@ class World:
             if params.heading_reference == "initial"
             else np.zeros(self.n)
         )
+        self._initial_heading = np.ascontiguousarray(
+            params.initial_poses[:, 2] + self._initial_heading_error, dtype=np.float64
+        )
+        self._zeros = np.zeros(self.n)
+        self._sigmas = np.ascontiguousarray(params.anchor_sigmas, dtype=np.float64).reshape(self.n)
+        self._sigmas.setflags(write=False)
+        self._anchor_start = np.ascontiguousarray(params.anchor_start, dtype=np.float64).reshape(2)
 
     # -- truth ---------------------------------------------------------------------------
     @property
@@ -90,6 +190,8 @@ class World:
     @property
     def anchor(self) -> FloatArray:
         p = self.params
+        if p.anchor_waypoints.shape[0] == 0:
+            return self._anchor_start.copy()
         return polyline_position(p.anchor_start, p.anchor_waypoints, p.anchor_speed, self.time)
 
     @property
@@ -101,66 +203,88 @@ class World:
         return Square(self.anchor, self.params.workspace_radius, self.params.workspace_angle)
 
     # -- sensors ---------------------------------------------------------------------------
-    def observe(self, exact_global: bool = False) -> list[Observation]:
-        """Each robot's observation in its own frame.
+    def observe_team(self, exact_global: bool = False) -> TeamObservation:
+        """Every robot's observation at this step, as arrays (row *i*: robot *i*'s own frame).
 
-        ``exact_global=True`` is the GPS baseline (CVT): the robot's frame is the world frame and
-        its anchor and heading are exact.
+        ``exact_global=True`` is the GPS baseline (CVT): each robot's frame is the world frame
+        and its anchor and heading are exact. Otherwise, per robot: the odometry pose
+        ``O_i ← world`` composed with the true pose (plus drift), the anchor seen from the body
+        and placed with the odometry pose plus ``σ_AP`` noise, and the heading from the compass
+        or from the initial heading carried by odometry (module docstring).
         """
         p = self.params
         anchor = self.anchor
         density = self.density
-        out: list[Observation] = []
+        n = self.n
         if exact_global:
-            for i in range(self.n):
-                pose = SE2(*self.poses[i])
-                out.append(
-                    Observation(
-                        self.step_index, self.time, pose, anchor, 0.0, pose.theta, 0.0, density
-                    )
-                )
-            return out
-        noise = self.rngs["anchor"].standard_normal((self.n, 2))
-        heading_noise = (
-            self.rngs["heading"].standard_normal(self.n)
-            if p.heading_reference == "compass"
-            else np.zeros(self.n)
-        )
-        for i in range(self.n):
-            true_pose = SE2(*self.poses[i])
-            odom = self._to_odom[i].compose(true_pose)
-            odom = SE2(odom.x + self._drift[i, 0], odom.y + self._drift[i, 1], odom.theta)
-            anchor_body = true_pose.inverse().apply(anchor)
-            anchor_own = odom.apply(anchor_body) + p.anchor_sigmas[i] * noise[i]
-            if p.heading_reference == "initial":
-                # Initial heading (ψ_i(0) + error) plus the odometry's heading change since then.
-                start = self.params.initial_poses[i, 2] + self._initial_heading_error[i]
-                heading = float(wrap_angle(start + odom.theta))
-            else:
-                heading = float(wrap_angle(true_pose.theta + p.heading_sigma * heading_noise[i]))
-            out.append(
-                Observation(
-                    self.step_index,
-                    self.time,
-                    odom,
-                    anchor_own,
-                    float(p.anchor_sigmas[i]),
-                    heading,
-                    p.heading_sigma,
-                    density.transformed(odom.compose(true_pose.inverse())),
-                )
+            return TeamObservation(
+                step=self.step_index,
+                time=self.time,
+                odometry=self.poses.copy(),
+                anchor=np.broadcast_to(anchor, (n, 2)).copy(),
+                anchor_sigma=np.zeros(n),
+                heading=self.poses[:, 2].copy(),
+                heading_sigma=0.0,
+                density=density,
+                own_from_world=np.zeros((n, 3)),
             )
-        return out
+        noise = self.rngs["anchor"].standard_normal((n, 2))
+        initial = p.heading_reference == "initial"
+        if initial:
+            # Initial heading (ψ_i(0) + error), carried forward by the odometry's heading.
+            heading_base = self._initial_heading
+        elif p.heading_sigma > 0:
+            heading_base = p.heading_sigma * self.rngs["heading"].standard_normal(n)
+        else:
+            heading_base = self._zeros  # an exact compass: nothing to draw
+        odom = np.empty((n, 3))
+        own_from_world = np.empty((n, 3))
+        anchor_own = np.empty((n, 2))
+        heading = np.empty(n)
+        _sense(
+            self.poses,
+            self._to_odom,
+            self._drift,
+            anchor,
+            self._sigmas,
+            noise,
+            heading_base,
+            initial,
+            odom,
+            own_from_world,
+            anchor_own,
+            heading,
+        )
+        return TeamObservation(
+            step=self.step_index,
+            time=self.time,
+            odometry=odom,
+            anchor=anchor_own,
+            anchor_sigma=self._sigmas,
+            heading=heading,
+            heading_sigma=p.heading_sigma,
+            density=density,
+            own_from_world=own_from_world,
+        )
+
+    def observe(self, exact_global: bool = False) -> list[Observation]:
+        """Each robot's :class:`Observation` in its own frame (see :meth:`observe_team`)."""
+        return self.observe_team(exact_global).split()
 
     # -- dynamics --------------------------------------------------------------------------
-    def advance(self, commands: list[Command], dt: float) -> None:
-        """Integrate every robot's command for ``dt`` and advance time."""
+    def advance(self, commands: Sequence[Command] | FloatArray, dt: float) -> None:
+        """Integrate every robot's body-frame command (``Command`` objects or an ``(N, 3)``
+        array of ``(vx, vy, ω)``) for ``dt`` and advance time."""
         p = self.params
-        for i, cmd in enumerate(commands):
-            self.poses[i] = integrate(
-                self.poses[i], cmd, dt, p.dynamics, p.max_speed, p.max_turn_rate
-            )
-        self.poses[:, 2] = wrap_angle(self.poses[:, 2])
+        if isinstance(commands, np.ndarray):
+            u = commands
+        else:
+            u = np.array([[c.vx, c.vy, c.omega] for c in commands], dtype=np.float64)
+        if u.shape != (self.n, 3):
+            raise ValueError(f"World.advance: need {self.n} commands; got shape {u.shape}")
+        self.poses = integrate_all(
+            self.poses, u, dt, p.dynamics, p.max_speed, p.max_turn_rate, wrap=True
+        )
         if p.odometry_drift > 0:
             walk = self.rngs["drift"].standard_normal((self.n, 2))
             self._drift += p.odometry_drift * math.sqrt(dt) * walk
