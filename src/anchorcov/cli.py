@@ -11,6 +11,8 @@
   write the report.
 - ``anchorcov plot RESULTS_DIR [--svg]``, ``anchorcov animate SCENARIO --method M [--seed S]
   -o FILE.gif|.mp4 [--robot I] [--set KEY=VALUE …]``.
+- ``anchorcov bench [--quick] [--json] [--out DIR] [--only CASE …]``: medians of the hot paths
+  on this machine (:mod:`anchorcov.bench`), a table, ``DIR/bench.json`` and ``DIR/bench.png``.
 
 User errors (bad scenario, bad override, bad argument, unusable results directory) print one
 line on stderr and exit 2; Ctrl-C during a sweep keeps the finished tasks, prints one line and
@@ -116,6 +118,17 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     animate.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE"
+    )
+    bench = sub.add_parser("bench", help="time the hot paths on this machine (medians)")
+    bench.add_argument(
+        "--quick", action="store_true", help="every case and size, fewer repetitions"
+    )
+    bench.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    bench.add_argument(
+        "--out", default="bench-results", metavar="DIR", help="where bench.json and bench.png go"
+    )
+    bench.add_argument(
+        "--only", nargs="+", default=None, metavar="CASE", help="only these cases (see --help)"
     )
     return p
 
@@ -392,6 +405,44 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import CASES, BenchPlan, run_bench, table_rows, write
+
+    only = args.only or []
+    unknown = [c for c in only if c not in CASES]
+    if unknown:
+        _fail(f"--only: unknown case {unknown[0]!r}; allowed: {', '.join(CASES)}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        _fail(f"--out: {out} exists and is not a directory")
+
+    def progress(case: str) -> None:
+        if not args.json:
+            print(f"bench: {case} …", file=sys.stderr, flush=True)
+
+    report = run_bench(BenchPlan.make(args.quick, only), progress)
+    files = write(report, out)
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    m = report["machine"]
+    table = Table(
+        title=f"anchorcov bench · {m['cores']} cores · {m['cpu']} · Python {m['python']} · "
+        f"numpy {m['packages']['numpy']} · numba {m['packages']['numba']}"
+    )
+    for title in ("case", "N", "density", "median", "min", "max", "runs", "target"):
+        table.add_column(title, justify="left" if title in ("case", "density") else "right")
+    for row in table_rows(report):
+        table.add_row(*row)
+    console = Console(width=max(120, Console().width))
+    console.print(table)
+    console.print("wrote " + ", ".join(str(f) for f in files))
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``anchorcov`` console script."""
     from .experiments.config import ConfigError
@@ -406,6 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "reproduce": _cmd_reproduce,
         "plot": _cmd_plot,
         "animate": _cmd_animate,
+        "bench": _cmd_bench,
     }
     try:
         return handlers[args.command](args)

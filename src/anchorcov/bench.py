@@ -1,0 +1,519 @@
+"""``anchorcov bench``: how fast the hot paths run on this machine, as medians.
+
+Cases (each timed ``runs`` times after a warm-up; ``--quick`` keeps every case and size with
+fewer repetitions):
+
+1. ``cells``: every Voronoi cell and its moments for N random points in a square, uniform density
+   and a 3-component Gaussian mixture (:func:`~anchorcov.geometry.voronoi_cells_packed` +
+   :func:`~anchorcov.geometry.cell_moments_packed`).
+2. ``aoc-step``: one full AOC control step of the team at steady state (sensing, the message
+   round with consensus and gossip, every robot's own workspace, cell and centroid with the
+   density in its own frame, the commands and the motion), Gaussian mixture, disk graph for
+   N ≥ 200 (:class:`~anchorcov.sim.team.BatchedTeam`).
+3. ``cvt-step``: one global (GPS) Lloyd step for the same N and density: one diagram, every
+   centroid, every robot moves.
+4. ``reproduce``: wall time of ``anchorcov reproduce --trials 10`` (``--quick``: 2 trials) in a
+   fresh process writing to a temporary directory.
+5. ``memory``: peak resident memory of a 100-step AOC run with N = 1000, in a fresh process.
+6. ``cold-start``: from process start to the first finished AOC step, with the JIT cache warm
+   (``cached``) and with an empty one (``uncached``, everything compiled).
+
+Timings are wall-clock medians (min and max beside them) of ``time.perf_counter``; a benchmark
+never runs inside the test suite and a test never asserts a time. The table, ``bench.json`` and
+``bench.png`` (step time against N, log-log) go to ``--out``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import partial
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CASES", "TARGETS", "machine_info", "run_bench"]
+
+CASES = ("cells", "aoc-step", "cvt-step", "reproduce", "memory", "cold-start")
+CELL_SIZES = (4, 50, 200, 1000)
+STEP_SIZES = (4, 10, 50, 200, 1000)
+#: The performance issue's targets: (case, n, density) → seconds (memory: MB).
+TARGETS: dict[tuple[str, int | None, str | None], float] = {
+    ("aoc-step", 4, "gaussian_mixture"): 50e-6,
+    ("aoc-step", 50, "gaussian_mixture"): 0.5e-3,
+    ("aoc-step", 1000, "gaussian_mixture"): 10e-3,
+    ("cells", 1000, "uniform"): 2e-3,
+    ("memory", 1000, "gaussian_mixture"): 300.0,
+    ("reproduce", None, None): 60.0,
+    ("cold-start", None, "cached"): 3.0,
+}
+#: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
+SLOPE_TARGET = 1.2
+DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
+DISK_RANGE = 3.0  # m, with one robot per m² about 28 neighbours
+
+
+# -- the set-ups -----------------------------------------------------------------------------
+
+
+def _mixture_overrides(radius: float) -> list[str]:
+    """A 3-component mixture scaled to the workspace half-width (σ ≈ 0.3–0.5 r*)."""
+    r = radius
+    means = [[0.4 * r, 0.3 * r], [-0.5 * r, -0.2 * r], [0.1 * r, -0.6 * r]]
+    covs = [
+        [[0.16 * r * r, 0.03 * r * r], [0.03 * r * r, 0.09 * r * r]],
+        [[0.09 * r * r, 0.0], [0.0, 0.25 * r * r]],
+        [[0.2 * r * r, -0.05 * r * r], [-0.05 * r * r, 0.1 * r * r]],
+    ]
+    return [
+        "density.kind=gaussian_mixture",
+        f"density.means={json.dumps(means)}",
+        f"density.covs={json.dumps(covs)}",
+        "density.weights=[0.5, 0.3, 0.2]",
+    ]
+
+
+def team_scenario(n: int, steps: int = 100) -> Any:
+    """The aoc-step team: N robots at one per m² (r* = √N / 2), a Gaussian mixture, a complete
+    graph below :data:`DISK_FROM` robots and a disk graph of :data:`DISK_RANGE` from there."""
+    from .experiments.config import load_scenario
+
+    radius = 0.5 * math.sqrt(n)
+    overrides = [
+        f"robots.count={n}",
+        f"workspace.radius={radius}",
+        f"boundary.radius_min={0.1 * radius}",
+        f"boundary.radius_sigma={0.1 * radius}",
+        "metrics.restarts=0",
+        f"steps={steps}",
+        *_mixture_overrides(radius),
+    ]
+    if n >= DISK_FROM:
+        overrides += ["network.graph=disk", f"network.range={DISK_RANGE}"]
+    return load_scenario("small", overrides)
+
+
+def _random_square(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n, 2))
+
+
+# -- timing helpers --------------------------------------------------------------------------
+
+
+def _times(fn: Callable[[], object], runs: int, warmup: int = 2) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def _record(case: str, n: int | None, density: str | None, times: Sequence[float]) -> dict:
+    rec: dict[str, Any] = {
+        "case": case,
+        "n": n,
+        "density": density,
+        "median_s": statistics.median(times),
+        "min_s": min(times),
+        "max_s": max(times),
+        "runs": len(times),
+    }
+    target = TARGETS.get((case, n, density))
+    if target is not None:
+        rec["target_s"] = target
+        rec["met"] = rec["median_s"] <= target
+    return rec
+
+
+# -- the cases -------------------------------------------------------------------------------
+
+
+def _all_cells(points: np.ndarray, region: Any, density: Any) -> None:
+    from .geometry import cell_moments_packed
+    from .geometry.voronoi import voronoi_cells_packed
+
+    index = np.arange(points.shape[0], dtype=np.int64)
+    flat, offsets = voronoi_cells_packed(points, region.vertices, index)
+    cell_moments_packed(flat, offsets, density, points)
+
+
+def _lloyd_step(state: dict[str, np.ndarray], region: Any, density: Any) -> None:
+    """``p ← C_V(p)`` once, the generators kept in ``state["p"]``."""
+    from .geometry import cell_moments_packed
+    from .geometry.voronoi import voronoi_cells_packed
+
+    p = state["p"]
+    index = np.arange(p.shape[0], dtype=np.int64)
+    flat, offsets = voronoi_cells_packed(p, region.vertices, index)
+    state["p"] = cell_moments_packed(flat, offsets, density, p).centroid
+
+
+def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES) -> list[dict]:
+    """All cells and their moments of N random points in the square [−1, 1]²."""
+    from .geometry import GaussianMixture, Square, Uniform
+
+    region = Square((0.0, 0.0), 1.0, 0.0)
+    mixture = GaussianMixture(
+        np.array([[0.4, 0.3], [-0.5, -0.2], [0.1, -0.6]]),
+        np.array(
+            [[[0.16, 0.03], [0.03, 0.09]], [[0.09, 0.0], [0.0, 0.25]], [[0.2, -0.05], [-0.05, 0.1]]]
+        ),
+        np.array([0.5, 0.3, 0.2]),
+    )
+    out = []
+    for name, density in (("uniform", Uniform()), ("gaussian_mixture", mixture)):
+        for n in sizes:
+            points = _random_square(n)
+            once = partial(_all_cells, points, region, density)
+            out.append(_record("cells", n, name, _times(once, runs)))
+    return out
+
+
+class _TeamStepper:
+    """One steady-state AOC team, stepped by the batched path exactly as the engine does."""
+
+    def __init__(self, n: int, method: str = "aoc") -> None:
+        from .experiments.runner import prepare
+        from .sim.network import neighbours
+        from .sim.team import BatchedTeam
+
+        s = team_scenario(n)
+        self.trial = prepare(s, method, 0)
+        spec = self.trial.spec
+        self.team = BatchedTeam(
+            [a.config for a in self.trial.agents], complete_graph=spec.graph == "complete"
+        )
+        # As the engine does: a graph that follows robot ids is computed once.
+        self._graph = (
+            None if spec.graph == "disk" else neighbours(spec.graph, self.trial.world.positions)
+        )
+        for _ in range(3):  # the first step runs consensus to agreement: not steady state
+            self.step()
+
+    def step(self) -> None:
+        from .sim.network import neighbours
+
+        world, spec = self.trial.world, self.trial.spec
+        graph = self._graph or neighbours(spec.graph, world.positions, spec.comm_range)
+        self.team.observe(world.observe_team(exact_global=spec.exact_global))
+        self.team.exchange(graph, spec.max_rounds)
+        world.advance(self.team.act(), spec.dt)
+
+
+def bench_aoc_step(runs: int, sizes: Sequence[int] = STEP_SIZES) -> list[dict]:
+    out = []
+    for n in sizes:
+        stepper = _TeamStepper(n)
+        out.append(_record("aoc-step", n, "gaussian_mixture", _times(stepper.step, runs, 1)))
+    return out
+
+
+def bench_cvt_step(runs: int, sizes: Sequence[int] = STEP_SIZES) -> list[dict]:
+    """One centralised Lloyd step: every cell, every centroid, every robot moves there."""
+    from .experiments.runner import build_density
+    from .geometry import Square
+
+    out = []
+    for n in sizes:
+        s = team_scenario(n)
+        density = build_density(s)
+        region = Square(s.anchor.position, s.workspace.radius, s.workspace.angle)
+        state = {"p": region.sample(np.random.default_rng(0), n)}
+        once = partial(_lloyd_step, state, region, density)
+        out.append(_record("cvt-step", n, "gaussian_mixture", _times(once, runs)))
+    return out
+
+
+def _python(code: str, env: dict[str, str] | None = None, timeout: float = 1800) -> str:
+    """Run ``code`` in a fresh interpreter; returns its stdout (raises on failure)."""
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        timeout=timeout,
+        check=False,
+    )
+    if done.returncode != 0:
+        tail = done.stderr.strip().splitlines()[-1:] or ["(no output)"]
+        raise RuntimeError(f"bench subprocess failed: {tail[0]}")
+    return done.stdout
+
+
+def bench_reproduce(trials: int, runs: int = 1) -> list[dict]:
+    times = []
+    for _ in range(runs):
+        with tempfile.TemporaryDirectory(prefix="anchorcov-bench-") as tmp:
+            t0 = time.perf_counter()
+            code = (
+                "import sys; from anchorcov.cli import main; "
+                f"sys.exit(main(['reproduce', '--trials', '{trials}', '--out', {tmp!r}, "
+                "'--quiet']))"
+            )
+            _python(code)
+            times.append(time.perf_counter() - t0)
+    rec = _record("reproduce", None, None, times)
+    rec["trials"] = trials
+    if trials != 10:
+        rec.pop("target_s", None)
+        rec.pop("met", None)
+    return [rec]
+
+
+_MEMORY_CODE = """
+import resource
+from anchorcov.bench import team_scenario
+from anchorcov.experiments.runner import simulate
+result = simulate(team_scenario({n}, steps={steps}), "aoc", 0)
+assert result.extra["team_path"] == "batched"
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+"""
+
+
+def bench_memory(n: int = 1000, steps: int = 100) -> list[dict]:
+    peak = float(_python(_MEMORY_CODE.format(n=n, steps=steps)).split()[-1])
+    rec: dict[str, Any] = {
+        "case": "memory",
+        "n": n,
+        "density": "gaussian_mixture",
+        "steps": steps,
+        "peak_mb": peak,
+        "runs": 1,
+    }
+    target = TARGETS[("memory", n, "gaussian_mixture")] if n == 1000 else None
+    if target is not None:
+        rec["target_mb"] = target
+        rec["met"] = peak <= target
+    return [rec]
+
+
+_COLD_CODE = """
+import time
+start = float({start!r})
+from anchorcov.bench import _TeamStepper
+_TeamStepper.__init__  # the import is part of the cold start
+from anchorcov.experiments.config import load_scenario
+from anchorcov.experiments.runner import prepare
+from anchorcov.sim.network import neighbours
+from anchorcov.sim.team import BatchedTeam
+t = prepare(load_scenario("small"), "aoc", 0)
+team = BatchedTeam([a.config for a in t.agents])
+team.observe(t.world.observe_team())
+team.exchange(neighbours("complete", t.world.positions), t.spec.max_rounds)
+t.world.advance(team.act(), t.spec.dt)
+print(time.time() - start)
+"""
+
+
+def bench_cold_start(runs: int) -> list[dict]:
+    out = []
+    with tempfile.TemporaryDirectory(prefix="anchorcov-jit-") as cache:
+        uncached = [
+            float(
+                _python(_COLD_CODE.format(start=time.time()), {"NUMBA_CACHE_DIR": cache}).split()[
+                    -1
+                ]
+            )
+        ]
+    out.append(_record("cold-start", None, "uncached", uncached))
+    _python(_COLD_CODE.format(start=time.time()))  # make sure the default cache is warm
+    cached = [float(_python(_COLD_CODE.format(start=time.time())).split()[-1]) for _ in range(runs)]
+    out.append(_record("cold-start", None, "cached", cached))
+    return out
+
+
+# -- the report ------------------------------------------------------------------------------
+
+
+def machine_info() -> dict[str, Any]:
+    """Where the numbers were measured."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = {}
+    for pkg in ("anchorcov", "numpy", "scipy", "numba", "pyarrow", "matplotlib"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "cores": os.cpu_count(),
+        "cpu": cpu,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "packages": versions,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+
+
+def slopes(cases: Sequence[dict], from_n: int = DISK_FROM) -> list[dict]:
+    """Least-squares log-log slope of the median time against N for N ≥ ``from_n``."""
+    out = []
+    groups: dict[tuple[str, str], list[tuple[int, float]]] = {}
+    for c in cases:
+        if c.get("n") and "median_s" in c and c["case"] in ("cells", "aoc-step", "cvt-step"):
+            groups.setdefault((c["case"], c["density"]), []).append((c["n"], c["median_s"]))
+    for (case, density), pts in groups.items():
+        big = [(n, t) for n, t in pts if n >= from_n]
+        if len(big) < 2:
+            continue
+        x = np.log([n for n, _ in big])
+        y = np.log([t for _, t in big])
+        slope = float(np.polyfit(x, y, 1)[0])
+        out.append(
+            {
+                "case": case,
+                "density": density,
+                "from_n": from_n,
+                "slope": slope,
+                "target": SLOPE_TARGET,
+                "met": slope <= SLOPE_TARGET,
+            }
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class BenchPlan:
+    """What to run: the cases and the repetitions of each kind."""
+
+    cases: tuple[str, ...]
+    runs: int
+    reproduce_trials: int
+
+    @classmethod
+    def make(cls, quick: bool, only: Sequence[str] = ()) -> BenchPlan:
+        cases = tuple(only) if only else CASES
+        return cls(cases, 5 if quick else 21, 2 if quick else 10)
+
+
+def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None) -> dict:
+    """Run the planned cases; returns ``{"machine": …, "cases": […], "slopes": […]}``."""
+    cases: list[dict] = []
+    for case in plan.cases:
+        progress(case)
+        if case == "cells":
+            cases += bench_cells(plan.runs)
+        elif case == "aoc-step":
+            cases += bench_aoc_step(plan.runs)
+        elif case == "cvt-step":
+            cases += bench_cvt_step(plan.runs)
+        elif case == "reproduce":
+            cases += bench_reproduce(plan.reproduce_trials)
+        elif case == "memory":
+            cases += bench_memory()
+        elif case == "cold-start":
+            cases += bench_cold_start(3 if plan.runs < 10 else 5)
+        else:
+            raise ValueError(f"bench: unknown case {case!r}; allowed: {', '.join(CASES)}")
+    return {"machine": machine_info(), "cases": cases, "slopes": slopes(cases)}
+
+
+def _seconds(x: float) -> str:
+    if x < 1e-3:
+        return f"{x * 1e6:.1f} µs"
+    if x < 1.0:
+        return f"{x * 1e3:.2f} ms"
+    return f"{x:.2f} s"
+
+
+def table_rows(report: dict) -> list[list[str]]:
+    """Rows of the printed table: case, N, density, median, min, max, runs, target."""
+    rows = []
+    for c in report["cases"]:
+        if "peak_mb" in c:
+            med = lo = hi = f"{c['peak_mb']:.0f} MB"
+            target = f"≤ {c['target_mb']:.0f} MB" if "target_mb" in c else ""
+        else:
+            med, lo, hi = _seconds(c["median_s"]), _seconds(c["min_s"]), _seconds(c["max_s"])
+            target = f"≤ {_seconds(c['target_s'])}" if "target_s" in c else ""
+        if "met" in c:
+            target += " ✓" if c["met"] else " ✗"
+        n = "" if c.get("n") is None else str(c["n"])
+        rows.append([c["case"], n, c.get("density") or "", med, lo, hi, str(c["runs"]), target])
+    for s in report["slopes"]:
+        mark = " ✓" if s["met"] else " ✗"
+        rows.append(
+            [
+                f"slope {s['case']}",
+                f"≥{s['from_n']}",
+                s["density"],
+                f"{s['slope']:.2f}",
+                "",
+                "",
+                "",
+                f"≤ {s['target']}{mark}",
+            ]
+        )
+    return rows
+
+
+def draw(report: dict, path: Path) -> None:
+    """Step time against N on log-log axes (median, min–max bars) with a slope-1 guide."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), constrained_layout=True)
+    groups: dict[str, list[dict]] = {}
+    for c in report["cases"]:
+        if c["case"] in ("cells", "aoc-step", "cvt-step") and "median_s" in c:
+            groups.setdefault(f"{c['case']} ({c['density']})", []).append(c)
+    for label, cs in groups.items():
+        cs = sorted(cs, key=lambda c: c["n"])
+        n = np.array([c["n"] for c in cs], dtype=float)
+        med = np.array([c["median_s"] for c in cs])
+        err = np.array([[m - c["min_s"], c["max_s"] - m] for c, m in zip(cs, med, strict=True)]).T
+        ax.errorbar(n, med, yerr=err, marker="o", capsize=3, label=label)
+    if groups:
+        ns = np.array([4.0, 1000.0])
+        ref = (
+            min(c["median_s"] for cs in groups.values() for c in cs if c["n"] == 1000)
+            if any(c["n"] == 1000 for cs in groups.values() for c in cs)
+            else 1e-3
+        )
+        ax.plot(ns, ref * ns / 1000.0, "k:", lw=1, label="slope 1")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("robots / points N")
+    ax.set_ylabel("time per step (s)")
+    m = report["machine"]
+    ax.set_title(f"anchorcov bench: {m['cores']} cores, Python {m['python']}", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write(report: dict, out: Path) -> list[Path]:
+    """``bench.json`` and ``bench.png`` in ``out`` (atomic: temporary file, then rename)."""
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / "bench.json"
+    tmp = target.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    os.replace(tmp, target)
+    figure = out / "bench.png"
+    tmp_png = out / "bench.tmp.png"
+    draw(report, tmp_png)
+    os.replace(tmp_png, figure)
+    return [target, figure]
