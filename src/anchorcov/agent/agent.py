@@ -216,7 +216,10 @@ class CoverageAgent:
         flat, offsets = voronoi_cells_packed(
             points, region.vertices, np.array([own], dtype=np.int64)
         )
-        moments = cell_moments_packed(flat, offsets, obs.density, points[own : own + 1])
+        # Only the centroid drives the robot (the cost is the metrics' business).
+        moments = cell_moments_packed(
+            flat, offsets, obs.density, points[own : own + 1], need_cost=False
+        )
         self.cell = flat
         p = obs.position
         if offsets[1] == 0:

@@ -18,8 +18,9 @@ __all__ = ["LloydResult", "lloyd", "partition_cost"]
 
 @dataclass(frozen=True, eq=False)
 class LloydResult:
-    """``positions`` (N, 2) final generators, ``costs`` H_V at every iterate (the start included),
-    ``iterations`` performed and whether ``max‖C − p‖ ≤ tol`` was reached."""
+    """``positions`` (N, 2) final generators, ``costs`` H_V at every iterate (the start included;
+    only the final one with ``record_costs=False``), ``iterations`` performed and whether
+    ``max‖C − p‖ ≤ tol`` was reached."""
 
     positions: FloatArray
     costs: FloatArray
@@ -40,8 +41,12 @@ def lloyd(
     density: Density | None = None,
     tol: float = 1e-9,
     max_iter: int = 10_000,
+    record_costs: bool = True,
 ) -> LloydResult:
     """Iterate ``p ← C_V(p)`` (eq. ``eq:centroid``) until ``max_i ‖C_i − p_i‖ ≤ tol``.
+
+    ``record_costs=False`` computes ``H_V`` only at the final iterate: the iterations need only
+    the centroids, which for Gaussian mixtures are cheaper than the cost.
 
     Each iteration cannot increase ``H_V``: moving every generator to its cell's centroid
     minimises the cost of the fixed partition, and re-partitioning minimises it for the fixed
@@ -60,8 +65,9 @@ def lloyd(
     iterations = 0
     while True:
         flat, offsets = voronoi_cells_packed(p, region.vertices, index)
-        m = cell_moments_packed(flat, offsets, density, p)
-        costs.append(m.total_cost)
+        m = cell_moments_packed(flat, offsets, density, p, need_cost=record_costs)
+        if record_costs:
+            costs.append(m.total_cost)
         step = float(np.max(np.hypot(*(m.centroid - p).T)))
         if step <= tol:
             converged = True
@@ -70,4 +76,6 @@ def lloyd(
             break
         p = m.centroid
         iterations += 1
+    if not record_costs:
+        costs.append(partition_cost(p, region, density))
     return LloydResult(p, np.asarray(costs), iterations, converged)

@@ -31,11 +31,16 @@ class CellMoments:
 
 
 def cell_moments_packed(
-    flat: FloatArray, offsets: IntArray, density: Density, about: FloatArray
+    flat: FloatArray,
+    offsets: IntArray,
+    density: Density,
+    about: FloatArray,
+    need_cost: bool = True,
 ) -> CellMoments:
-    """:func:`cell_moments` on packed cells (no Python per cell)."""
+    """:func:`cell_moments` on packed cells (no Python per cell). ``need_cost=False``: only
+    mass and centroid are wanted (the cost may then be anything, e.g. NaN)."""
     about = np.ascontiguousarray(about, dtype=np.float64).reshape(-1, 2)
-    mass, first, cost = density.moments_packed(flat, offsets, about)
+    mass, first, cost = density.moments_packed(flat, offsets, about, need_cost=need_cost)
     # A cell with no mass has no density-weighted centroid: use its geometric centroid
     # (the uniform one), and for an empty cell the reference point itself (no motion).
     centroid = about.copy()

@@ -43,11 +43,16 @@ def optimal_cost(
     """
     size = float(np.sqrt(region.area))
     tol = rel_tol * size
-    best = lloyd(start, region, density, tol=tol, max_iter=max_iter)
+    best = lloyd(start, region, density, tol=tol, max_iter=max_iter, record_costs=False)
     best_cost, best_p, converged = float(best.costs[-1]), best.positions, best.converged
     for _ in range(restarts):
         trial = lloyd(
-            region.sample(rng, start.shape[0]), region, density, tol=tol, max_iter=max_iter
+            region.sample(rng, start.shape[0]),
+            region,
+            density,
+            tol=tol,
+            max_iter=max_iter,
+            record_costs=False,
         )
         converged &= trial.converged
         if trial.costs[-1] < best_cost:

@@ -710,7 +710,8 @@ class BatchedTeam:
             world_flat, about = _own_to_world(
                 own_flat, offsets, obs.own_from_world, obs.odometry[:, :2]
             )
-            world_c = cell_moments_packed(world_flat, offsets, density, about).centroid
+            world_c = cell_moments_packed(world_flat, offsets, density, about, need_cost=False)
+            world_c = world_c.centroid
             self.centroid[:] = _world_to_own(world_c, obs.own_from_world)
             _commands(
                 self.centroid,
