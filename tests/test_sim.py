@@ -230,7 +230,7 @@ def test_disk_graph_equals_all_pairs(n: int, side: float, reach: float) -> None:
     if n >= 50:
         pts[1] = pts[0] + [reach, 0.0]  # exactly at the range: linked
         pts[2] = pts[0] + [0.0, reach * (1 + 1e-15)]  # just beyond: not linked
-    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
-    expected = d <= reach
+    diff = pts[:, None, :] - pts[None, :, :]
+    expected = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] <= reach * reach
     np.fill_diagonal(expected, False)
     np.testing.assert_array_equal(adjacency("disk", pts, reach), expected)

@@ -159,7 +159,8 @@ def _lloyd_step(state: dict[str, np.ndarray], region: Any, density: Any) -> None
     p = state["p"]
     index = np.arange(p.shape[0], dtype=np.int64)
     flat, offsets = voronoi_cells_packed(p, region.vertices, index)
-    state["p"] = cell_moments_packed(flat, offsets, density, p).centroid
+    # A Lloyd step needs the centroids only (the cost is a metric, not part of the step).
+    state["p"] = cell_moments_packed(flat, offsets, density, p, need_cost=False).centroid
 
 
 def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES) -> list[dict]:
@@ -201,7 +202,11 @@ class _TeamStepper:
         self._graph = (
             None if spec.graph == "disk" else neighbours(spec.graph, self.trial.world.positions)
         )
-        for _ in range(3):  # the first step runs consensus to agreement: not steady state
+        # Steady state: the first step runs consensus to agreement, and on a disk graph the
+        # relayed positions need the graph's diameter in steps to reach everyone (ages then
+        # span 0 … diam, the most positions a view holds).
+        warm = 3 if spec.graph == "complete" else 40
+        for _ in range(warm):
             self.step()
 
     def step(self) -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -30,9 +29,9 @@ def neighbours(
     """The chosen graph over robots in id order as CSR rows ``(indptr, indices)``: robot *i*'s
     neighbours are ``indices[indptr[i]:indptr[i + 1]]``, ascending, never *i* itself.
 
-    ``disk`` links robots within ``comm_range`` of each other (``hypot(Δx, Δy) ≤ range`` on
-    true positions: it changes as they move); ``ring`` and ``line`` follow robot ids. Every
-    graph is undirected.
+    ``disk`` links robots within ``comm_range`` of each other (``Δx² + Δy² ≤ range²`` in
+    floating point, on true positions: it changes as they move); ``ring`` and ``line`` follow
+    robot ids. Every graph is undirected.
     """
     p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
     n = p.shape[0]
@@ -98,33 +97,51 @@ def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarra
         b = by[i] * cols + bx[i]
         members[fill[b]] = i
         fill[b] += 1
-    # d² screens the pairs; only those within a relative 1e-9 of the range are decided by
-    # hypot, the definition (so the result is exactly ``hypot(Δx, Δy) <= reach``).
-    lo2 = reach * reach * (1.0 - 1e-9)
-    hi2 = reach * reach * (1.0 + 1e-9)
-    found = np.empty(n, dtype=np.int64)
-    chunks = []
-    for i in range(n):
-        count = 0
-        for gy in range(max(by[i] - 1, 0), min(by[i] + 2, rows)):
-            for gx in range(max(bx[i] - 1, 0), min(bx[i] + 2, cols)):
-                b = gy * cols + gx
-                for m in range(start[b], start[b + 1]):
-                    j = members[m]
-                    if j == i:
-                        continue
-                    dx = p[i, 0] - p[j, 0]
-                    dy = p[i, 1] - p[j, 1]
-                    d2 = dx * dx + dy * dy
-                    if d2 < lo2 or (d2 <= hi2 and math.hypot(dx, dy) <= reach):
-                        found[count] = j
-                        count += 1
-        row = np.sort(found[:count])
-        chunks.append(row)
-        indptr[i + 1] = indptr[i] + count
-    indices = np.empty(indptr[n], dtype=np.int64)
-    for i in range(n):
-        indices[indptr[i] : indptr[i + 1]] = chunks[i]
+    reach2 = reach * reach
+    # Each pair is examined once, from its smaller id i, in two passes (count, then fill).
+    # Row i then holds the smaller ids first (appended while those were processed, hence
+    # ascending) and its larger ids after; only the latter need sorting (insertion sort: few).
+    # The in-range test Δx² + Δy² ≤ range² is arithmetic, not a branch: whether a random
+    # neighbour is in range is unpredictable.
+    fill = np.zeros(n + 1, dtype=np.int64)
+    indices = np.empty(1, dtype=np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            for i in range(n):
+                indptr[i + 1] = indptr[i] + fill[i]
+            indices = np.empty(indptr[n], dtype=np.int64)
+            fill[:] = indptr
+        for i in range(n):
+            xi = p[i, 0]
+            yi = p[i, 1]
+            first = fill[i]
+            count = 0
+            for gy in range(max(by[i] - 1, 0), min(by[i] + 2, rows)):
+                for gx in range(max(bx[i] - 1, 0), min(bx[i] + 2, cols)):
+                    b = gy * cols + gx
+                    for m in range(start[b], start[b + 1]):
+                        j = members[m]
+                        dx = xi - p[j, 0]
+                        dy = yi - p[j, 1]
+                        c = int(dx * dx + dy * dy <= reach2) & int(j > i)
+                        if sweep == 0:
+                            count += c
+                            fill[j] += c
+                        elif c:
+                            indices[fill[i]] = j
+                            indices[fill[j]] = i
+                            fill[i] += 1
+                            fill[j] += 1
+            if sweep == 0:
+                fill[i] += count
+            else:
+                for u in range(first + 1, fill[i]):
+                    v = indices[u]
+                    w = u - 1
+                    while w >= first and indices[w] > v:
+                        indices[w + 1] = indices[w]
+                        w -= 1
+                    indices[w + 1] = v
     return indptr, indices
 
 

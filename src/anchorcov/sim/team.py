@@ -33,7 +33,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..agent.agent import AgentConfig, anchor_weight
 from ..agent.consensus import ConsensusMethod
@@ -229,7 +229,7 @@ def _linear_round(
             weight_sum[i] = _fsum(weight, indices[lo:hi])
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _gossip(
     age: np.ndarray, indptr: IntArray, indices: IntArray, cap: int, out: np.ndarray
 ) -> None:
@@ -240,9 +240,11 @@ def _gossip(
     ``1 + min(age[i, j], min_k age[k, j])``, exactly ``CoverageAgent.receive``'s rule (keep a
     relayed stamp only when newer) in the age domain; neighbours as CSR rows."""
     n = age.shape[0]
-    # Same narrow dtype as the ages (cap + 1 still fits), so the min loops vectorise.
-    best = np.empty(n, dtype=age.dtype)
-    for i in range(n):
+    # Rows are independent: one thread per block of rows, each writing only its own rows,
+    # so the result does not depend on the threads.
+    for i in prange(n):
+        # Same narrow dtype as the ages (cap + 1 still fits), so the min loops vectorise.
+        best = np.empty(n, dtype=age.dtype)
         row = age[i]
         for j in range(n):
             best[j] = row[j]
@@ -268,21 +270,23 @@ def _fresh_points(
     n = age.shape[0]
     depth = history.shape[0]
     span = min(max_age, step) + 1
-    used = np.zeros((n, span), dtype=np.bool_)
-    total = 0
+    # used[a, j]: some robot holds robot j at age a (rows contiguous in j, as age's rows are).
+    used = np.zeros((span + 1, n), dtype=np.bool_)
     for i in range(n):
+        row = age[i]
         for j in range(n):
-            a = age[i, j]
-            if a < span and not used[j, a]:
-                used[j, a] = True
-                total += 1
+            used[min(row[j], span), j] = True
+    total = 0
+    for j in range(n):
+        for a in range(span):
+            total += used[a, j]
     points = np.empty((total, 2))
     key = np.empty(total, dtype=np.int64)
     stamp = np.empty(total, dtype=np.int64)
     m = 0
     for j in range(n):
         for a in range(span):
-            if used[j, a]:
+            if used[a, j]:
                 t = (step - a) % depth
                 points[m, 0] = history[t, j, 0]
                 points[m, 1] = history[t, j, 1]
