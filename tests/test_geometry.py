@@ -338,3 +338,20 @@ def test_closest_point():
     np.testing.assert_allclose(UNIT.closest_point([2.0, 0.5]), [1.0, 0.5])
     np.testing.assert_allclose(UNIT.closest_point([-1.0, -2.0]), [0.0, 0.0])
     np.testing.assert_allclose(UNIT.closest_point([0.3, 0.4]), [0.3, 0.4])
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 30, 80])
+def test_compiled_uniform_lloyd_equals_the_python_loop(n: int) -> None:
+    """``record_costs=False`` with φ ≡ 1 runs one compiled loop; it must take the same steps
+    (positions bit for bit, iterations, convergence) and end at the same cost."""
+    region = Square((0.3, -0.2), 2.0, 0.4)
+    rng = np.random.default_rng(n)
+    start = region.sample(rng, n)
+    if n >= 7:
+        start[1] = start[0]  # a coincident pair: the sector rule must agree too
+    for tol, max_iter in [(1e-9, 10_000), (1e-3, 5)]:
+        a = lloyd(start, region, Uniform(), tol=tol, max_iter=max_iter)
+        b = lloyd(start, region, Uniform(), tol=tol, max_iter=max_iter, record_costs=False)
+        np.testing.assert_array_equal(a.positions, b.positions)
+        assert (a.iterations, a.converged) == (b.iterations, b.converged)
+        assert b.costs.shape == (1,) and b.costs[0] == pytest.approx(a.costs[-1], rel=1e-14)

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from .density import Density, Uniform
 from .moments import cell_moments_packed
-from .polygon import FloatArray
+from .polygon import FloatArray, _moments_about
 from .regions import ConvexPolygon
 from .voronoi import voronoi_cells_packed
 
@@ -33,6 +35,34 @@ def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -
     p = np.ascontiguousarray(points, dtype=np.float64)
     flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
     return cell_moments_packed(flat, offsets, density, p).total_cost
+
+
+@njit(cache=True)
+def _lloyd_uniform(
+    p: FloatArray, region: FloatArray, tol: float, max_iter: int
+) -> tuple[FloatArray, int, bool]:
+    """:func:`lloyd` for φ ≡ 1 without the cost record, in one compiled loop: the same cells
+    (:func:`voronoi_cells_packed`), centroids (exact polygon moments; an empty cell keeps its
+    generator) and stopping rule."""
+    n = p.shape[0]
+    index = np.arange(n)
+    iterations = 0
+    while True:
+        flat, offsets = voronoi_cells_packed(p, region, index)
+        centroid = p.copy()
+        step = 0.0
+        for i in range(n):
+            area, fx, fy, _ = _moments_about(flat[offsets[i] : offsets[i + 1]], p[i, 0], p[i, 1])
+            if area > 0.0:
+                centroid[i, 0] += fx / area
+                centroid[i, 1] += fy / area
+            step = max(step, math.hypot(centroid[i, 0] - p[i, 0], centroid[i, 1] - p[i, 1]))
+        if step <= tol:
+            return p, iterations, True
+        if iterations >= max_iter:
+            return p, iterations, False
+        p = centroid
+        iterations += 1
 
 
 def lloyd(
@@ -59,6 +89,11 @@ def lloyd(
     p = np.array(points, dtype=np.float64).reshape(-1, 2)
     if p.shape[0] < 1 or not np.isfinite(p).all():
         raise ValueError("lloyd: points must be a finite (N, 2) array with N ≥ 1")
+    if isinstance(density, Uniform) and not record_costs:
+        # The whole iteration compiled: for small teams the Python around each step cost
+        # more than the geometry.
+        p, iterations, converged = _lloyd_uniform(p, region.vertices, float(tol), int(max_iter))
+        return LloydResult(p, np.array([partition_cost(p, region, density)]), iterations, converged)
     index = np.arange(p.shape[0], dtype=np.int64)
     costs: list[float] = []
     converged = False
