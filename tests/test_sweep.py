@@ -314,8 +314,10 @@ def test_local_pool_and_dask_give_identical_results(tiny, tmp_path):
 
 def test_ctrl_c_stops_cleanly(tmp_path):
     out = tmp_path / "r"
-    # Full-length trials: long enough that the sweep is still running when SIGINT arrives.
-    scenario = _scenario_file(tmp_path, steps=300, trials=30)
+    # Long enough that the sweep is still running when SIGINT arrives: 1500 tasks of 1000
+    # steps (a task takes ~0.05 s or more, so finishing them all takes over a minute).
+    trials = 500
+    scenario = _scenario_file(tmp_path, steps=1000, trials=trials)
     argv = ["sweep", str(scenario), "--jobs", "2", "--out", str(out), "--quiet"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "anchorcov", *argv],
@@ -342,7 +344,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     _, alive = psutil.wait_procs(workers, timeout=10)
     assert not alive
     markers = list(out.glob("tiny/tasks/*/*.json"))
-    assert 0 < len(markers) < 90
+    assert 0 < len(markers) < 3 * trials
     for marker in markers:
         assert marker.with_suffix(".parquet").is_file(), marker
         json.loads(marker.read_text())

@@ -145,6 +145,12 @@ class GaussianMixture(Density):
         table = prepare_mixture(mu, sigma, w)
         object.__setattr__(self, "_table", table)
 
+    @property
+    def table(self) -> FloatArray:
+        """The prepared moment table (:func:`~anchorcov.geometry.gaussian.prepare_mixture`), for
+        compiled callers of :func:`~anchorcov.geometry.gaussian.mixture_moments_into`."""
+        return self._table
+
     def moments_packed(
         self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
     ) -> Moments:

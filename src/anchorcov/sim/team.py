@@ -19,9 +19,9 @@ few compiled calls per step, for the configurations it supports (:func:`batch_pr
 - **Consensus and gossip as arrays.** The linear boundary consensus (NOTES §1) runs the update
   of :class:`~anchorcov.agent.consensus.BoundaryConsensus` for every robot in one compiled
   round, in the same order of operations (neighbours by id, the same step sizes, the same local
-  stopping rule). The relayed positions (multi-hop gossip) are one matrix of stamps: robot *i*
-  knows robot *j* as measured at step ``S[i, j]``; a position is identified by its (robot,
-  stamp), so the offsets themselves come from a short history shared by all.
+  stopping rule). The relayed positions (multi-hop gossip) are one matrix of ages: robot *i*
+  knows robot *j* as measured ``age[i, j]`` steps ago; a position is identified by its (robot,
+  step), so the offsets themselves come from a short history shared by all.
 
 Results equal the per-agent path to rounding (``tests/test_team.py`` compares them on random
 teams, frames, graphs and densities); the two paths are each deterministic.
@@ -63,12 +63,6 @@ _SHARED = (
     "radius_min",
     "max_age",
 )
-
-
-def density_table(density: GaussianMixture) -> FloatArray:
-    """The mixture's prepared moment table (:func:`~anchorcov.geometry.gaussian.prepare_mixture`),
-    built once per density object."""
-    return density._table
 
 
 def batch_problem(configs: Sequence[AgentConfig], drop: float) -> str | None:
@@ -679,7 +673,7 @@ class BatchedTeam:
         commands = np.empty((n, 3))
         if isinstance(density, Uniform | GaussianMixture):
             gaussian = isinstance(density, GaussianMixture)
-            table = density_table(density) if gaussian else self._no_table
+            table = density.table if isinstance(density, GaussianMixture) else self._no_table
             flat, offsets = _act_fused(
                 boundary,
                 c.radius_min,
