@@ -308,9 +308,7 @@ def bench_memory(n: int = 1000, steps: int = 100) -> list[dict]:
 
 _COLD_CODE = """
 import time
-start = float({start!r})
-from anchorcov.bench import _TeamStepper
-_TeamStepper.__init__  # the import is part of the cold start
+start = float({start!r})  # the parent's clock just before it started this process
 from anchorcov.experiments.config import load_scenario
 from anchorcov.experiments.runner import prepare
 from anchorcov.sim.network import neighbours
