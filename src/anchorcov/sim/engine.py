@@ -203,7 +203,7 @@ def run(
     # Graphs that follow robot ids do not change: computed once.
     static_graph = spec.graph in ("complete", "ring", "line")
     graph = neighbours(spec.graph, world.positions, spec.comm_range) if static_graph else None
-    links = adjacency(spec.graph, world.positions, spec.comm_range)
+    links = adjacency(spec.graph, world.positions) if static_graph else None
     for step in range(spec.steps):
         if not static_graph:
             graph = neighbours(spec.graph, world.positions, spec.comm_range)
