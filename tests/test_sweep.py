@@ -312,6 +312,10 @@ def test_local_pool_and_dask_give_identical_results(tiny, tmp_path):
     _assert_same_results(pool, remote)
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_cleanly(tmp_path):
     out = tmp_path / "r"
     # Long enough that the sweep is still running when SIGINT arrives: 1500 tasks of 1000
@@ -324,6 +328,10 @@ def test_ctrl_c_stops_cleanly(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A process started with SIGINT ignored keeps ignoring it (Python then installs no
+        # KeyboardInterrupt handler), and a test runner's worker may ignore it: give the
+        # sweep the disposition a terminal would.
+        preexec_fn=_default_sigint,
     )
     try:
         deadline = time.monotonic() + 120
