@@ -43,10 +43,13 @@ def cell_moments_packed(
     mass, first, cost = density.moments_packed(flat, offsets, about, need_cost=need_cost)
     # A cell with no mass has no density-weighted centroid: use its geometric centroid
     # (the uniform one), and for an empty cell the reference point itself (no motion).
-    centroid = about.copy()
     positive = mass > 0
-    centroid[positive] += first[positive] / mass[positive, None]
-    if not positive.all():
+    if positive.all():
+        # The common case, without the masked indexing (it costs more than the division).
+        centroid = about + first / mass[:, None]
+    else:
+        centroid = about.copy()
+        centroid[positive] += first[positive] / mass[positive, None]
         area, ufirst, _ = uniform_moments_packed(flat, offsets, about)
         fallback = ~positive & (area > 0)
         centroid[fallback] += ufirst[fallback] / area[fallback, None]
