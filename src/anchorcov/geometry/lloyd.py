@@ -10,7 +10,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from .density import Density, Uniform
-from .moments import cell_moments_packed
+from .moments import cell_moments_packed, centroids_packed
 from .polygon import FloatArray, _moments_about
 from .regions import ConvexPolygon
 from .voronoi import voronoi_cells_packed
@@ -42,20 +42,23 @@ def _lloyd_uniform(
     p: FloatArray, region: FloatArray, tol: float, max_iter: int
 ) -> tuple[FloatArray, int, bool]:
     """:func:`lloyd` for φ ≡ 1 without the cost record, in one compiled loop: the same cells
-    (:func:`voronoi_cells_packed`), centroids (exact polygon moments; an empty cell keeps its
-    generator) and stopping rule."""
+    (:func:`voronoi_cells_packed`), centroids (:func:`centroids_packed` of the exact polygon
+    moments) and stopping rule."""
     n = p.shape[0]
     index = np.arange(n)
+    area = np.empty(n)
+    first = np.empty((n, 2))
     iterations = 0
     while True:
         flat, offsets = voronoi_cells_packed(p, region, index)
-        centroid = p.copy()
+        for i in range(n):
+            a, fx, fy, _ = _moments_about(flat[offsets[i] : offsets[i + 1]], p[i, 0], p[i, 1])
+            area[i] = a
+            first[i, 0] = fx
+            first[i, 1] = fy
+        centroid = centroids_packed(flat, offsets, p, area, first)
         step = 0.0
         for i in range(n):
-            area, fx, fy, _ = _moments_about(flat[offsets[i] : offsets[i + 1]], p[i, 0], p[i, 1])
-            if area > 0.0:
-                centroid[i, 0] += fx / area
-                centroid[i, 1] += fy / area
             step = max(step, math.hypot(centroid[i, 0] - p[i, 0], centroid[i, 1] - p[i, 1]))
         if step <= tol:
             return p, iterations, True

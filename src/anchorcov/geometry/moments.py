@@ -7,12 +7,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from .density import Density
-from .polygon import FloatArray, IntArray, pack, uniform_moments_packed
+from .polygon import FloatArray, IntArray, _moments_about, pack
 
-__all__ = ["CellMoments", "cell_moments", "cell_moments_packed"]
+__all__ = ["CellMoments", "cell_moments", "cell_moments_packed", "centroids_packed"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -30,6 +31,28 @@ class CellMoments:
         return float(self.cost.sum())
 
 
+@njit(cache=True)
+def centroids_packed(
+    flat: FloatArray, offsets: IntArray, about: FloatArray, mass: FloatArray, first: FloatArray
+) -> FloatArray:
+    """Centroids from packed moments about ``about``: ``C = p + F/M`` where ``M > 0``; a cell
+    with no mass has no density-weighted centroid, so its geometric (uniform) one; an empty
+    cell the reference point itself (no motion). Compiled, for batched callers too."""
+    out = about.copy()
+    for i in range(offsets.shape[0] - 1):
+        if mass[i] > 0.0:
+            out[i, 0] += first[i, 0] / mass[i]
+            out[i, 1] += first[i, 1] / mass[i]
+        elif offsets[i + 1] - offsets[i] >= 3:
+            a, fx, fy, _ = _moments_about(
+                flat[offsets[i] : offsets[i + 1]], about[i, 0], about[i, 1]
+            )
+            if a > 0.0:
+                out[i, 0] += fx / a
+                out[i, 1] += fy / a
+    return out
+
+
 def cell_moments_packed(
     flat: FloatArray,
     offsets: IntArray,
@@ -41,18 +64,7 @@ def cell_moments_packed(
     mass and centroid are wanted (the cost may then be anything, e.g. NaN)."""
     about = np.ascontiguousarray(about, dtype=np.float64).reshape(-1, 2)
     mass, first, cost = density.moments_packed(flat, offsets, about, need_cost=need_cost)
-    # A cell with no mass has no density-weighted centroid: use its geometric centroid
-    # (the uniform one), and for an empty cell the reference point itself (no motion).
-    positive = mass > 0
-    if positive.all():
-        # The common case, without the masked indexing (it costs more than the division).
-        centroid = about + first / mass[:, None]
-    else:
-        centroid = about.copy()
-        centroid[positive] += first[positive] / mass[positive, None]
-        area, ufirst, _ = uniform_moments_packed(flat, offsets, about)
-        fallback = ~positive & (area > 0)
-        centroid[fallback] += ufirst[fallback] / area[fallback, None]
+    centroid = centroids_packed(flat, offsets, about, mass, np.ascontiguousarray(first))
     return CellMoments(mass, centroid, cost)
 
 

@@ -21,8 +21,6 @@ __all__ = [
     "SE2",
     "angle_difference",
     "rotation",
-    "se2_apply",
-    "se2_compose",
     "se2_inverse",
     "wrap_angle",
     "wrap_scalar",
@@ -149,19 +147,6 @@ class SE2:
 # -- batches of transforms: (N, 3) arrays of (x, y, θ), one SE2 per row ---------------------------
 
 
-def se2_compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Row-wise ``a ∘ b`` (first ``b``, then ``a``) of ``(N, 3)`` transform arrays, θ wrapped;
-    the same arithmetic as :meth:`SE2.compose`."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
-    b = np.asarray(b, dtype=np.float64).reshape(-1, 3)
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[:, 0] = a[:, 0] + c * b[:, 0] - s * b[:, 1]
-    out[:, 1] = a[:, 1] + s * b[:, 0] + c * b[:, 1]
-    out[:, 2] = wrap_angle(a[:, 2] + b[:, 2])
-    return out
-
-
 def se2_inverse(a: ArrayLike) -> NDArray[np.float64]:
     """Row-wise inverse of an ``(N, 3)`` transform array (as :meth:`SE2.inverse`)."""
     a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
@@ -171,13 +156,3 @@ def se2_inverse(a: ArrayLike) -> NDArray[np.float64]:
     out[:, 1] = s * a[:, 0] - c * a[:, 1]
     out[:, 2] = wrap_angle(-a[:, 2])
     return out
-
-
-def se2_apply(a: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
-    """Map points by each row's transform: ``(N, 3)`` with points ``(2,)`` (one point for every
-    transform) or ``(N, 2)`` (point i by transform i) → ``(N, 2)``."""
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
-    p = np.asarray(points, dtype=np.float64)
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    px, py = (p[0], p[1]) if p.ndim == 1 else (p[:, 0], p[:, 1])
-    return np.column_stack([c * px - s * py + a[:, 0], s * px + c * py + a[:, 1]])

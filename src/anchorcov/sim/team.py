@@ -39,6 +39,7 @@ from ..agent.agent import AgentConfig, anchor_weight
 from ..agent.consensus import ConsensusMethod
 from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wrap_angle
 from ..geometry.gaussian import mixture_centroid_moments_into
+from ..geometry.moments import centroids_packed
 from ..geometry.polygon import FloatArray, IntArray, _moments_about
 from ..geometry.se2 import wrap_scalar
 from ..geometry.voronoi import cells_with_views, snap_points
@@ -392,27 +393,6 @@ def _world_to_own(points: FloatArray, own_from_world: FloatArray) -> FloatArray:
 
 
 @njit(cache=True)
-def _centroids(
-    flat: FloatArray, offsets: IntArray, about: FloatArray, mass: FloatArray, first: FloatArray
-) -> FloatArray:
-    """``C = p + F/M`` where ``M > 0``; a massless cell its geometric centroid; an empty cell
-    ``p`` (as :func:`~anchorcov.geometry.cell_moments_packed`)."""
-    out = about.copy()
-    for i in range(offsets.shape[0] - 1):
-        if mass[i] > 0.0:
-            out[i, 0] += first[i, 0] / mass[i]
-            out[i, 1] += first[i, 1] / mass[i]
-        elif offsets[i + 1] - offsets[i] >= 3:
-            a, fx, fy, _ = _moments_about(
-                flat[offsets[i] : offsets[i + 1]], about[i, 0], about[i, 1]
-            )
-            if a > 0.0:
-                out[i, 0] += fx / a
-                out[i, 1] += fy / a
-    return out
-
-
-@njit(cache=True)
 def _commands(
     centroid: FloatArray,
     offsets: IntArray,
@@ -500,7 +480,7 @@ def _act_fused(
         own_flat = _to_own(flat, offsets, anchor, delta)
         world_flat, about = _own_to_world(own_flat, offsets, own_from_world, odometry[:, :2])
         mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first)
-        world_c = _centroids(world_flat, offsets, about, mass, first)
+        world_c = centroids_packed(world_flat, offsets, about, mass, first)
         centroid[:] = _world_to_own(world_c, own_from_world)
     else:
         for i in range(n):
@@ -510,13 +490,9 @@ def _act_fused(
             mass[i] = a
             first[i, 0] = fx
             first[i, 1] = fy
-        rel = _centroids(flat, offsets, offset, mass, first)
-        # Back to each robot's own frame: x = ⁱp_AP + R(δ_i)ᵀ c.
-        for i in range(n):
-            c, s = math.cos(delta[i]), math.sin(delta[i])
-            x, y = rel[i, 0], rel[i, 1]
-            centroid[i, 0] = anchor[i, 0] + c * x + s * y
-            centroid[i, 1] = anchor[i, 1] - s * x + c * y
+        rel = centroids_packed(flat, offsets, offset, mass, first)
+        # Back to each robot's own frame, one point per robot.
+        centroid[:] = _to_own(rel, np.arange(n + 1), anchor, delta)
     _commands(
         centroid,
         offsets,
@@ -781,13 +757,11 @@ class RobotView:
             ids = [int(j) for j in np.flatnonzero(row <= t.config.max_age)]
             depth = t._history.shape[0]
             offsets = np.array([t._history[(obs.step - int(row[j])) % depth, j] for j in ids])
-        c, s = math.cos(t._delta[i]), math.sin(t._delta[i])
-        a = obs.anchor[i]
-        points = np.column_stack(
-            [
-                a[0] + c * offsets[:, 0] + s * offsets[:, 1],
-                a[1] - s * offsets[:, 0] + c * offsets[:, 1],
-            ]
+        points = _to_own(
+            np.ascontiguousarray(offsets, dtype=np.float64),
+            np.array([0, len(ids)]),
+            obs.anchor[i : i + 1],
+            t._delta[i : i + 1],
         )
         own = ids.index(i)
         points[own] = obs.odometry[i, :2]
