@@ -613,6 +613,42 @@ def test_batched_equals_single_cell_calls() -> None:
         np.testing.assert_array_equal(f, first[c])
 
 
+def test_parallel_spans_equal_single_cell_calls() -> None:
+    """Many cells are split into spans run by parallel threads: each cell's moments are the
+    same bits as computing that cell alone, and as one thread computes them all."""
+    import numba
+
+    from anchorcov.geometry import Square
+    from anchorcov.geometry.voronoi import voronoi_cells_packed
+
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-4.0, 4.0, (70, 2))
+    flat, offsets = voronoi_cells_packed(
+        points, Square((0.0, 0.0), 5.0, 0.3).vertices, np.arange(70, dtype=np.int64)
+    )
+    weights = np.array([0.5, 2.0, 1.25])
+    got = gaussian_mixture_moments(flat, offsets, points, MEANS, COVS, weights)
+    for c in range(70):
+        one = gaussian_mixture_moments(
+            flat[offsets[c] : offsets[c + 1]],
+            np.array([0, offsets[c + 1] - offsets[c]]),
+            points[c : c + 1],
+            MEANS,
+            COVS,
+            weights,
+        )
+        assert (one[0][0], one[2][0]) == (got[0][c], got[2][c])
+        np.testing.assert_array_equal(one[1][0], got[1][c])
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        serial = gaussian_mixture_moments(flat, offsets, points, MEANS, COVS, weights)
+    finally:
+        numba.set_num_threads(threads)
+    for a, b in zip(serial, got, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize(
     "name", ["hexagon_mean_just_outside", "triangle_tail_11sigma_corr", "sliver_across_mean"]
 )

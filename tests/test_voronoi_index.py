@@ -208,6 +208,41 @@ def test_cells_with_views_seeing_everything_is_voronoi_cells_packed() -> None:
     assert np.array_equal(ref_flat, got_flat)
 
 
+def test_cells_with_views_parallel_spans_equal_the_serial_walk() -> None:
+    """Enough queries for parallel spans, and cells with more vertices than a span's slot
+    (a site ringed by 40 others): every cell the same bits as the reference, and as one
+    thread computes them."""
+    import numba
+
+    rng = np.random.default_rng(21)
+    ring = 40
+    angles = np.linspace(0.0, 2.0 * math.pi, ring, endpoint=False)
+    around = [0.5, 0.5] + 0.05 * np.column_stack([np.cos(angles), np.sin(angles)])
+    raw = np.vstack([[0.5, 0.5], around, rng.uniform(0.0, 1.0, (120, 2))])
+    points = vor.snap_points(np.ascontiguousarray(raw), 1.0)
+    n = points.shape[0]
+    key = np.arange(n, dtype=np.int64)
+    stamp = np.zeros(n, dtype=np.int64)
+    sites = np.concatenate([np.arange(n), [0, 0, 0]]).astype(np.int64)
+    view = np.zeros((sites.shape[0], n), dtype=np.int64)
+    regions = np.tile(UNIT, (sites.shape[0], 1))
+    offsets = np.arange(sites.shape[0] + 1, dtype=np.int64) * 4
+    args = (points, key, stamp, sites, view, regions, offsets)
+    got_flat, got_off = vor.cells_with_views(*args)
+    assert got_off[1] - got_off[0] > vor._SLOT  # the ringed site really overflows its slot
+    ref_flat, ref_off = _reference_views(*args)
+    assert np.array_equal(ref_off, got_off)
+    assert np.array_equal(ref_flat, got_flat)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one_flat, one_off = vor.cells_with_views(*args)
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(one_off, got_off)
+    assert np.array_equal(one_flat, got_flat)
+
+
 def test_cells_with_views_rejects_a_query_blind_to_itself() -> None:
     points = np.array([[0.2, 0.2], [0.8, 0.8]])
     key = np.array([0, 1], dtype=np.int64)

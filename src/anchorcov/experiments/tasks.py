@@ -194,9 +194,15 @@ def _inline(tasks: Sequence[Task]) -> Iterator[tuple[Task, TaskOutput]]:
         yield task, output
 
 
-def _ignore_sigint() -> None:
+def _init_worker(threads: int) -> None:
     # Ctrl-C in a terminal reaches the whole process group; the parent alone decides what stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The compiled kernels run parallel loops on every core by default; a pool of workers
+    # already uses the cores, and more threads than cores only contend. Results do not depend
+    # on the thread count (each parallel loop writes disjoint slots).
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -222,10 +228,12 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
 
 
 def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOutput]]:
+    workers = min(jobs, len(tasks))
     pool = ProcessPoolExecutor(
-        max_workers=min(jobs, len(tasks)),
+        max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
-        initializer=_ignore_sigint,
+        initializer=_init_worker,
+        initargs=((os.cpu_count() or 1) // workers,),
     )
     finished = False
     try:

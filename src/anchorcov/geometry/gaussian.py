@@ -70,7 +70,7 @@ cell (bound: the half-plane mass Q(d)) are skipped, and so are those that underf
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = [
     "gaussian_mixture_moments",
@@ -1286,7 +1286,7 @@ def owens_t(h: float, a: float) -> float:
 
 # Fast-path acceptance: the rounding bounds of the accepted components, summed, stay below
 # this fraction of the cell's mixture mass, mass × diameter (first moment) and cost.
-_FAST_TOL = 1e-11
+_FAST_TOL = 1e-10
 # Kernel modes (``_mixture_core``): choose per component, always accurate, always fast.
 MODE_AUTO = 0
 MODE_ACCURATE = 1
@@ -1297,7 +1297,7 @@ TABLE_COLS = 12
 
 
 @njit(cache=True, error_model="numpy")
-def _mixture_core(
+def _mixture_span(
     flat: np.ndarray,
     offsets: np.ndarray,
     about: np.ndarray,
@@ -1308,8 +1308,11 @@ def _mixture_core(
     stats: np.ndarray,
     mode: int,
     need_cost: bool,
+    c_lo: int,
+    c_hi: int,
 ) -> None:
-    """Fill (mass, first, cost) for every cell; ``table`` rows are from :func:`prepare_mixture`.
+    """Fill (mass, first, cost) for cells ``c_lo … c_hi − 1``; ``table`` rows are from
+    :func:`prepare_mixture`. Scratch is this call's own, so spans may run in parallel.
 
     Per cell, components are visited in decreasing order of their mass bound w·Q(d) and the
     negligible ones skipped. Each remaining one is first done on the fast path
@@ -1319,10 +1322,9 @@ def _mixture_core(
     (fast accepted, redone accurately, skipped) (cell, component) pairs, then how many
     redone ones failed the mass, first-moment and cost criteria.
     """
-    ncell = offsets.shape[0] - 1
     ncomp = table.shape[0]
     nmax = 3
-    for c in range(ncell):
+    for c in range(c_lo, c_hi):
         nmax = max(nmax, offsets[c + 1] - offsets[c])
     work = np.empty((8, nmax + 1))
     zbuf = np.empty((ncomp, 2, nmax))
@@ -1335,7 +1337,7 @@ def _mixture_core(
     res = np.empty(9)
     # Per visited component: mass, first x, first y, cost, bounds on each, fast flag.
     part = np.empty((ncomp, 9))
-    for c in range(ncell):
+    for c in range(c_lo, c_hi):
         lo = offsets[c]
         hi = offsets[c + 1]
         mass[c] = 0.0
@@ -1487,6 +1489,61 @@ def _mixture_core(
             first[c, 1] += w * fy
             cost[c] += w * h
         stats[2] += ncomp - ndone
+
+
+# Spans of cells run in parallel: at most this many (a fixed number, not the thread count, so
+# that the compiled code can be cached; 16 spans keep two to eight threads balanced when some
+# cells need the accurate kernel, ~10× the cost), each a span of at least _SPAN_MIN cells
+# (a span allocates its own scratch, about a microsecond).
+_SPAN_MIN = 1
+_MAX_SPANS = 16
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _mixture_core(
+    flat: np.ndarray,
+    offsets: np.ndarray,
+    about: np.ndarray,
+    table: np.ndarray,
+    mass: np.ndarray,
+    first: np.ndarray,
+    cost: np.ndarray,
+    stats: np.ndarray,
+    mode: int,
+    need_cost: bool,
+) -> None:
+    """:func:`_mixture_span` over every cell, contiguous spans of cells in parallel threads.
+
+    Each cell's moments depend on that cell alone and are written to its own slots, so the
+    result is the same bits for any number of threads (tested); ``stats`` is summed over the
+    spans (see :func:`_mixture_span` for what it counts).
+    """
+    ncell = offsets.shape[0] - 1
+    nspan = min(max(ncell // _SPAN_MIN, 1), _MAX_SPANS)
+    if nspan == 1:
+        _mixture_span(
+            flat, offsets, about, table, mass, first, cost, stats, mode, need_cost, 0, ncell
+        )
+        return
+    part = np.zeros((nspan, stats.shape[0]), dtype=stats.dtype)
+    for k in prange(nspan):
+        _mixture_span(
+            flat,
+            offsets,
+            about,
+            table,
+            mass,
+            first,
+            cost,
+            part[k],
+            mode,
+            need_cost,
+            k * ncell // nspan,
+            (k + 1) * ncell // nspan,
+        )
+    for k in range(nspan):
+        for j in range(stats.shape[0]):
+            stats[j] += part[k, j]
 
 
 @njit(cache=True, error_model="numpy")

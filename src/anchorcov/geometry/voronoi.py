@@ -54,7 +54,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import ArrayLike
 
 from .polygon import FloatArray, IntArray, clip_into, unpack
@@ -84,6 +84,12 @@ GRID_POINTS_PER_CELL = 2.0
 # The far² test for discarding a visited point keeps this relative margin: clipping can only
 # shrink the cell, but rounding may move a new vertex outwards by a few ulps per clip.
 _FAR_MARGIN = 1.0 + 1e-6
+# Queries walked in parallel spans (cells_with_views): at most _MAX_SPANS (fixed, not the
+# thread count, so that the compiled code caches), of at least _SPAN_MIN queries each, and
+# each cell copied back through a slot of _SLOT vertices (a cell with more is walked again).
+_MAX_SPANS = 16
+_SPAN_MIN = 8
+_SLOT = 24
 
 
 @njit(cache=True)
@@ -661,24 +667,77 @@ def cells_with_views(
         gstamp[s] = stamp[perm[s]]
     for c in range(nq):
         site_key[c] = key[sites[c]]
-    return _walk_queries(
-        points,
-        bx,
-        by,
-        start,
-        cell,
-        gx,
-        gy,
-        gkey,
-        gstamp,
-        sites,
-        site_key,
-        view,
-        False,
-        regions_flat,
-        region_offsets[:-1],
-        region_offsets[1:],
-    )
+    rlo = region_offsets[:-1]
+    rhi = region_offsets[1:]
+    nspan = min(max(nq // _SPAN_MIN, 1), _MAX_SPANS)
+    if nspan == 1:
+        return _walk_queries(
+            points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
+            regions_flat, rlo, rhi,
+        )  # fmt: skip
+    return _walk_spans(
+        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, regions_flat,
+        rlo, rhi, nspan,
+    )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _walk_spans(
+    points: FloatArray,
+    bx: FloatArray,
+    by: FloatArray,
+    start: IntArray,
+    pcell: IntArray,
+    gx: FloatArray,
+    gy: FloatArray,
+    gtie: IntArray,
+    gstamp: IntArray,
+    sites: IntArray,
+    site_tie: IntArray,
+    view: IntArray,
+    regions_flat: FloatArray,
+    rlo: IntArray,
+    rhi: IntArray,
+    nspan: int,
+) -> tuple[FloatArray, IntArray]:
+    """:func:`_walk_queries` over ``nspan`` contiguous spans of the queries in parallel.
+
+    A query's walk reads only shared inputs and its own scratch, so each cell is the same
+    bits whichever span or thread computes it (tested against the serial walk). Spans hand
+    their cells back through fixed slots of _SLOT vertices; the rare larger cell is walked
+    again alone, then everything is packed in query order.
+    """
+    nq = sites.shape[0]
+    count = np.zeros(nq, dtype=np.int64)
+    slots = np.empty((nq, _SLOT, 2))
+    for k in prange(nspan):
+        c0 = k * nq // nspan
+        c1 = (k + 1) * nq // nspan
+        flat, offsets = _walk_queries(
+            points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c0:c1], site_tie[c0:c1],
+            view[c0:c1], False, regions_flat, rlo[c0:c1], rhi[c0:c1],
+        )  # fmt: skip
+        for c in range(c1 - c0):
+            m = offsets[c + 1] - offsets[c]
+            count[c0 + c] = m
+            if m <= _SLOT:
+                slots[c0 + c, :m] = flat[offsets[c] : offsets[c + 1]]
+    out_offsets = np.zeros(nq + 1, dtype=np.int64)
+    for c in range(nq):
+        out_offsets[c + 1] = out_offsets[c] + count[c]
+    out = np.empty((out_offsets[nq], 2))
+    for c in range(nq):
+        m = count[c]
+        if m <= _SLOT:
+            out[out_offsets[c] : out_offsets[c + 1]] = slots[c, :m]
+        else:
+            flat, _ = _walk_queries(
+                points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c : c + 1],
+                site_tie[c : c + 1], view[c : c + 1], False, regions_flat, rlo[c : c + 1],
+                rhi[c : c + 1],
+            )  # fmt: skip
+            out[out_offsets[c] : out_offsets[c + 1]] = flat
+    return out, out_offsets
 
 
 def _validate(points: ArrayLike, region: ConvexPolygon) -> FloatArray:
