@@ -972,6 +972,27 @@ def test_owens_t_against_mpmath(h: float) -> None:
         assert owens_t(-h, -a) == -got
 
 
+@pytest.mark.parametrize("h", [h for h in _OT_H if h > 0.0])
+def test_edge_owens_t_against_mpmath(h: float) -> None:
+    """The fast path's per-edge T(h, x/h), with Q(|x|), Q(h) and Φ(h) − ½ shared across an
+    edge's two ends: within the bound the fast path assumes for it (16 + 2(h² + x²) ulp)."""
+    from anchorcov.geometry.gaussian import _edge_t
+
+    qh = float(mp.ncdf(-h))
+    nh = float(mp.ncdf(h) - mp.mpf(0.5))
+    for a in _OT_A:
+        for x in (a * h, -a * h):
+            if not math.isfinite(x) or abs(x) > 40.0:
+                continue
+            ref = _owens_t_mp(h, abs(x) / h)
+            if ref < mp.mpf(1e-300):
+                continue
+            got = _edge_t(h, x, float(mp.ncdf(-abs(x))), qh, nh)
+            tol = (16.0 + 2.0 * (h * h + x * x)) * 2.0**-53
+            assert abs(abs(got) - float(ref)) <= tol * float(ref), (h, x, got, float(ref))
+            assert math.copysign(1.0, got) == math.copysign(1.0, x)
+
+
 def test_owens_t_special_values() -> None:
     assert owens_t(0.0, 1.0) == pytest.approx(0.125, rel=1e-16)
     assert owens_t(1.3, 0.0) == 0.0

@@ -861,19 +861,25 @@ def _fast_component(
         ph = _INV_SQRT_2PI * math.exp(-0.5 * hh)
         flo = _INV_SQRT_2PI * math.exp(-0.5 * lo * lo)
         fhi = _INV_SQRT_2PI * math.exp(-0.5 * hi * hi)
+        # Q(|lo|) and Q(|hi|) serve the Φ difference here and the reflected Owen's T below.
         if lo >= 0.0:
-            qa = _upper_tail(lo)
-            qb = _upper_tail(hi)
+            q_lo = _upper_tail(lo)
+            q_hi = _upper_tail(hi)
+            qa = q_lo
+            qb = q_hi
             dphi = qa - qb
         elif hi <= 0.0:
-            qa = _upper_tail(-hi)
-            qb = _upper_tail(-lo)
+            q_hi = _upper_tail(-hi)
+            q_lo = _upper_tail(-lo)
+            qa = q_hi
+            qb = q_lo
             dphi = qa - qb
         else:
-            qa = _upper_tail(-lo)
-            qb = _upper_tail(hi)
-            dphi = (1.0 - qa) - qb
-            qa += 1.0
+            q_lo = _upper_tail(-lo)
+            q_hi = _upper_tail(hi)
+            dphi = (1.0 - q_lo) - q_hi
+            qa = q_lo + 1.0
+            qb = q_hi
         e_a = ph * dphi
         # |s| φ(s) ε is what rounding s costs Φ(s).
         ea_err = eta_c * ph * (qa + qb + (1.0 + abs(lo)) * flo + (1.0 + abs(hi)) * fhi)
@@ -892,8 +898,13 @@ def _fast_component(
             merr += delta * _INV_2PI * ((abs(lo) + abs(h)) / r2lo + (abs(hi) + abs(h)) / r2hi)
         if h != 0.0:
             ha = abs(h)
-            tl = owens_t(ha, lo / ha)
-            tu = owens_t(ha, hi / ha)
+            qh = 0.0
+            nh = 0.0
+            if abs(lo) > ha or abs(hi) > ha:
+                qh = _q_acc(ha)
+                nh = _znorm1(ha) if ha <= 0.67 else 0.5 - qh
+            tl = _edge_t(ha, lo, q_lo, qh, nh)
+            tu = _edge_t(ha, hi, q_hi, qh, nh)
             msum += math.copysign(1.0, h) * (tu - tl)
             # a ∂T/∂a ≤ φ(h)/(2√(2π)) bounds the effect of rounding s/|h|.
             merr += eta_c * (abs(tl) + abs(tu)) + 4.0 * _EPS * ph
@@ -1282,6 +1293,25 @@ def owens_t(h: float, a: float) -> float:
             qah = _q_acc(fah)
             val = 0.5 * (qh + qah) - qh * qah - _owens_t_core(fah, 1.0 / fa, h, 0.5 - qh)
     return -val if a < 0.0 else val
+
+
+@njit(cache=True, error_model="numpy")
+def _edge_t(h: float, x: float, qx: float, qh: float, nh: float) -> float:
+    """Owen's T(h, x/h) at an edge end x for h > 0, with ``qx`` = Q(|x|), ``qh`` = Q(h) and
+    ``nh`` = Φ(h) − ½ that the edge has already computed (the last two needed only if
+    |x| > h).
+
+    :func:`owens_t` with its reflection for |a| > 1 written in those shared values:
+    T(h, a) = ½Q(h) + (Φ(h) − ½)·Q(ah) − T(ah, 1/a) (the same identity, all terms positive,
+    so it is accurate both for small h, where owens_t uses ¼ − (Φ(h) − ½)(Φ(ah) − ½), and for
+    large h). An edge then pays one Q(h) instead of two Q evaluations per end.
+    """
+    ax = abs(x)
+    if not ax > h:
+        val = _owens_t_core(h, ax / h, ax, math.nan)
+    else:
+        val = 0.5 * qh + nh * qx - _owens_t_core(ax, h / ax, h, nh)
+    return -val if x < 0.0 else val
 
 
 # Fast-path acceptance: the rounding bounds of the accepted components, summed, stay below

@@ -224,6 +224,55 @@ def _linear_round(
             weight_sum[i] = _fsum(weight, indices[lo:hi])
 
 
+@njit(cache=True)
+def _boundary_from_state(state: FloatArray, boundary: FloatArray) -> None:
+    """``(r, θ)`` each robot reports from its consensus state ``(r, c, s)``: θ = atan2(s, c)."""
+    for i in range(state.shape[0]):
+        boundary[i, 0] = state[i, 0]
+        boundary[i, 1] = math.atan2(state[i, 2], state[i, 1])
+
+
+@njit(cache=True)
+def _consensus_rounds(
+    state: FloatArray,
+    weight: FloatArray,
+    previous: np.ndarray,
+    previous_count: IntArray,
+    weight_sum: FloatArray,
+    indptr: IntArray,
+    indices: IntArray,
+    alpha: float,
+    tol: float,
+    settled: np.ndarray,
+    rounds: IntArray,
+    boundary: FloatArray,
+    max_rounds: int,
+) -> int:
+    """This step's rounds of :func:`_linear_round`, until every robot is settled or
+    ``max_rounds`` (at least one); counts each robot's rounds and refreshes ``boundary``.
+    Returns the rounds used (the engine's loop of ``CoverageAgent.exchange`` calls)."""
+    used = 0
+    while True:
+        _linear_round(
+            state,
+            weight,
+            previous,
+            previous_count,
+            weight_sum,
+            indptr,
+            indices,
+            alpha,
+            tol,
+            settled,
+        )
+        for i in range(rounds.shape[0]):
+            rounds[i] += 1
+        _boundary_from_state(state, boundary)
+        used += 1
+        if used >= max_rounds or settled.all():
+            return used
+
+
 @njit(cache=True, parallel=True)
 def _gossip(
     age: np.ndarray, indptr: IntArray, indices: IntArray, cap: int, out: np.ndarray
@@ -557,6 +606,7 @@ class BatchedTeam:
         self._known: np.ndarray | None = (
             None if complete_graph else np.full((n, n), self._cap, dtype=dtype)
         )
+        self._known_next: np.ndarray | None = None
         self._history = np.zeros((c.max_age + 1, n, 2))
         self._obs: TeamObservation | None = None
         self._delta = np.zeros(n)
@@ -589,30 +639,29 @@ class BatchedTeam:
         self._require_obs()
         indptr, indices = graph
         if self._known is not None:
-            merged = np.empty_like(self._known)
-            _gossip(self._known, indptr, indices, self._cap, merged)
-            self._known = merged
-        used = 0
-        while True:
-            if self._linear:
-                assert self._weight is not None
-                _linear_round(
-                    self._state,
-                    self._weight,
-                    self._previous,
-                    self._previous_count,
-                    self._weight_sum,
-                    indptr,
-                    indices,
-                    self.config.alpha,
-                    self.config.tolerance,
-                    self._settled,
-                )
-                self.rounds += 1
-                self._update_boundary()
-            used += 1
-            if used >= max_rounds or not self._linear or bool(self._settled.all()):
-                return used
+            # Double-buffered: the merge reads last step's ages and writes the other buffer.
+            if self._known_next is None:
+                self._known_next = np.empty_like(self._known)
+            _gossip(self._known, indptr, indices, self._cap, self._known_next)
+            self._known, self._known_next = self._known_next, self._known
+        if not self._linear:
+            return 1
+        assert self._weight is not None
+        return _consensus_rounds(
+            self._state,
+            self._weight,
+            self._previous,
+            self._previous_count,
+            self._weight_sum,
+            indptr,
+            indices,
+            self.config.alpha,
+            self.config.tolerance,
+            self._settled,
+            self.rounds,
+            self._boundary,
+            max_rounds,
+        )
 
     @property
     def boundary(self) -> FloatArray:
@@ -621,9 +670,7 @@ class BatchedTeam:
         return self._boundary.copy()
 
     def _update_boundary(self) -> None:
-        s = self._state
-        self._boundary[:, 0] = s[:, 0]
-        self._boundary[:, 1] = np.arctan2(s[:, 2], s[:, 1])
+        _boundary_from_state(self._state, self._boundary)
 
     @property
     def consensus_converged(self) -> bool:
