@@ -304,6 +304,29 @@ def _gossip(
         dst[i] = 0
 
 
+# Blocks of columns that _used_ages scans in parallel (fixed, so that the code caches).
+_AGE_BLOCKS = 16
+
+
+@njit(cache=True, parallel=True)
+def _used_ages(age: np.ndarray, span: int) -> np.ndarray:
+    """``used[a, j]`` (``a ≤ span``): some robot holds robot *j* at age *a* (ages above
+    ``span − 1`` all land in row ``span``). Blocks of columns *j* are independent, each thread
+    reading its own slice of every row of ``age``: no reduction, same result for any thread
+    count."""
+    n = age.shape[1]
+    used = np.zeros((span + 1, n), dtype=np.bool_)
+    blocks = min(max(n // 64, 1), _AGE_BLOCKS)
+    for b in prange(blocks):
+        j0 = b * n // blocks
+        j1 = (b + 1) * n // blocks
+        for i in range(age.shape[0]):
+            row = age[i]
+            for j in range(j0, j1):
+                used[min(row[j], span), j] = True
+    return used
+
+
 @njit(cache=True)
 def _fresh_points(
     age: np.ndarray, history: FloatArray, step: int, max_age: int
@@ -314,12 +337,7 @@ def _fresh_points(
     n = age.shape[0]
     depth = history.shape[0]
     span = min(max_age, step) + 1
-    # used[a, j]: some robot holds robot j at age a (rows contiguous in j, as age's rows are).
-    used = np.zeros((span + 1, n), dtype=np.bool_)
-    for i in range(n):
-        row = age[i]
-        for j in range(n):
-            used[min(row[j], span), j] = True
+    used = _used_ages(age, span)
     total = 0
     for j in range(n):
         for a in range(span):
