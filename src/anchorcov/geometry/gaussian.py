@@ -1356,12 +1356,13 @@ def _mixture_span(
     nmax = 3
     for c in range(c_lo, c_hi):
         nmax = max(nmax, offsets[c + 1] - offsets[c])
-    work = np.empty((8, nmax + 1))
     zbuf = np.empty((ncomp, 2, nmax))
     geo = np.empty((ncomp, 6))
-    brk = np.empty(2 * nmax + 2)
-    sl = np.empty((2 * nmax + 2, 6))
-    pan = np.empty((_INIT_MAX * (2 * nmax + 2) + _MAX_PANELS, 12))
+    # The accurate kernel's scratch, allocated when a component first needs it (rarely).
+    work = np.empty((0, 0))
+    brk = np.empty(0)
+    sl = np.empty((0, 0))
+    pan = np.empty((0, 0))
     bound = np.empty(ncomp)
     order = np.empty(ncomp, dtype=np.int64)
     res = np.empty(9)
@@ -1511,6 +1512,11 @@ def _mixture_span(
             elif part[i, 8] == 1.0:
                 continue  # zero area or underflow: contributes exactly nothing
             stats[1] += 1
+            if pan.shape[0] == 0:
+                work = np.empty((8, nmax + 1))
+                brk = np.empty(2 * nmax + 2)
+                sl = np.empty((2 * nmax + 2, 6))
+                pan = np.empty((_INIT_MAX * (2 * nmax + 2) + _MAX_PANELS, 12))
             m0, fx, fy, h = _component(
                 zbuf[k], nv, geo[k], x0, y0, px, py, table[k, 3:], work, brk, sl, pan, need_cost
             )
@@ -1525,7 +1531,7 @@ def _mixture_span(
 # that the compiled code can be cached; 16 spans keep two to eight threads balanced when some
 # cells need the accurate kernel, ~10× the cost), each a span of at least _SPAN_MIN cells
 # (a span allocates its own scratch, about a microsecond).
-_SPAN_MIN = 1
+_SPAN_MIN = 2
 _MAX_SPANS = 16
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -66,17 +67,19 @@ def _sense(
     noise: FloatArray,
     heading_base: FloatArray,
     initial: bool,
-    odom: FloatArray,
-    own_from_world: FloatArray,
-    anchor_own: FloatArray,
-    heading: FloatArray,
-) -> None:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Every robot's odometry pose ``(O_i ← world) ∘ x_i`` plus drift, the transform
     ``O_i ← world`` its sensors place things with, its noisy anchor estimate and its heading
     in the common reference (``initial``: ``heading_base + θ_odom``; compass: ``ψ_i +
     heading_base``, the noise). The same arithmetic as :meth:`SE2.compose`/``inverse``/``apply``.
+    Returns ``(odometry, own_from_world, anchor, heading)``, fresh arrays.
     """
-    for i in range(poses.shape[0]):
+    n = poses.shape[0]
+    odom = np.empty((n, 3))
+    own_from_world = np.empty((n, 3))
+    anchor_own = np.empty((n, 2))
+    heading = np.empty(n)
+    for i in range(n):
         ax, ay, at = to_odom[i, 0], to_odom[i, 1], to_odom[i, 2]
         bx, by, bt = poses[i, 0], poses[i, 1], poses[i, 2]
         c, s = math.cos(at), math.sin(at)
@@ -101,16 +104,17 @@ def _sense(
             heading[i] = wrap_scalar(heading_base[i] + ot)
         else:
             heading[i] = wrap_scalar(bt + heading_base[i])
+    return odom, own_from_world, anchor_own, heading
 
 
-@dataclass(frozen=True, eq=False)
-class TeamObservation:
+class TeamObservation(NamedTuple):
     """Every robot's :class:`Observation` at one step as arrays; row *i* is robot *i*'s own frame.
 
     ``own_from_world`` (N, 3) is the transform ``O_i ← world`` with which robot *i*'s sensors
     place what they see: it senses the density ``φ_i(x) = φ(T⁻¹x)``. Only the simulator's batched
     team path reads it (to integrate ``φ_i`` over a cell it maps back to the world frame, which
-    is the same integral); the robot's own view is :meth:`split`.
+    is the same integral); the robot's own view is :meth:`split`. An immutable record made once
+    per step (a named tuple: a quarter of a frozen dataclass's construction time).
     """
 
     step: int
@@ -167,6 +171,10 @@ class World:
         # T_{O_i ← world}: the inverse of each robot's true starting pose.
         self._to_odom = se2_inverse(self.poses)
         self._drift = np.zeros((self.n, 2))
+        # The anchor noise, drawn ahead in blocks of steps (the same numbers, in the same order,
+        # as one draw per step: the generator fills arrays sequentially).
+        self._noise_block = np.empty((0, self.n, 2))
+        self._noise_next = 0
         # "initial": each robot is told its starting heading once, with one draw of noise, and
         # carries it forward with its odometry, so its frame-to-reference rotation error is fixed.
         self._initial_heading_error = (
@@ -228,7 +236,7 @@ class World:
                 density=density,
                 own_from_world=np.zeros((n, 3)),
             )
-        noise = self.rngs["anchor"].standard_normal((n, 2))
+        noise = self._anchor_noise()
         initial = p.heading_reference == "initial"
         if initial:
             # Initial heading (ψ_i(0) + error), carried forward by the odometry's heading.
@@ -237,11 +245,7 @@ class World:
             heading_base = p.heading_sigma * self.rngs["heading"].standard_normal(n)
         else:
             heading_base = self._zeros  # an exact compass: nothing to draw
-        odom = np.empty((n, 3))
-        own_from_world = np.empty((n, 3))
-        anchor_own = np.empty((n, 2))
-        heading = np.empty(n)
-        _sense(
+        odom, own_from_world, anchor_own, heading = _sense(
             self.poses,
             self._to_odom,
             self._drift,
@@ -250,22 +254,27 @@ class World:
             noise,
             heading_base,
             initial,
-            odom,
-            own_from_world,
-            anchor_own,
-            heading,
         )
         return TeamObservation(
-            step=self.step_index,
-            time=self.time,
-            odometry=odom,
-            anchor=anchor_own,
-            anchor_sigma=self._sigmas,
-            heading=heading,
-            heading_sigma=p.heading_sigma,
-            density=density,
-            own_from_world=own_from_world,
+            self.step_index,
+            self.time,
+            odom,
+            anchor_own,
+            self._sigmas,
+            heading,
+            p.heading_sigma,
+            density,
+            own_from_world,
         )
+
+    def _anchor_noise(self) -> FloatArray:
+        """This step's ``(N, 2)`` standard-normal anchor noise."""
+        if self._noise_next == self._noise_block.shape[0]:
+            steps = max(1, min(256, 65536 // max(self.n, 1)))
+            self._noise_block = self.rngs["anchor"].standard_normal((steps, self.n, 2))
+            self._noise_next = 0
+        self._noise_next += 1
+        return self._noise_block[self._noise_next - 1]
 
     def observe(self, exact_global: bool = False) -> list[Observation]:
         """Each robot's :class:`Observation` in its own frame (see :meth:`observe_team`)."""
