@@ -6,7 +6,14 @@ anchor by consensus, partition it with Voronoi cells computed in their own frame
 their cells' centroids (Lloyd's algorithm).
 """
 
-from .geometry import lloyd
+from pathlib import Path
+
+from . import _jitcache
+
+# Before any compiled kernel is defined: the cache is keyed by the sources (see _jitcache).
+_jitcache.configure(Path(__file__).parent)
+
+from .geometry import lloyd  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -1,0 +1,64 @@
+"""Where numba keeps anchorcov's compiled kernels: one directory per version of the sources.
+
+Numba invalidates a cached function when *its own* source file changes, but not when a function
+it calls (and has compiled into itself) changes in another file: edit ``geometry/gaussian.py``
+and the batched team in ``sim/team.py`` would go on running the old moments, or crash on a
+changed signature. Keying the whole cache by a hash of every source file of the package makes
+any edit a clean recompile (about a minute) instead of a silent mix of old and new code.
+
+A ``NUMBA_CACHE_DIR`` set by the user wins; if no user cache directory can be written, numba's
+default (``__pycache__`` beside the sources) is left in place.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import time
+from pathlib import Path
+
+# Other versions' directories are removed once unused for this long (best effort).
+_STALE_S = 7 * 24 * 3600
+
+
+def source_digest(package: Path) -> str:
+    """16 hex digits over the relative path and bytes of every ``.py`` file under ``package``."""
+    h = hashlib.blake2b(digest_size=8)
+    for path in sorted(package.rglob("*.py")):
+        h.update(path.relative_to(package).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def configure(package: Path) -> Path | None:
+    """Point numba's cache at ``<user cache>/anchorcov/numba/<digest>``; returns it, or None
+    when the user chose a directory or none is writable. Call before any kernel is defined."""
+    import numba
+
+    if os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR:
+        return None
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "anchorcov" / "numba"
+    target = base / source_digest(package)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        probe = target / ".writable"
+        probe.touch()
+    except OSError:
+        return None
+    numba.config.CACHE_DIR = str(target)
+    _prune(base, target)
+    return target
+
+
+def _prune(base: Path, keep: Path) -> None:
+    now = time.time()
+    for other in base.iterdir():
+        if other == keep or not other.is_dir():
+            continue
+        with contextlib.suppress(OSError):
+            if now - (other / ".writable").stat().st_mtime > _STALE_S:
+                shutil.rmtree(other, ignore_errors=True)

@@ -1,0 +1,72 @@
+"""The compiled-kernel cache is keyed by the package's sources (anchorcov._jitcache)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from anchorcov import _jitcache
+
+
+def _tree(root: Path) -> Path:
+    pkg = root / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "a.py").write_text("x = 1\n")
+    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    (pkg / "notes.txt").write_text("not source\n")
+    return pkg
+
+
+def test_digest_follows_every_source_file(tmp_path: Path) -> None:
+    pkg = _tree(tmp_path)
+    first = _jitcache.source_digest(pkg)
+    assert len(first) == 16 and first == _jitcache.source_digest(pkg)
+    (pkg / "notes.txt").write_text("changed, but not source\n")
+    assert _jitcache.source_digest(pkg) == first
+    (pkg / "sub" / "b.py").write_text("y = 3\n")
+    second = _jitcache.source_digest(pkg)
+    assert second != first
+    # A renamed file with the same bytes is a different tree too.
+    (pkg / "sub" / "b.py").rename(pkg / "sub" / "c.py")
+    assert _jitcache.source_digest(pkg) not in (first, second)
+
+
+def _cache_dir_in_child(env: dict[str, str]) -> str:
+    code = "import anchorcov, numba; print(numba.config.CACHE_DIR)"
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_import_keys_the_cache_by_the_sources(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    import anchorcov
+
+    digest = _jitcache.source_digest(Path(anchorcov.__file__).parent)
+    assert _cache_dir_in_child(env) == str(tmp_path / "anchorcov" / "numba" / digest)
+
+
+def test_a_users_numba_cache_dir_wins(tmp_path: Path) -> None:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "mine"), XDG_CACHE_HOME=str(tmp_path))
+    assert _cache_dir_in_child(env) == str(tmp_path / "mine")
+    assert not (tmp_path / "anchorcov").exists()
+
+
+def test_stale_versions_are_pruned_and_recent_ones_kept(tmp_path: Path) -> None:
+    base = tmp_path / "anchorcov" / "numba"
+    old, recent = base / "old", base / "recent"
+    for d in (old, recent):
+        d.mkdir(parents=True)
+        (d / ".writable").touch()
+    long_ago = time.time() - 30 * 24 * 3600
+    os.utime(old / ".writable", (long_ago, long_ago))
+    keep = base / "current"
+    keep.mkdir()
+    _jitcache._prune(base, keep)
+    assert not old.exists() and recent.exists() and keep.exists()
