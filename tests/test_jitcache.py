@@ -14,19 +14,21 @@ from anchorcov import _jitcache
 def _tree(root: Path) -> Path:
     pkg = root / "pkg"
     (pkg / "sub").mkdir(parents=True)
-    (pkg / "a.py").write_text("x = 1\n")
-    (pkg / "sub" / "b.py").write_text("y = 2\n")
+    (pkg / "a.py").write_text("from numba import njit\nx = 1\n")
+    (pkg / "sub" / "b.py").write_text("# njit kernels\ny = 2\n")
+    (pkg / "plain.py").write_text("z = 3\n")
     (pkg / "notes.txt").write_text("not source\n")
     return pkg
 
 
-def test_digest_follows_every_source_file(tmp_path: Path) -> None:
+def test_digest_follows_every_file_with_kernels(tmp_path: Path) -> None:
     pkg = _tree(tmp_path)
     first = _jitcache.source_digest(pkg)
     assert len(first) == 16 and first == _jitcache.source_digest(pkg)
     (pkg / "notes.txt").write_text("changed, but not source\n")
+    (pkg / "plain.py").write_text("z = 4  # no kernels here\n")
     assert _jitcache.source_digest(pkg) == first
-    (pkg / "sub" / "b.py").write_text("y = 3\n")
+    (pkg / "sub" / "b.py").write_text("# njit kernels\ny = 3\n")
     second = _jitcache.source_digest(pkg)
     assert second != first
     # A renamed file with the same bytes is a different tree too.

@@ -3,8 +3,9 @@
 Numba invalidates a cached function when *its own* source file changes, but not when a function
 it calls (and has compiled into itself) changes in another file: edit ``geometry/gaussian.py``
 and the batched team in ``sim/team.py`` would go on running the old moments, or crash on a
-changed signature. Keying the whole cache by a hash of every source file of the package makes
-any edit a clean recompile (about a minute) instead of a silent mix of old and new code.
+changed signature. Keying the whole cache by a hash of every source file of the package that
+holds kernels makes any edit of them a clean recompile (about a minute) instead of a silent mix
+of old and new code.
 
 A ``NUMBA_CACHE_DIR`` set by the user wins; if no user cache directory can be written, numba's
 default (``__pycache__`` beside the sources) is left in place.
@@ -24,12 +25,18 @@ _STALE_S = 7 * 24 * 3600
 
 
 def source_digest(package: Path) -> str:
-    """16 hex digits over the relative path and bytes of every ``.py`` file under ``package``."""
+    """16 hex digits over the relative path and bytes of every ``.py`` file under ``package``
+    that defines compiled kernels (contains ``njit``): only those can end up in the cache, so
+    editing the CLI or the network runtime does not recompile anything. (A constant a kernel
+    reads is frozen into it: keep such constants in a file with kernels.)"""
     h = hashlib.blake2b(digest_size=8)
     for path in sorted(package.rglob("*.py")):
+        data = path.read_bytes()
+        if b"njit" not in data:
+            continue
         h.update(path.relative_to(package).as_posix().encode())
         h.update(b"\0")
-        h.update(path.read_bytes())
+        h.update(data)
         h.update(b"\0")
     return h.hexdigest()
 

@@ -75,6 +75,8 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--json", action="store_true", help="print one JSON object per run to stdout")
 
+    _add_runtime_parsers(sub)
+
     sub.add_parser("list", help="list the shipped scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved configuration as JSON")
     show.add_argument("scenario")
@@ -156,6 +158,189 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
 def _fail(message: str) -> NoReturn:
     print(f"anchorcov: error: {message}", file=sys.stderr)
     raise SystemExit(EXIT_USAGE)
+
+
+def _add_runtime_parsers(sub: Any) -> None:
+    """``robot``, ``world`` and ``launch``: the team as separate processes over Zenoh."""
+
+    def common(p: argparse.ArgumentParser, positional: bool) -> None:
+        if positional:
+            p.add_argument("scenario", help="a shipped scenario name or a .toml file")
+        else:
+            p.add_argument("--scenario", required=True, help="a shipped scenario or a .toml file")
+        p.add_argument("--method", default="aoc", choices=list(_METHODS))
+        p.add_argument("--seed", type=int, default=None, help="trial seed (default: scenario's)")
+        p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+        p.add_argument("--team", default="team", help="team name, the key prefix's last part")
+        p.add_argument("--key-file", default=None, help="shared team key: HMAC-SHA256 tags")
+
+    def zenoh_opts(p: argparse.ArgumentParser, mode: str) -> None:
+        p.add_argument("--mode", default=mode, choices=["peer", "client", "router"])
+        p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
+        p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT")
+        p.add_argument("--zenoh-config", default=None, help="a Zenoh JSON5 config (e.g. TLS)")
+
+    robot = sub.add_parser("robot", help="one robot agent in this process (over Zenoh)")
+    robot.add_argument("--id", type=int, required=True, dest="robot_id")
+    common(robot, positional=False)
+    zenoh_opts(robot, "peer")
+    robot.add_argument("--drop", type=float, default=0.0, help="drop own messages with prob. P")
+
+    world = sub.add_parser("world", help="the simulated world for robot processes (over Zenoh)")
+    common(world, positional=False)
+    zenoh_opts(world, "router")
+    world.add_argument("--json", action="store_true", help="print the run's summary as JSON")
+
+    launch = sub.add_parser("launch", help="a world and N robot processes on 127.0.0.1")
+    common(launch, positional=True)
+    launch.add_argument("--robots", type=int, default=None, help="team size (robots.count)")
+    launch.add_argument("--drop", type=float, default=0.0, help="message loss P at each sender")
+    launch.add_argument(
+        "--kill", action="append", default=[], metavar="ROBOT@STEP", help="SIGKILL a robot"
+    )
+    launch.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit, s")
+    launch.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _runtime_key(args: argparse.Namespace) -> bytes | None:
+    from .runtime.wire import WireError, load_key
+
+    if args.key_file is None:
+        return None
+    try:
+        return load_key(args.key_file)
+    except WireError as exc:
+        _fail(str(exc))
+
+
+def _runtime_scenario(args: argparse.Namespace) -> Any:
+    from .experiments import load_scenario
+    from .runtime.session import TeamKeys
+
+    if args.seed is not None and args.seed < 0:
+        _fail(f"--seed: must be ≥ 0; got {args.seed}")
+    try:
+        TeamKeys(args.team)
+    except ValueError as exc:
+        _fail(f"--{exc}")
+    return load_scenario(args.scenario, args.overrides)
+
+
+def _log(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def _on_sigterm(stop: Any) -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda *_: stop())
+
+
+def _cmd_robot(args: argparse.Namespace) -> int:
+    from .runtime.robot import RobotNode, RobotOptions
+
+    scenario = _runtime_scenario(args)
+    if not 0 <= args.drop <= 1:
+        _fail(f"--drop: must be in [0, 1]; got {args.drop}")
+    opts = RobotOptions(
+        robot_id=args.robot_id,
+        scenario=scenario,
+        method=args.method,
+        seed=scenario.seed if args.seed is None else args.seed,
+        team=args.team,
+        key=_runtime_key(args),
+        drop=args.drop,
+        mode=args.mode,
+        listen=args.listen,
+        connect=args.connect,
+        zenoh_config=args.zenoh_config,
+    )
+    try:
+        node = RobotNode(opts, log=_log)
+    except (ValueError, RuntimeError) as exc:
+        _fail(str(exc).splitlines()[0])
+    _on_sigterm(node.stop)
+    try:
+        node.run()
+    finally:
+        print(node.summary(), flush=True)
+        node.close()
+    return 0
+
+
+def _cmd_world(args: argparse.Namespace) -> int:
+    from .runtime.world import WorldNode, WorldOptions
+
+    scenario = _runtime_scenario(args)
+    opts = WorldOptions(
+        scenario=scenario,
+        method=args.method,
+        seed=scenario.seed if args.seed is None else args.seed,
+        team=args.team,
+        key=_runtime_key(args),
+        mode=args.mode,
+        listen=args.listen,
+        connect=args.connect,
+        zenoh_config=args.zenoh_config,
+    )
+    try:
+        node = WorldNode(opts, log=_log)
+    except (ValueError, RuntimeError) as exc:
+        _fail(str(exc).splitlines()[0])
+    try:
+        result = node.run(progress=lambda k: _log(f"world: step {k}"))
+    finally:
+        node.close()
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        _print_table(scenario.name, [summary])
+    return 0
+
+
+def _cmd_launch(args: argparse.Namespace) -> int:
+    from .runtime.launch import LaunchOptions, launch, parse_kill
+
+    scenario = _runtime_scenario(args)
+    overrides = list(args.overrides)
+    if args.robots is not None:
+        if args.robots < 1:
+            _fail(f"--robots: must be ≥ 1; got {args.robots}")
+        overrides.append(f"robots.count={args.robots}")
+        scenario = _runtime_scenario(argparse.Namespace(**{**vars(args), "overrides": overrides}))
+    if not 0 <= args.drop <= 1:
+        _fail(f"--drop: must be in [0, 1]; got {args.drop}")
+    try:
+        kills = [parse_kill(k) for k in args.kill]
+    except ValueError as exc:
+        _fail(str(exc))
+    for robot, _ in kills:
+        if not 0 <= robot < scenario.robots.count:
+            _fail(f"--kill: robot {robot} is not in the team of {scenario.robots.count}")
+    if args.key_file is not None:
+        _runtime_key(args)  # refuse a bad key here, not in every child
+    opts = LaunchOptions(
+        scenario=args.scenario,
+        overrides=overrides,
+        method=args.method,
+        seed=args.seed,
+        robots=scenario.robots.count,
+        drop=args.drop,
+        kills=kills,
+        key_file=args.key_file,
+        team=args.team,
+        timeout=args.timeout,
+    )
+    try:
+        summary = launch(opts, log=_log)
+    except RuntimeError as exc:
+        _fail(str(exc).splitlines()[0])
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        _print_table(scenario.name, [summary])
+    return 0
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -458,6 +643,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "plot": _cmd_plot,
         "animate": _cmd_animate,
         "bench": _cmd_bench,
+        "robot": _cmd_robot,
+        "world": _cmd_world,
+        "launch": _cmd_launch,
     }
     try:
         return handlers[args.command](args)

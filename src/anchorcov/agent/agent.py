@@ -17,6 +17,7 @@ Per control step (Algorithm ``algo:aoc``):
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -168,6 +169,24 @@ class CoverageAgent:
                 self._consensus.update(current)
             except ConsensusDomainError:
                 self.consensus_failed = True
+
+    def anchor_relative_pose(self) -> tuple[float, float, float]:
+        """``(x, y, ψ)``: its position relative to the anchor, ``p_i − p_AP``, and its heading,
+        both in the common heading reference (what it sends; NOTES §2–3)."""
+        obs = self._require_obs()
+        return float(self._offset[0]), float(self._offset[1]), float(obs.heading)
+
+    def exchange_state(self) -> object:
+        """An opaque copy of everything :meth:`receive` changes (consensus state, known
+        positions), for :meth:`restore_exchange_state`: a distributed robot runs rounds ahead
+        of knowing that the team already agreed, and then goes back to the round it agreed at."""
+        return copy.deepcopy((self._consensus, self._known, self._relayed, self.consensus_failed))
+
+    def restore_exchange_state(self, state: object) -> None:
+        """Go back to a state from :meth:`exchange_state` (of the same step)."""
+        consensus, known, relayed, failed = copy.deepcopy(state)  # type: ignore[misc]
+        self._consensus, self._known, self._relayed = consensus, known, relayed
+        self.consensus_failed = failed
 
     @property
     def boundary(self) -> tuple[float, float]:

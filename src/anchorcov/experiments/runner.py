@@ -161,6 +161,19 @@ def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
     return agents
 
 
+def agent_config(s: Scenario, method: str, seed: int, robot_id: int) -> AgentConfig:
+    """What robot ``robot_id`` of a trial is configured with before it starts (its proposal
+    (r_i, θ_i) drawn from the trial's seed, gains, limits): all a robot process takes from the
+    scenario; nothing of the world's state."""
+    if method not in METHODS:
+        raise SimulationError(f"method: unknown {method!r}; allowed: {', '.join(METHODS)}")
+    if not 0 <= robot_id < s.robots.count:
+        raise SimulationError(
+            f"robot id: {robot_id} is not in the team; allowed: 0 … {s.robots.count - 1}"
+        )
+    return _agents(s, method, trial_start(s, seed))[robot_id].config
+
+
 def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None:
     """Refuse, before anything runs, what some run would refuse midway: an unknown method, or a
     disconnected initial graph where boundary consensus needs a connected one."""

@@ -24,7 +24,7 @@ from .network import InProcessBus, adjacency, is_connected, neighbours
 from .team import BatchedTeam, batch_problem
 from .world import World
 
-__all__ = ["EngineSpec", "RunResult", "SimulationError", "run"]
+__all__ = ["EngineSpec", "Recorder", "RunResult", "SimulationError", "run"]
 
 
 class SimulationError(ValueError):
@@ -159,40 +159,7 @@ def run(
     rounding; ``extra["team_path"]`` says which ran.
     """
     bus = InProcessBus(spec.drop, rngs["network"])
-    static_truth = world.params.density.is_static and world.params.anchor_waypoints.shape[0] == 0
-    h_star, p_star, star_converged = optimal_cost(
-        world.positions, world.nominal_workspace(), world.density, spec.restarts, rngs["metrics"]
-    )
-    optimum_center = world.nominal_workspace().center
-    positions, headings, anchors, costs, optima, dists = [], [], [], [], [], []
-    boundaries, rounds_used = [], []
-
-    def snapshot() -> None:
-        """Record truth for the current state (metrics from truth, world frame)."""
-        nonlocal h_star, p_star, optimum_center, star_converged
-        region, density = world.nominal_workspace(), world.density
-        if not static_truth and world.step_index > 0:
-            # A moving density or anchor moves the optimum: follow it with Lloyd warm-started
-            # from the previous optimum carried along with the workspace (restarts are spent
-            # once, at t = 0).
-            shifted = p_star + (region.center - optimum_center)
-            # Tracking tolerance: the previous optimum is a close warm start, and the cost error
-            # is second order in the Lloyd step (1e-6 of the size → ~1e-12 relative).
-            h_star, p_star, ok = optimal_cost(
-                shifted, region, density, 0, rngs["metrics"], rel_tol=1e-6
-            )
-            star_converged &= ok
-            optimum_center = region.center
-        cost, dist = coverage_state(world.positions, region, density)
-        positions.append(world.positions)
-        headings.append(world.poses[:, 2].copy())
-        anchors.append(world.anchor)
-        costs.append(cost)
-        optima.append(h_star)
-        dists.append(dist)
-
-    snapshot()
-    converged_step: int | None = None
+    record = Recorder(world, spec, rngs)
     configs = [a.config for a in agents]
     team = (
         BatchedTeam(configs, complete_graph=spec.graph == "complete")
@@ -226,7 +193,7 @@ def run(
             commands = team.act()
             if observer is not None:
                 observer(step, world, team.views())
-            boundaries.append(team.boundary)
+            boundary = team.boundary
             all_converged = bool(team.converged.all())
         else:
             if links is None:
@@ -244,50 +211,139 @@ def run(
             commands = [a.act() for a in agents]
             if observer is not None:
                 observer(step, world, agents)
-            boundaries.append([a.boundary for a in agents])
+            boundary = np.array([a.boundary for a in agents], dtype=np.float64)
             all_converged = all(a.converged for a in agents)
-        rounds_used.append(used)
-        if converged_step is None and all_converged:
-            converged_step = step
+        record.step(step, boundary, used, all_converged)
         world.advance(commands, spec.dt)
-        snapshot()
-        if spec.stop_on_convergence and converged_step is not None:
+        record.snapshot()
+        if spec.stop_on_convergence and record.converged_step is not None:
             break
 
-    if static_truth:
-        # The run itself may end in a basin the restarts missed: polish its final configuration
-        # with Lloyd too, so H* is the best fixed point known and r(T) ≥ 0 up to tolerance.
-        h_end, _, ok = optimal_cost(
-            world.positions, world.nominal_workspace(), world.density, 0, rngs["metrics"]
-        )
-        if h_end < h_star:
-            optima = [min(h, h_end) for h in optima]
-            star_converged &= ok
-    n = len(agents)
-    return RunResult(
+    return record.result(
         method=method,
         seed=seed,
-        dt=spec.dt,
-        positions=np.asarray(positions),
-        headings=np.asarray(headings),
-        anchor=np.asarray(anchors),
-        cost=np.asarray(costs),
-        optimal=np.asarray(optima),
-        centroid_distance=np.asarray(dists),
-        boundary=np.asarray(boundaries, dtype=np.float64).reshape(-1, n, 2),
-        rounds=np.asarray(rounds_used, dtype=np.float64),
-        proposals=np.asarray(proposals, dtype=np.float64),
-        nominal_boundary=(world.params.workspace_radius, world.params.workspace_angle),
-        target_boundary=(float(target[0]), float(target[1])),
-        converged_step=converged_step,
+        proposals=proposals,
+        target=target,
         consensus=any(a.config.consensus is not None for a in agents),
         extra={
             "messages_sent": bus.sent + batched_messages,
             "messages_delivered": bus.delivered + batched_messages,
             "consensus_failures": sum(a.consensus_failed for a in agents),
-            "optimum_converged": bool(star_converged),
             # Which implementation stepped the team: "batched" (arrays) or "agents" (one
             # CoverageAgent per robot, the reference); they agree to rounding.
             "team_path": "agents" if team is None else "batched",
         },
     )
+
+
+class Recorder:
+    """Truth and the team's reports, recorded per state and per step exactly as :func:`run`
+    does; the network runtime's world process records with the same object.
+
+    ``snapshot()`` records the current state (metrics from truth, world frame: cost H(t), the
+    optimum H*(t) it is compared with, true centroid distances); ``step(...)`` what the team
+    reported at a step (each robot's (r, θ), the message rounds, whether every robot's own
+    convergence test passed); ``result(...)`` the :class:`RunResult`. Construction records the
+    initial state (t = 0) and spends the H* restarts.
+    """
+
+    def __init__(self, world: World, spec: EngineSpec, rngs: dict[str, np.random.Generator]):
+        self.world = world
+        self.dt = spec.dt
+        self.rngs = rngs
+        self.static_truth = (
+            world.params.density.is_static and world.params.anchor_waypoints.shape[0] == 0
+        )
+        self.h_star, self.p_star, self.star_converged = optimal_cost(
+            world.positions,
+            world.nominal_workspace(),
+            world.density,
+            spec.restarts,
+            rngs["metrics"],
+        )
+        self.optimum_center = world.nominal_workspace().center
+        self.positions: list[FloatArray] = []
+        self.headings: list[FloatArray] = []
+        self.anchors: list[FloatArray] = []
+        self.costs: list[float] = []
+        self.optima: list[float] = []
+        self.dists: list[FloatArray] = []
+        self.boundaries: list[FloatArray] = []
+        self.rounds_used: list[int] = []
+        self.converged_step: int | None = None
+        self.snapshot()
+
+    def snapshot(self) -> None:
+        """Record truth for the current state."""
+        world = self.world
+        region, density = world.nominal_workspace(), world.density
+        if not self.static_truth and world.step_index > 0:
+            # A moving density or anchor moves the optimum: follow it with Lloyd warm-started
+            # from the previous optimum carried along with the workspace (restarts are spent
+            # once, at t = 0).
+            shifted = self.p_star + (region.center - self.optimum_center)
+            # Tracking tolerance: the previous optimum is a close warm start, and the cost error
+            # is second order in the Lloyd step (1e-6 of the size → ~1e-12 relative).
+            self.h_star, self.p_star, ok = optimal_cost(
+                shifted, region, density, 0, self.rngs["metrics"], rel_tol=1e-6
+            )
+            self.star_converged &= ok
+            self.optimum_center = region.center
+        cost, dist = coverage_state(world.positions, region, density)
+        self.positions.append(world.positions)
+        self.headings.append(world.poses[:, 2].copy())
+        self.anchors.append(world.anchor)
+        self.costs.append(cost)
+        self.optima.append(self.h_star)
+        self.dists.append(dist)
+
+    def step(self, step: int, boundary: FloatArray, rounds: int, all_converged: bool) -> None:
+        """What the team reported at ``step``: ``boundary (N, 2)`` each robot's (r, θ)."""
+        self.boundaries.append(np.asarray(boundary, dtype=np.float64))
+        self.rounds_used.append(int(rounds))
+        if self.converged_step is None and all_converged:
+            self.converged_step = step
+
+    def result(
+        self,
+        *,
+        method: str,
+        seed: int,
+        proposals: FloatArray,
+        target: tuple[float, float],
+        consensus: bool,
+        extra: dict[str, Any],
+    ) -> RunResult:
+        """The run's record; a static truth's optimum is first polished from the final state."""
+        world = self.world
+        optima = self.optima
+        if self.static_truth:
+            # The run itself may end in a basin the restarts missed: polish its final
+            # configuration with Lloyd too, so H* is the best fixed point known and r(T) ≥ 0 up
+            # to tolerance.
+            h_end, _, ok = optimal_cost(
+                world.positions, world.nominal_workspace(), world.density, 0, self.rngs["metrics"]
+            )
+            if h_end < self.h_star:
+                optima = [min(h, h_end) for h in optima]
+                self.star_converged &= ok
+        n = world.n
+        return RunResult(
+            method=method,
+            seed=seed,
+            dt=self.dt,
+            positions=np.asarray(self.positions),
+            headings=np.asarray(self.headings),
+            anchor=np.asarray(self.anchors),
+            cost=np.asarray(self.costs),
+            optimal=np.asarray(optima),
+            centroid_distance=np.asarray(self.dists),
+            boundary=np.asarray(self.boundaries, dtype=np.float64).reshape(-1, n, 2),
+            rounds=np.asarray(self.rounds_used, dtype=np.float64),
+            proposals=np.asarray(proposals, dtype=np.float64),
+            nominal_boundary=(world.params.workspace_radius, world.params.workspace_angle),
+            target_boundary=(float(target[0]), float(target[1])),
+            converged_step=self.converged_step,
+            consensus=consensus,
+            extra={**extra, "optimum_converged": bool(self.star_converged)},
+        )

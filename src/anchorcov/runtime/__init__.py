@@ -1,0 +1,1 @@
+"""Every robot its own process: the network runtime over Zenoh."""

@@ -1,0 +1,213 @@
+"""``anchorcov launch``: a world and N robot processes on 127.0.0.1, run to the step limit.
+
+The world process hosts the Zenoh router (``mode = router``, listening on a free loopback
+port); each robot is a Zenoh client connected to it, with multicast scouting off. The launcher
+starts every process, can kill one robot at a given step (``--kill I@STEP``, SIGKILL: no
+goodbye, its liveliness token vanishes with its connection), waits for the world to finish,
+then stops every process it started, whatever happened.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+__all__ = ["LaunchOptions", "free_port", "launch", "parse_kill"]
+
+_KILL = re.compile(r"(\d+)@(\d+)")
+
+
+def parse_kill(text: str) -> tuple[int, int]:
+    """``"I@STEP"`` → (robot id, step)."""
+    m = _KILL.fullmatch(text.strip())
+    if m is None:
+        raise ValueError(f"--kill: {text!r} is not ROBOT@STEP (e.g. 2@50)")
+    return int(m.group(1)), int(m.group(2))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now (the OS picks it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class LaunchOptions:
+    """What ``anchorcov launch`` starts."""
+
+    scenario: str
+    overrides: list[str] = field(default_factory=list)
+    method: str = "aoc"
+    seed: int | None = None
+    robots: int = 0  # the scenario's count after overrides; set by the caller
+    drop: float = 0.0
+    kills: list[tuple[int, int]] = field(default_factory=list)
+    key_file: str | None = None
+    team: str = "team"
+    #: Wall-clock limit of the whole run, seconds.
+    timeout: float = 600.0
+
+
+def _common(opts: LaunchOptions) -> list[str]:
+    args = ["--scenario", opts.scenario, "--method", opts.method, "--team", opts.team]
+    if opts.seed is not None:
+        args += ["--seed", str(opts.seed)]
+    for o in opts.overrides:
+        args += ["--set", o]
+    if opts.key_file is not None:
+        args += ["--key-file", opts.key_file]
+    return args
+
+
+def _spawn(args: list[str], **kw: Any) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # Each child in its own session: a Ctrl-C in the terminal reaches the launcher alone, and
+    # the launcher ends the children.
+    return subprocess.Popen(
+        [sys.executable, "-m", "anchorcov", *args],
+        env=env,
+        text=True,
+        start_new_session=True,
+        **kw,
+    )
+
+
+def _pump(stream: IO[str], sink: list[str], on_line: Any = None) -> None:
+    for line in stream:
+        sink.append(line)
+        if on_line is not None:
+            on_line(line)
+
+
+def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
+    """Run the team; returns the world's summary (``anchorcov run --json``'s object) with the
+    robots' own reports under ``"robots"``. Raises RuntimeError if a process fails."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    procs: list[subprocess.Popen[str]] = []
+    robots: dict[int, subprocess.Popen[str]] = {}
+    outputs: dict[str, list[str]] = {}
+    threads: list[threading.Thread] = []
+    step_seen = [-1]
+    step_lock = threading.Condition()
+
+    def on_world_line(line: str) -> None:
+        if line.startswith("world: step "):
+            with step_lock:
+                step_seen[0] = int(line.split()[2])
+                step_lock.notify_all()
+
+    def reader(name: str, stream: IO[str] | None, on_line: Any = None) -> None:
+        if stream is None:
+            return
+        sink = outputs.setdefault(name, [])
+        t = threading.Thread(target=_pump, args=(stream, sink, on_line), daemon=True)
+        t.start()
+        threads.append(t)
+
+    try:
+        world = _spawn(
+            ["world", *_common(opts), "--mode", "router", "--listen", endpoint, "--json"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        procs.append(world)
+        reader("world.out", world.stdout)
+        reader("world.err", world.stderr, on_world_line)
+        for i in range(opts.robots):
+            p = _spawn(
+                [
+                    "robot",
+                    *_common(opts),
+                    "--id",
+                    str(i),
+                    "--mode",
+                    "client",
+                    "--connect",
+                    endpoint,
+                    "--drop",
+                    repr(opts.drop),
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+            )
+            procs.append(p)
+            robots[i] = p
+            reader(f"robot{i}.out", p.stdout)
+            reader(f"robot{i}.err", p.stderr)
+        deadline = time.monotonic() + opts.timeout
+        pending = sorted(opts.kills, key=lambda k: k[1])
+        while world.poll() is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"launch: the run did not finish within {opts.timeout:g} s")
+            with step_lock:
+                step_lock.wait(0.05)
+                now = step_seen[0]
+            while pending and now >= pending[0][1]:
+                victim, at = pending.pop(0)
+                proc = robots.get(victim)
+                if proc is not None and proc.poll() is None:
+                    log(f"launch: killing robot {victim} at step {now} (asked for {at})")
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(proc.pid, signal.SIGKILL)
+            for i, p in robots.items():
+                if p.poll() not in (None, 0, -signal.SIGKILL) and not any(
+                    i == v for v, _ in opts.kills
+                ):
+                    raise RuntimeError(
+                        f"launch: robot {i} failed (exit {p.returncode}): "
+                        + _last_line(outputs.get(f"robot{i}.err", []))
+                    )
+        for t in threads[:2]:
+            t.join(timeout=5)
+        if world.returncode != 0:
+            raise RuntimeError(
+                f"launch: the world failed (exit {world.returncode}): "
+                + _last_line(outputs.get("world.err", []))
+            )
+        text = "".join(outputs.get("world.out", [])).strip()
+        try:
+            summary: dict[str, Any] = json.loads(text.splitlines()[-1])
+        except (IndexError, json.JSONDecodeError):
+            raise RuntimeError("launch: the world printed no summary") from None
+    finally:
+        _stop_all(procs)
+    reports = []
+    for i in range(opts.robots):
+        lines = [ln for ln in outputs.get(f"robot{i}.out", []) if ln.startswith("{")]
+        with contextlib.suppress(json.JSONDecodeError, IndexError):
+            reports.append(json.loads(lines[-1]))
+    summary["robots"] = reports
+    return summary
+
+
+def _last_line(lines: list[str]) -> str:
+    text = [ln.strip() for ln in lines if ln.strip()]
+    return text[-1] if text else "(no output)"
+
+
+def _stop_all(procs: list[subprocess.Popen[str]]) -> None:
+    """SIGTERM every process group still running, then SIGKILL whatever outlives 5 s."""
+    for p in procs:
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+    deadline = time.monotonic() + 5.0
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=5)

@@ -1,0 +1,130 @@
+"""Zenoh sessions and the team's key expressions (documented for other languages in
+``docs/runtime.md``).
+
+Every key lives under one team prefix ``anchorcov/<team>``:
+
+==========================================  ======  ==========================================
+key expression                              writer  what
+==========================================  ======  ==========================================
+``anchorcov/<team>/robot/<id>/state``       robot   one envelope per consensus round
+``anchorcov/<team>/robot/<id>/obs``         world   that robot's sensors, once per step
+``anchorcov/<team>/robot/<id>/cmd``         robot   its velocity command, once per step
+``anchorcov/<team>/alive/robot/<id>``       robot   liveliness token while the process lives
+``anchorcov/<team>/alive/world``            world   liveliness token of the simulated world
+==========================================  ======  ==========================================
+
+Sessions never scout by multicast: every endpoint is explicit (``tcp/127.0.0.1:PORT`` in
+tests and ``launch``), so nothing leaves the machine unless a user asks for it. A JSON5 Zenoh
+configuration file (for TLS, access control, …) can be given; the explicit options are
+applied on top of it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["MODES", "TeamKeys", "open_session", "session_config"]
+
+MODES = ("peer", "client", "router")
+_TEAM = re.compile(r"[A-Za-z0-9_-]{1,64}")
+_ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws|unixsock-stream)/\S+")
+
+
+@dataclass(frozen=True)
+class TeamKeys:
+    """The key expressions of one team (see the module docstring)."""
+
+    team: str
+
+    def __post_init__(self) -> None:
+        if not _TEAM.fullmatch(self.team):
+            raise ValueError(
+                f"team: {self.team!r} is not allowed; use 1-64 letters, digits, '_' or '-'"
+            )
+
+    @property
+    def prefix(self) -> str:
+        return f"anchorcov/{self.team}"
+
+    def state(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/state"
+
+    def obs(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/obs"
+
+    def cmd(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/cmd"
+
+    def alive(self, robot: int | str) -> str:
+        return f"{self.prefix}/alive/robot/{robot}"
+
+    @property
+    def alive_world(self) -> str:
+        return f"{self.prefix}/alive/world"
+
+    @staticmethod
+    def robot_of(key: str) -> int | None:
+        """The robot id in ``…/robot/<id>/…`` or ``…/alive/robot/<id>``, else None."""
+        parts = str(key).split("/")
+        for k in range(len(parts) - 1):
+            if parts[k] == "robot" and parts[k + 1].isdigit():
+                return int(parts[k + 1])
+        return None
+
+
+def session_config(
+    mode: str = "peer",
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    config_file: str | Path | None = None,
+    connect_timeout: float = 30.0,
+) -> Any:
+    """A ``zenoh.Config``: ``mode`` (peer, client or router), explicit endpoints (``connect``
+    ones retried for up to ``connect_timeout`` s), multicast scouting off; ``config_file``
+    (JSON5) first, for what the options do not cover (TLS …)."""
+    import zenoh
+
+    if mode not in MODES:
+        raise ValueError(f"zenoh mode: {mode!r} is not allowed; allowed: {', '.join(MODES)}")
+    for e in [*(listen or []), *(connect or [])]:
+        if not _ENDPOINT.fullmatch(e):
+            raise ValueError(
+                f"zenoh endpoint: {e!r} is not an endpoint; expected e.g. tcp/127.0.0.1:7447"
+            )
+    if config_file is not None:
+        path = Path(config_file)
+        if not path.is_file():
+            raise ValueError(f"zenoh config: {path} does not exist")
+        try:
+            config = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own error type for a bad file
+            raise ValueError(f"zenoh config: {path}: {exc}") from None
+    else:
+        config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    if listen is not None:
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect is not None:
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+        # Keep trying (briefly, often) rather than fail at once: a robot process may start
+        # before the router it connects to is listening.
+        config.insert_json5("connect/timeout_ms", str(round(connect_timeout * 1000)))
+        config.insert_json5(
+            "connect/retry", "{period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2}"
+        )
+    return config
+
+
+def open_session(config: Any) -> Any:
+    """``zenoh.open(config)`` with a one-line error for what cannot be opened."""
+    import zenoh
+
+    try:
+        return zenoh.open(config)
+    except Exception as exc:  # e.g. an endpoint already in use
+        raise RuntimeError(f"zenoh: cannot open a session: {exc}".splitlines()[0]) from None

@@ -1,0 +1,934 @@
+"""The runtime's byte format: authenticated envelopes for the three messages on the team's keys.
+
+Every robot runs as its own process and the processes talk over pub/sub. Three kinds of message
+pass on the team's keys, each in one :func:`encode_state` / :func:`encode_obs` /
+:func:`encode_cmd` envelope:
+
+* ``state`` (robot → robots): a robot's per-round consensus/coverage :class:`AgentMessage`, with
+  the ``settled`` bit mask of the robots' distributed termination detection;
+* ``obs`` (world → one robot): what that robot's sensors report at a control step, in its own
+  frame (the :class:`~anchorcov.agent.observation.Observation`), and who it can hear;
+* ``cmd`` (robot → world): the robot's velocity command for the step, with its boundary estimate
+  ``(r, θ)``, whether it converged and how many consensus rounds it used (the world records them).
+
+:func:`decode` validates everything and raises :class:`WireError` (a :class:`ValueError`) with a
+machine-readable :attr:`WireError.reason` and a one-line message naming the field and what is
+allowed, for anything the encoders could not have produced. It never raises anything else on
+bytes input. Every accepted byte string is canonical: re-encoding the decoded record with the same
+key (:func:`encode`) gives the same bytes back, bit for bit (IEEE doubles are carried verbatim).
+
+Envelope (schema 1), big-endian, no padding::
+
+      offset  size  type     field
+           0     4  bytes    magic b"AOCR"
+           4     2  uint16   schema (RUNTIME_SCHEMA = 1)
+           6     1  uint8    kind: 1 = state, 2 = obs, 3 = cmd
+           7     1  uint8    flags: bit 0 = an HMAC tag follows the payload; other bits 0
+           8     4  uint32   sender: a robot 0 … 2**32 − 2, or the world WORLD_ID = 0xFFFFFFFF
+          12     4  uint32   step (control step)
+          16     2  uint16   round (consensus round; 0 for obs and cmd)
+          18     4  uint32   payload length L (at most MAX_PAYLOAD_BYTES)
+          22     L  bytes    payload (below)
+        22+L    32  bytes    HMAC-SHA256 over bytes [0, 22+L) under the team key (iff flags bit 0)
+
+A whole envelope is at most ``MAX_ENVELOPE_BYTES`` = 65536 + 22 + 32 + 4096 = 69686 bytes; longer
+input is rejected before any of it is parsed. State and cmd come from robots (``sender <
+WORLD_ID``), obs from the world (``sender == WORLD_ID``).
+
+State payload (kind 1)::
+
+      offset  size  type     field
+           0     8  uint64   settled: termination-detection bit mask (opaque here, any value)
+           8   L−8  bytes    AgentMessage.to_bytes() (at most MAX_MESSAGE_BYTES = 65536 bytes);
+                             its robot_id, step, round must equal the envelope's sender, step, round
+
+Obs payload (kind 2), in the recipient robot's own (odometry) frame::
+
+      offset  size  type     field
+           0     4  uint32   robot_id: the recipient, 0 … 2**32 − 2
+           4     8  float64  time t, seconds, >= 0
+          12    24  3×f64    odometry pose x, y (|·| <= MAX_COORDINATE), θ in [−π, π]
+          36    16  2×f64    anchor estimate x, y (|·| <= MAX_COORDINATE)
+          52     8  float64  anchor_sigma, metres, in [0, MAX_SIGMA]
+          60     8  float64  heading in the common heading reference, in [−π, π]
+          68     8  float64  heading_sigma, radians, in [0, MAX_SIGMA]
+          76     2  uint16   neighbour count n
+          78   4·n  n×uint32 neighbour robot ids, strictly increasing, < WORLD_ID, not robot_id
+       78+4n     1  uint8    density kind: 0 = Uniform() (level 1), 1 = Gaussian mixture
+                             -- kind 1 only:
+       79+4n     2  uint16   component count K, 1 <= K <= MAX_COMPONENTS = 64
+       81+4n  48·K  K×entry  component: float64 mean x, mean y, cov xx, cov xy, cov yy, weight
+
+    Means |·| <= MAX_COORDINATE; covariances positive definite (xx > 0, yy > 0,
+    xx·yy − xy² > 0, xx and yy <= MAX_VARIANCE = MAX_COORDINATE²; symmetric by construction);
+    weights 0 < w <= MAX_MIXTURE_WEIGHT. The payload ends exactly after the density.
+
+Cmd payload (kind 3), 43 bytes::
+
+      offset  size  type     field
+           0    24  3×f64    vx, vy (m/s), ω (rad/s), each |·| <= MAX_SPEED = 1e3
+          24     8  float64  radius r of the robot's boundary estimate, 0 < r <= MAX_COORDINATE
+          32     8  float64  angle θ of the boundary estimate, in [−π, π]
+          40     1  uint8    converged: 0 or 1
+          41     2  uint16   rounds used this step, >= 1
+
+Every float must be finite (NaN and ±inf are rejected everywhere); angles are not wrapped here
+(wrapping is the sender's job: ``anchorcov.geometry.wrap_angle``).
+
+Authentication. With a team key (:func:`load_key`; at least ``MIN_KEY_BYTES`` = 16 bytes) the
+encoders append the tag and :func:`decode` rejects an untagged envelope (``"untagged"``) and a
+wrong tag (``"bad-tag"``, compared in constant time) before it looks at the payload. Without a
+key the encoders send no tag and :func:`decode` accepts one only if it is present in full (its
+value is not checked). The header is validated before the tag: a damaged header is reported as
+what it is.
+
+Reasons (:attr:`WireError.reason`, :data:`REASONS`): ``"type"`` (not bytes), ``"oversize"``
+(input, declared payload or carried AgentMessage over its cap), ``"magic"``, ``"schema"``,
+``"truncated"`` (fewer bytes than the header or length field needs), ``"kind"``, ``"flags"``,
+``"length"`` (more bytes than the length field declares, or a payload whose own counts disagree
+with its length), ``"untagged"``, ``"bad-tag"``, ``"key"`` (an unusable key),
+``"message"`` (the carried AgentMessage is invalid), ``"mismatch"`` (its robot_id/step/round
+disagree with the envelope) and ``"field"`` (any other value out of range). A robot tallies its
+drops by reason with :class:`DropCounter`.
+"""
+
+from __future__ import annotations
+
+import hmac
+import math
+import numbers
+import os
+import struct
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+
+from ..agent.messages import MAX_COORDINATE, MAX_MESSAGE_BYTES, AgentMessage, MessageError
+from ..agent.observation import Command, Observation
+from ..geometry import SE2, Density, GaussianMixture, Uniform
+
+__all__ = [
+    "CMD_PAYLOAD_BYTES",
+    "FLAG_TAGGED",
+    "HEADER_BYTES",
+    "KIND_CMD",
+    "KIND_OBS",
+    "KIND_STATE",
+    "MAGIC",
+    "MAX_COMPONENTS",
+    "MAX_ENVELOPE_BYTES",
+    "MAX_MIXTURE_WEIGHT",
+    "MAX_PAYLOAD_BYTES",
+    "MAX_SIGMA",
+    "MAX_SPEED",
+    "MAX_VARIANCE",
+    "MIN_KEY_BYTES",
+    "REASONS",
+    "RUNTIME_SCHEMA",
+    "TAG_BYTES",
+    "WORLD_ID",
+    "CmdEnvelope",
+    "DropCounter",
+    "Envelope",
+    "ObsEnvelope",
+    "StateEnvelope",
+    "WireError",
+    "decode",
+    "encode",
+    "encode_cmd",
+    "encode_obs",
+    "encode_state",
+    "load_key",
+]
+
+MAGIC: Final = b"AOCR"
+RUNTIME_SCHEMA: Final = 1
+KIND_STATE: Final = 1
+KIND_OBS: Final = 2
+KIND_CMD: Final = 3
+#: Flags bit 0: an HMAC-SHA256 tag follows the payload.
+FLAG_TAGGED: Final = 0x01
+#: The world's sender id; robots are 0 … WORLD_ID − 1.
+WORLD_ID: Final = 0xFFFFFFFF
+
+HEADER_BYTES: Final = 22
+TAG_BYTES: Final = 32
+#: The largest envelope accepted: a full AgentMessage plus header, tag and 4096 bytes of room.
+MAX_ENVELOPE_BYTES: Final = MAX_MESSAGE_BYTES + HEADER_BYTES + TAG_BYTES + 4096
+#: The largest payload length field accepted.
+MAX_PAYLOAD_BYTES: Final = MAX_ENVELOPE_BYTES - HEADER_BYTES - TAG_BYTES
+MIN_KEY_BYTES: Final = 16
+
+#: Largest |v| of a velocity component (m/s) and |ω| (rad/s) in a command.
+MAX_SPEED: Final = 1e3
+#: Largest anchor_sigma (m) and heading_sigma (rad) in an observation.
+MAX_SIGMA: Final = 1e6
+#: Largest variance (cov xx, cov yy) of a mixture component: a squared coordinate.
+MAX_VARIANCE: Final = MAX_COORDINATE * MAX_COORDINATE
+#: Largest weight of a mixture component (so a sum of MAX_COMPONENTS weights stays finite).
+MAX_MIXTURE_WEIGHT: Final = 1e12
+#: Most components in a Gaussian-mixture density.
+MAX_COMPONENTS: Final = 64
+
+REASONS: Final = (
+    "type",
+    "oversize",
+    "magic",
+    "schema",
+    "truncated",
+    "kind",
+    "flags",
+    "length",
+    "untagged",
+    "bad-tag",
+    "key",
+    "message",
+    "mismatch",
+    "field",
+)
+
+_KIND_NAMES: Final = {KIND_STATE: "state", KIND_OBS: "obs", KIND_CMD: "cmd"}
+_DENSITY_UNIFORM: Final = 0
+_DENSITY_MIXTURE: Final = 1
+
+_HEADER = struct.Struct(">4sHBBIIHI")
+_SETTLED = struct.Struct(">Q")
+_OBS_FIXED = struct.Struct(">I9dH")
+_OBS_KIND = struct.Struct(">B")
+_OBS_COUNT = struct.Struct(">H")
+_COMPONENT = struct.Struct(">6d")
+_CMD = struct.Struct(">5dBH")
+
+CMD_PAYLOAD_BYTES: Final = _CMD.size
+_OBS_FIXED_BYTES = _OBS_FIXED.size  # 78: up to and including the neighbour count
+_UINT16 = 2**16
+_UINT32 = 2**32
+_UINT64 = 2**64
+_PI = math.pi
+
+_COORD_TEXT = f"MAX_COORDINATE = {MAX_COORDINATE:g}"
+_SIGMA_TEXT = f"MAX_SIGMA = {MAX_SIGMA:g}"
+_SPEED_TEXT = f"MAX_SPEED = {MAX_SPEED:g}"
+_VARIANCE_TEXT = f"MAX_VARIANCE = {MAX_VARIANCE:g}"
+_MIX_WEIGHT_TEXT = f"MAX_MIXTURE_WEIGHT = {MAX_MIXTURE_WEIGHT:g}"
+
+
+class WireError(ValueError):
+    """A malformed envelope, or a value the wire format cannot carry.
+
+    ``reason`` is a short machine-readable word from :data:`REASONS` (for drop counters);
+    ``str(error)`` is a one-line message naming the field and what is allowed.
+    """
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+# -- records --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StateEnvelope:
+    """A decoded state envelope: robot ``sender``'s consensus message for ``(step, round)``.
+
+    ``message.robot_id``, ``.step`` and ``.round`` equal ``sender``, ``step`` and ``round``.
+    """
+
+    sender: int
+    step: int
+    round: int
+    settled: int
+    message: AgentMessage
+
+
+@dataclass(frozen=True, eq=False)
+class ObsEnvelope:
+    """A decoded observation for robot ``robot_id`` at ``step`` (sent by the world).
+
+    Everything is in the robot's own frame; ``neighbours`` are the robots it can hear this step
+    (strictly increasing ids). Compared by identity (the density is).
+    """
+
+    robot_id: int
+    step: int
+    time: float
+    pose: tuple[float, float, float]
+    anchor: tuple[float, float]
+    anchor_sigma: float
+    heading: float
+    heading_sigma: float
+    neighbours: tuple[int, ...]
+    density: Density
+
+    def observation(self) -> Observation:
+        """The agent's :class:`Observation` (pose as an :class:`SE2`, which wraps a pose angle
+        of exactly π to −π; anchor as a float64 array; the decoded density)."""
+        return Observation(
+            self.step,
+            self.time,
+            SE2(*self.pose),
+            np.array(self.anchor, dtype=np.float64),
+            self.anchor_sigma,
+            self.heading,
+            self.heading_sigma,
+            self.density,
+        )
+
+
+@dataclass(frozen=True)
+class CmdEnvelope:
+    """A decoded command from robot ``sender`` for ``step``: its velocity ``command``, its
+    boundary estimate ``(radius, angle)``, whether it ``converged`` and the consensus ``rounds``
+    it used."""
+
+    sender: int
+    step: int
+    command: Command
+    radius: float
+    angle: float
+    converged: bool
+    rounds: int
+
+
+Envelope = StateEnvelope | ObsEnvelope | CmdEnvelope
+
+
+# -- value checks (encode side: arbitrary Python values) ------------------------------------------
+
+
+def _field(message: str) -> WireError:
+    return WireError("field", message)
+
+
+def _real(name: str, value: object) -> float:
+    if type(value) is float:
+        x = value
+    else:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise _field(f"{name} must be a real number; got {type(value).__name__}")
+        try:
+            x = float(value)
+        except OverflowError:
+            raise _field(f"{name} must be finite; got an integer beyond range") from None
+    if not math.isfinite(x):
+        raise _field(f"{name} must be finite; got {x!r}")
+    return x
+
+
+def _integer(name: str, value: object, low: int, high: int, range_text: str) -> int:
+    """An int in ``[low, high]``."""
+    if type(value) is int:
+        n = value
+    elif isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise _field(f"{name} must be an integer; got {type(value).__name__}")
+    else:
+        n = int(value)
+    if not low <= n <= high:
+        raise _field(f"{name} must be in {range_text}; got {n}")
+    return n
+
+
+def _robot_id(name: str, value: object) -> int:
+    return _integer(name, value, 0, WORLD_ID - 1, "[0, 2**32 - 2] (a robot id, not WORLD_ID)")
+
+
+# -- value checks (both sides: floats) -------------------------------------------------------------
+# Each takes a float (decode: straight from struct; encode: through _real) and raises or returns.
+# NaN fails every comparison and ±inf every bound, so no isfinite is needed on the fast path.
+
+
+def _coordinate(name: str, x: float) -> float:
+    if not -MAX_COORDINATE <= x <= MAX_COORDINATE:
+        raise _field(f"{name} must be finite with absolute value <= {_COORD_TEXT}; got {x!r}")
+    return x
+
+
+def _angle(name: str, x: float) -> float:
+    if not -_PI <= x <= _PI:
+        raise _field(f"{name} must be finite and in [-pi, pi] radians (wrapped); got {x!r}")
+    return x
+
+
+def _sigma(name: str, x: float) -> float:
+    if not 0.0 <= x <= MAX_SIGMA:
+        raise _field(f"{name} must be finite, >= 0 and <= {_SIGMA_TEXT}; got {x!r}")
+    return x
+
+
+def _speed(name: str, x: float) -> float:
+    if not -MAX_SPEED <= x <= MAX_SPEED:
+        raise _field(f"{name} must be finite with absolute value <= {_SPEED_TEXT}; got {x!r}")
+    return x
+
+
+def _radius(name: str, x: float) -> float:
+    if not 0.0 < x <= MAX_COORDINATE:
+        raise _field(f"{name} must be finite, > 0 and <= {_COORD_TEXT}; got {x!r}")
+    return x
+
+
+def _time(name: str, x: float) -> float:
+    if not 0.0 <= x < math.inf:
+        raise _field(f"{name} must be finite and >= 0 seconds; got {x!r}")
+    return x
+
+
+def _component(k: int, mx: float, my: float, xx: float, xy: float, yy: float, w: float) -> None:
+    name = f"obs.density.component[{k}]"
+    _coordinate(f"{name}.mean.x", mx)
+    _coordinate(f"{name}.mean.y", my)
+    if not 0.0 < xx <= MAX_VARIANCE:
+        raise _field(f"{name}.cov.xx must be finite, > 0 and <= {_VARIANCE_TEXT}; got {xx!r}")
+    if not 0.0 < yy <= MAX_VARIANCE:
+        raise _field(f"{name}.cov.yy must be finite, > 0 and <= {_VARIANCE_TEXT}; got {yy!r}")
+    if not xx * yy - xy * xy > 0.0:  # NaN or inf xy fails here too
+        raise _field(
+            f"{name}.cov must be positive definite (xx*yy - xy**2 > 0, xy finite); got "
+            f"xx={xx!r}, xy={xy!r}, yy={yy!r}"
+        )
+    if not 0.0 < w <= MAX_MIXTURE_WEIGHT:
+        raise _field(f"{name}.weight must be finite, > 0 and <= {_MIX_WEIGHT_TEXT}; got {w!r}")
+
+
+def _neighbours(values: Iterable[int], robot_id: int) -> None:
+    """Strictly increasing robot ids, none of them the recipient."""
+    previous = -1
+    for k, j in enumerate(values):
+        if not 0 <= j < WORLD_ID:
+            raise _field(f"obs.neighbours[{k}] must be a robot id in [0, 2**32 - 2]; got {j}")
+        if j == previous:
+            raise _field(f"obs.neighbours must not repeat a robot id; id {j} appears twice")
+        if j < previous:
+            raise _field(
+                f"obs.neighbours must be strictly increasing (sorted, no duplicates); id {j} at "
+                f"entry {k} follows id {previous}"
+            )
+        if j == robot_id:
+            raise _field(f"obs.neighbours must not contain the recipient robot {robot_id}")
+        previous = j
+
+
+# -- envelope -------------------------------------------------------------------------------------
+
+
+def _check_key(key: object) -> bytes | None:
+    if key is None:
+        return None
+    if not isinstance(key, bytes | bytearray | memoryview):
+        raise WireError("key", f"team key must be bytes or None; got {type(key).__name__}")
+    key = bytes(key)
+    if len(key) < MIN_KEY_BYTES:
+        raise WireError(
+            "key",
+            f"team key must be at least MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes; got {len(key)}",
+        )
+    return key
+
+
+def _seal(kind: int, sender: int, step: int, round_: int, payload: bytes, key: object) -> bytes:
+    key = _check_key(key)
+    size = len(payload)
+    if size > MAX_PAYLOAD_BYTES:
+        raise WireError(
+            "oversize",
+            f"{_KIND_NAMES[kind]} payload is {size} bytes; at most MAX_PAYLOAD_BYTES = "
+            f"{MAX_PAYLOAD_BYTES} allowed",
+        )
+    flags = 0 if key is None else FLAG_TAGGED
+    body = _HEADER.pack(MAGIC, RUNTIME_SCHEMA, kind, flags, sender, step, round_, size) + payload
+    if key is None:
+        return body
+    return body + hmac.digest(key, body, "sha256")
+
+
+def _step(value: object) -> int:
+    return _integer("envelope.step", value, 0, _UINT32 - 1, "[0, 2**32)")
+
+
+# -- encoders -------------------------------------------------------------------------------------
+
+
+def encode_state(msg: AgentMessage, settled: int, key: bytes | None) -> bytes:
+    """The state envelope of robot ``msg.robot_id``'s consensus message for ``(msg.step,
+    msg.round)``, with the termination-detection mask ``settled`` (``0 <= settled < 2**64``),
+    tagged under ``key`` when one is given."""
+    if not isinstance(msg, AgentMessage):
+        raise _field(f"state message must be an AgentMessage; got {type(msg).__name__}")
+    sender = _robot_id("state.message.robot_id", msg.robot_id)
+    mask = _integer("state.settled", settled, 0, _UINT64 - 1, "[0, 2**64)")
+    payload = _SETTLED.pack(mask) + msg.to_bytes()
+    return _seal(KIND_STATE, sender, msg.step, msg.round, payload, key)
+
+
+def _density_bytes(density: object) -> bytes:
+    if isinstance(density, Uniform):
+        if density.level != 1.0:
+            raise _field(
+                f"obs.density: Uniform is carried only with level 1 (the wire has no level "
+                f"field); got level {density.level!r}"
+            )
+        return _OBS_KIND.pack(_DENSITY_UNIFORM)
+    if isinstance(density, GaussianMixture):
+        means, covs, weights = density.means.tolist(), density.covs.tolist(), density.weights
+        count = len(means)
+        if not 1 <= count <= MAX_COMPONENTS:
+            raise _field(
+                f"obs.density must have 1 to MAX_COMPONENTS = {MAX_COMPONENTS} components; "
+                f"got {count}"
+            )
+        parts = [_OBS_KIND.pack(_DENSITY_MIXTURE), _OBS_COUNT.pack(count)]
+        for k, ((mx, my), ((xx, xy), (yx, yy)), w) in enumerate(
+            zip(means, covs, weights.tolist(), strict=True)
+        ):
+            if xy != yx:
+                raise _field(
+                    f"obs.density.component[{k}].cov must be symmetric; got xy={xy!r}, yx={yx!r}"
+                )
+            _component(k, mx, my, xx, xy, yy, w)
+            parts.append(_COMPONENT.pack(mx, my, xx, xy, yy, w))
+        return b"".join(parts)
+    raise _field(
+        f"obs.density must be a Uniform (level 1) or a GaussianMixture; got "
+        f"{type(density).__name__} (send a MovingGaussian as .at(t))"
+    )
+
+
+def encode_obs(
+    obs: Observation, robot_id: int, neighbours: Iterable[int], key: bytes | None
+) -> bytes:
+    """The obs envelope (sent by the world, ``sender = WORLD_ID``) carrying robot ``robot_id``'s
+    observation ``obs`` and the ids of the robots it can hear (``neighbours``, any order; they are
+    sent sorted; duplicates and ``robot_id`` itself are rejected), tagged under ``key`` when one
+    is given. The density must be a :class:`Uniform` of level 1 or a :class:`GaussianMixture`
+    with 1 to :data:`MAX_COMPONENTS` components and positive weights (send a ``MovingGaussian``
+    as its ``.at(t)``)."""
+    if not isinstance(obs, Observation):
+        raise _field(f"obs must be an Observation; got {type(obs).__name__}")
+    pose = obs.pose
+    if not isinstance(pose, SE2):
+        raise _field(f"obs.pose must be an SE2; got {type(pose).__name__}")
+    try:
+        anchor = np.asarray(obs.anchor, dtype=np.float64).reshape(-1).tolist()
+    except (TypeError, ValueError):
+        raise _field("obs.anchor must be 2 real numbers") from None
+    if len(anchor) != 2:
+        raise _field(f"obs.anchor must have 2 components; got {len(anchor)}")
+    return _encode_obs(
+        robot_id,
+        obs.step,
+        obs.time,
+        (pose.x, pose.y, pose.theta),
+        anchor,
+        obs.anchor_sigma,
+        obs.heading,
+        obs.heading_sigma,
+        neighbours,
+        obs.density,
+        key,
+    )
+
+
+def _encode_obs(
+    robot_id: object,
+    step: object,
+    time: object,
+    pose: Sequence[object],
+    anchor: Sequence[object],
+    anchor_sigma: object,
+    heading: object,
+    heading_sigma: object,
+    neighbours: Iterable[object],
+    density: object,
+    key: object,
+) -> bytes:
+    recipient = _robot_id("obs.robot_id", robot_id)
+    step = _integer("obs.step", step, 0, _UINT32 - 1, "[0, 2**32)")
+    if isinstance(neighbours, str | bytes) or not isinstance(neighbours, Iterable):
+        raise _field(
+            f"obs.neighbours must be an iterable of robot ids; got {type(neighbours).__name__}"
+        )
+    ids = sorted(_robot_id(f"obs.neighbours[{k}]", j) for k, j in enumerate(neighbours))
+    _neighbours(ids, recipient)
+    if len(ids) >= _UINT16:
+        raise WireError(
+            "oversize", f"obs.neighbours has {len(ids)} entries; the count is a uint16 (< 65536)"
+        )
+    if len(pose) != 3 or len(anchor) != 2:
+        raise _field("obs.pose must be (x, y, theta) and obs.anchor (x, y)")
+    px, py, pt = pose
+    ax, ay = anchor
+    values = (
+        _time("obs.time", _real("obs.time", time)),
+        _coordinate("obs.pose.x", _real("obs.pose.x", px)),
+        _coordinate("obs.pose.y", _real("obs.pose.y", py)),
+        _angle("obs.pose.theta", _real("obs.pose.theta", pt)),
+        _coordinate("obs.anchor.x", _real("obs.anchor.x", ax)),
+        _coordinate("obs.anchor.y", _real("obs.anchor.y", ay)),
+        _sigma("obs.anchor_sigma", _real("obs.anchor_sigma", anchor_sigma)),
+        _angle("obs.heading", _real("obs.heading", heading)),
+        _sigma("obs.heading_sigma", _real("obs.heading_sigma", heading_sigma)),
+    )
+    payload = b"".join(
+        (
+            _OBS_FIXED.pack(recipient, *values, len(ids)),
+            struct.pack(f">{len(ids)}I", *ids),
+            _density_bytes(density),
+        )
+    )
+    return _seal(KIND_OBS, WORLD_ID, step, 0, payload, key)
+
+
+def encode_cmd(
+    sender: int,
+    step: int,
+    command: Command,
+    radius: float,
+    angle: float,
+    converged: bool,
+    rounds: int,
+    key: bytes | None,
+) -> bytes:
+    """The cmd envelope of robot ``sender`` for ``step``: its velocity ``command``, its boundary
+    estimate ``(radius, angle)`` (``angle`` already wrapped to ``[−π, π]``), whether it
+    ``converged`` (a bool, or 0/1) and the consensus ``rounds`` it used (``>= 1``), tagged under
+    ``key`` when one is given."""
+    robot = _robot_id("cmd.sender", sender)
+    step = _step(step)
+    if not isinstance(command, Command):
+        raise _field(f"cmd.command must be a Command; got {type(command).__name__}")
+    if isinstance(converged, bool | np.bool_):
+        flag = 1 if converged else 0
+    elif isinstance(converged, numbers.Integral) and int(converged) in (0, 1):
+        flag = int(converged)
+    else:
+        raise _field(f"cmd.converged must be a bool (or 0/1); got {converged!r}")
+    payload = _CMD.pack(
+        _speed("cmd.vx", _real("cmd.vx", command.vx)),
+        _speed("cmd.vy", _real("cmd.vy", command.vy)),
+        _speed("cmd.omega", _real("cmd.omega", command.omega)),
+        _radius("cmd.radius", _real("cmd.radius", radius)),
+        _angle("cmd.angle", _real("cmd.angle", angle)),
+        flag,
+        _integer("cmd.rounds", rounds, 1, _UINT16 - 1, "[1, 2**16)"),
+    )
+    return _seal(KIND_CMD, robot, step, 0, payload, key)
+
+
+def encode(envelope: Envelope, key: bytes | None) -> bytes:
+    """Encode a record as :func:`decode` returns it, tagged under ``key`` when one is given.
+
+    Canonical: ``encode(decode(b, k), k) == b`` for every ``b`` that ``decode`` accepts with a
+    key ``k``, and for every untagged ``b`` it accepts without one (a tagged ``b`` decoded
+    without a key comes back untagged, or re-tagged under whatever key is passed here).
+    """
+    if isinstance(envelope, StateEnvelope):
+        m = envelope.message
+        if (m.robot_id, m.step, m.round) != (envelope.sender, envelope.step, envelope.round):
+            raise WireError(
+                "mismatch",
+                f"state envelope (sender, step, round) = ({envelope.sender}, {envelope.step}, "
+                f"{envelope.round}) disagree with its message's ({m.robot_id}, {m.step}, "
+                f"{m.round})",
+            )
+        return encode_state(m, envelope.settled, key)
+    if isinstance(envelope, ObsEnvelope):
+        e = envelope
+        return _encode_obs(
+            e.robot_id,
+            e.step,
+            e.time,
+            e.pose,
+            e.anchor,
+            e.anchor_sigma,
+            e.heading,
+            e.heading_sigma,
+            e.neighbours,
+            e.density,
+            key,
+        )
+    if isinstance(envelope, CmdEnvelope):
+        return encode_cmd(
+            envelope.sender,
+            envelope.step,
+            envelope.command,
+            envelope.radius,
+            envelope.angle,
+            envelope.converged,
+            envelope.rounds,
+            key,
+        )
+    raise _field(
+        f"envelope must be a StateEnvelope, ObsEnvelope or CmdEnvelope; got "
+        f"{type(envelope).__name__}"
+    )
+
+
+# -- decoder --------------------------------------------------------------------------------------
+
+
+def decode(data: bytes, key: bytes | None) -> Envelope:
+    """Validate and decode one envelope; raise :class:`WireError` for anything malformed.
+
+    With ``key``, an untagged envelope or a wrong tag is rejected; without one, a tag that is
+    present is only required to be complete. Input longer than :data:`MAX_ENVELOPE_BYTES` is
+    rejected before it is parsed.
+    """
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise WireError("type", f"envelope must be bytes; got {type(data).__name__}")
+    size = len(data) if not isinstance(data, memoryview) else data.nbytes
+    if size > MAX_ENVELOPE_BYTES:
+        raise WireError(
+            "oversize",
+            f"envelope is {size} bytes; at most MAX_ENVELOPE_BYTES = {MAX_ENVELOPE_BYTES} allowed",
+        )
+    key = _check_key(key)
+    data = bytes(data)
+    if data[:4] != MAGIC[:size]:
+        raise WireError("magic", f"envelope has wrong magic {data[:4]!r}; expected {MAGIC!r}")
+    if size >= 6:
+        (schema,) = struct.unpack_from(">H", data, 4)
+        if schema != RUNTIME_SCHEMA:
+            raise WireError(
+                "schema",
+                f"envelope has unsupported schema {schema}; this reader supports "
+                f"RUNTIME_SCHEMA = {RUNTIME_SCHEMA}",
+            )
+    if size < HEADER_BYTES:
+        raise WireError("truncated", f"envelope is {size} bytes; the header needs {HEADER_BYTES}")
+    _, _, kind, flags, sender, step, round_, length = _HEADER.unpack_from(data)
+    if kind not in _KIND_NAMES:
+        raise WireError("kind", f"envelope kind must be 1 (state), 2 (obs) or 3 (cmd); got {kind}")
+    if flags & ~FLAG_TAGGED:
+        raise WireError(
+            "flags", f"envelope flags 0x{flags:02x} set reserved bits; only bit 0 (tag) is defined"
+        )
+    name = _KIND_NAMES[kind]
+    if length > MAX_PAYLOAD_BYTES:
+        raise WireError(
+            "oversize",
+            f"{name} envelope declares a {length}-byte payload; at most MAX_PAYLOAD_BYTES = "
+            f"{MAX_PAYLOAD_BYTES} allowed",
+        )
+    tagged = bool(flags & FLAG_TAGGED)
+    end = HEADER_BYTES + length
+    expected = end + (TAG_BYTES if tagged else 0)
+    if size != expected:
+        what = f"a {length}-byte payload" + (" and a 32-byte tag" if tagged else "")
+        text = f"{name} envelope is {size} bytes; its header declares {what}, {expected} in all"
+        if size < expected:
+            raise WireError("truncated", f"{text} (truncated)")
+        raise WireError("length", f"{text} (trailing bytes)")
+    if key is not None:
+        if not tagged:
+            raise WireError("untagged", f"{name} envelope has no tag; this receiver requires one")
+        if not hmac.compare_digest(data[end:], hmac.digest(key, data[:end], "sha256")):
+            raise WireError("bad-tag", f"{name} envelope tag does not match the team key")
+    if kind == KIND_STATE:
+        return _decode_state(data, sender, step, round_, end)
+    if round_ != 0:
+        raise _field(f"{name} envelope round must be 0; got {round_}")
+    if kind == KIND_OBS:
+        if sender != WORLD_ID:
+            raise _field(f"obs envelope sender must be WORLD_ID = 0xFFFFFFFF; got {sender}")
+        return _decode_obs(data, step, end)
+    return _decode_cmd(data, sender, step, end)
+
+
+def _decode_state(data: bytes, sender: int, step: int, round_: int, end: int) -> StateEnvelope:
+    if sender == WORLD_ID:
+        raise _field("state envelope sender must be a robot id in [0, 2**32 - 2]; got WORLD_ID")
+    length = end - HEADER_BYTES
+    if length < _SETTLED.size:
+        raise WireError(
+            "length", f"state payload is {length} bytes; settled alone needs {_SETTLED.size}"
+        )
+    if length - _SETTLED.size > MAX_MESSAGE_BYTES:
+        raise WireError(
+            "oversize",
+            f"state payload carries {length - _SETTLED.size} message bytes; at most "
+            f"MAX_MESSAGE_BYTES = {MAX_MESSAGE_BYTES} allowed",
+        )
+    (settled,) = _SETTLED.unpack_from(data, HEADER_BYTES)
+    try:
+        message = AgentMessage.from_bytes(data[HEADER_BYTES + _SETTLED.size : end])
+    except MessageError as exc:
+        raise WireError("message", f"state message: {exc}") from None
+    if message.robot_id != sender or message.step != step or message.round != round_:
+        raise WireError(
+            "mismatch",
+            f"state message (robot_id, step, round) = ({message.robot_id}, {message.step}, "
+            f"{message.round}) must equal the envelope's ({sender}, {step}, {round_})",
+        )
+    return StateEnvelope(sender, step, round_, settled, message)
+
+
+def _decode_obs(data: bytes, step: int, end: int) -> ObsEnvelope:
+    length = end - HEADER_BYTES
+    minimum = _OBS_FIXED_BYTES + 1
+    if length < minimum:
+        raise WireError(
+            "length",
+            f"obs payload is {length} bytes; the fixed fields and density kind need {minimum}",
+        )
+    fields = _OBS_FIXED.unpack_from(data, HEADER_BYTES)
+    robot_id, t, px, py, pt, ax, ay, asig, heading, hsig, count = fields
+    if robot_id == WORLD_ID:
+        raise _field("obs.robot_id must be a robot id in [0, 2**32 - 2]; got WORLD_ID")
+    _time("obs.time", t)
+    _coordinate("obs.pose.x", px)
+    _coordinate("obs.pose.y", py)
+    _angle("obs.pose.theta", pt)
+    _coordinate("obs.anchor.x", ax)
+    _coordinate("obs.anchor.y", ay)
+    _sigma("obs.anchor_sigma", asig)
+    _angle("obs.heading", heading)
+    _sigma("obs.heading_sigma", hsig)
+    at = HEADER_BYTES + _OBS_FIXED_BYTES
+    kind_at = at + 4 * count
+    if kind_at + 1 > end:
+        raise WireError(
+            "length",
+            f"obs payload is {length} bytes; {count} neighbours and the density kind need "
+            f"{kind_at + 1 - HEADER_BYTES}",
+        )
+    neighbours = struct.unpack_from(f">{count}I", data, at) if count else ()
+    _neighbours(neighbours, robot_id)
+    (density_kind,) = _OBS_KIND.unpack_from(data, kind_at)
+    at = kind_at + 1
+    density: Density
+    if density_kind == _DENSITY_UNIFORM:
+        if at != end:
+            raise WireError(
+                "length",
+                f"obs payload is {length} bytes; with a uniform density it ends at "
+                f"{at - HEADER_BYTES}",
+            )
+        density = Uniform()
+    elif density_kind == _DENSITY_MIXTURE:
+        if at + 2 > end:
+            raise WireError(
+                "length",
+                f"obs payload is {length} bytes; the mixture component count needs "
+                f"{at + 2 - HEADER_BYTES}",
+            )
+        (components,) = _OBS_COUNT.unpack_from(data, at)
+        if not 1 <= components <= MAX_COMPONENTS:
+            raise _field(
+                f"obs.density component count must be in [1, MAX_COMPONENTS = {MAX_COMPONENTS}]; "
+                f"got {components}"
+            )
+        at += 2
+        need = at + components * _COMPONENT.size
+        if need != end:
+            raise WireError(
+                "length",
+                f"obs payload is {length} bytes; {count} neighbours and {components} mixture "
+                f"components need {need - HEADER_BYTES}",
+            )
+        rows = list(_COMPONENT.iter_unpack(data[at:end]))
+        for k, row in enumerate(rows):
+            _component(k, *row)
+        means = [(r[0], r[1]) for r in rows]
+        covs = [((r[2], r[3]), (r[3], r[4])) for r in rows]
+        weights = [r[5] for r in rows]
+        try:
+            density = GaussianMixture(np.array(means), np.array(covs), np.array(weights))
+        except (ValueError, ArithmeticError) as exc:
+            raise _field(f"obs.density: {exc}") from None
+    else:
+        raise _field(
+            f"obs.density kind must be 0 (uniform) or 1 (Gaussian mixture); got {density_kind}"
+        )
+    return ObsEnvelope(
+        robot_id,
+        step,
+        t,
+        (px, py, pt),
+        (ax, ay),
+        asig,
+        heading,
+        hsig,
+        tuple(neighbours),
+        density,
+    )
+
+
+def _decode_cmd(data: bytes, sender: int, step: int, end: int) -> CmdEnvelope:
+    if sender == WORLD_ID:
+        raise _field("cmd envelope sender must be a robot id in [0, 2**32 - 2]; got WORLD_ID")
+    length = end - HEADER_BYTES
+    if length != _CMD.size:
+        raise WireError("length", f"cmd payload is {length} bytes; it must be {_CMD.size}")
+    vx, vy, omega, radius, angle, converged, rounds = _CMD.unpack_from(data, HEADER_BYTES)
+    _speed("cmd.vx", vx)
+    _speed("cmd.vy", vy)
+    _speed("cmd.omega", omega)
+    _radius("cmd.radius", radius)
+    _angle("cmd.angle", angle)
+    if converged > 1:
+        raise _field(f"cmd.converged must be 0 or 1; got {converged}")
+    if rounds < 1:
+        raise _field("cmd.rounds must be in [1, 2**16); got 0")
+    return CmdEnvelope(sender, step, Command(vx, vy, omega), radius, angle, converged == 1, rounds)
+
+
+# -- key and drop counting ------------------------------------------------------------------------
+
+
+def load_key(path: str | os.PathLike[str]) -> bytes:
+    """The team key: the raw bytes of the file at ``path``, one trailing newline (``\\n``)
+    stripped; at least :data:`MIN_KEY_BYTES` bytes, else :class:`WireError` (reason ``"key"``)."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(1 << 20)
+    except OSError as exc:
+        raise WireError(
+            "key", f"team key file {os.fspath(path)!s}: cannot read ({exc.strerror})"
+        ) from None
+    key = raw[:-1] if raw.endswith(b"\n") else raw
+    if len(key) < MIN_KEY_BYTES:
+        raise WireError(
+            "key",
+            f"team key file {os.fspath(path)!s} holds {len(key)} bytes; a key must be at least "
+            f"MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes (one trailing newline is not counted)",
+        )
+    return key
+
+
+class DropCounter:
+    """Counts rejected messages by :attr:`WireError.reason`, for a robot's log and summary.
+
+    ``count(error_or_reason)`` records one drop and returns how many of that reason have been
+    counted so far (1 on the first: log it); ``counter[reason]`` reads a count (0 if none),
+    ``total`` is the number of drops and ``as_dict()`` the counts by reason, sorted by reason.
+    """
+
+    def __init__(self) -> None:
+        self._counts: dict[str, int] = {}
+        self._total = 0
+
+    def count(self, reason: str | WireError) -> int:
+        """Record one dropped message; return the running count for its reason."""
+        word = reason.reason if isinstance(reason, WireError) else str(reason)
+        n = self._counts.get(word, 0) + 1
+        self._counts[word] = n
+        self._total += 1
+        return n
+
+    def __getitem__(self, reason: str) -> int:
+        return self._counts.get(reason, 0)
+
+    @property
+    def total(self) -> int:
+        """How many messages were dropped, all reasons together."""
+        return self._total
+
+    def as_dict(self) -> dict[str, int]:
+        """A copy of the counts by reason, sorted by reason."""
+        return dict(sorted(self._counts.items()))
+
+    def __repr__(self) -> str:
+        return f"DropCounter(total={self._total}, {self.as_dict()})"
