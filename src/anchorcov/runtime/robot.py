@@ -95,9 +95,21 @@ class RobotStats:
     round_timeouts: int = 0
     stale: int = 0
     rejected: wire.DropCounter = field(default_factory=wire.DropCounter)
+    #: Wall time of each step from its observation's arrival to its command's publication
+    #: (observe, the rounds, act), seconds.
+    step_seconds: list[float] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
+        # Step 0 runs consensus to agreement (hundreds of rounds): the steady state is after it.
+        steady = sorted(self.step_seconds[1:])
+        median = p99 = None
+        if steady:
+            median = 1e3 * float(np.median(steady))
+            p99 = 1e3 * steady[min(len(steady) - 1, math.ceil(0.99 * len(steady)) - 1)]
         return {
+            "step_median_ms": median,
+            "step_p99_ms": p99,
+            "step_ms": [round(1e3 * t, 4) for t in self.step_seconds],
             "steps": self.steps,
             "rounds": self.rounds,
             "sent": self.sent,
@@ -256,6 +268,7 @@ class RobotNode:
                 self._cv.wait(min(left, 0.25))
 
     def _run_step(self, env: wire.ObsEnvelope) -> None:
+        started = time.perf_counter()
         k = env.step
         with self._cv:
             self._step = k
@@ -271,6 +284,7 @@ class RobotNode:
         self._pub_cmd.put(
             wire.encode_cmd(self.id, k, command, r, theta, agent.converged, used, self.opts.key)
         )
+        self.stats.step_seconds.append(time.perf_counter() - started)
         self._publish_ros(env.time)
         self.stats.steps += 1
         with self._cv:
