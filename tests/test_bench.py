@@ -8,10 +8,15 @@ from pathlib import Path
 import pytest
 
 from anchorcov.bench import (
+    CASES,
     SLOPE_TARGET,
+    TARGETS,
     BenchPlan,
     _record,
+    nearest_rank,
+    runtime_record,
     slopes,
+    steady_step_seconds,
     table_rows,
     team_scenario,
     write,
@@ -74,6 +79,74 @@ def test_plan_keeps_every_case_when_quick() -> None:
     quick, full = BenchPlan.make(True), BenchPlan.make(False)
     assert quick.cases == full.cases and quick.runs < full.runs
     assert (quick.reproduce_trials, full.reproduce_trials) == (2, 10)
+
+
+def _robot_reports() -> list[dict]:
+    """Ten fake robot reports: step 0 slow (consensus to agreement), then 1 … 10 ms; robot i's
+    steady steps are (i + 1) ms and (i + 1) + 0.5 ms."""
+    return [
+        {"robot": i, "step_ms": [900.0, i + 1.0, i + 1.5], "round_timeouts": i % 2}
+        for i in range(10)
+    ]
+
+
+def test_nearest_rank_quantile() -> None:
+    values = list(range(1, 101))  # 1 … 100
+    assert nearest_rank(values, 0.99) == 99 and nearest_rank(values, 1.0) == 100
+    assert nearest_rank(values, 0.5) == 50 and nearest_rank([7.0], 0.99) == 7.0
+    assert nearest_rank([3.0, 1.0, 2.0], 0.99) == 3.0  # ⌈2.97⌉ = 3rd smallest
+    with pytest.raises(ValueError, match="no values"):
+        nearest_rank([], 0.99)
+
+
+def test_runtime_pools_the_steady_steps_of_every_robot() -> None:
+    reports = _robot_reports()
+    pooled = steady_step_seconds(reports)
+    assert len(pooled) == 20 and 0.9 not in pooled  # step 0 of every robot left out
+    assert sorted(pooled) == pytest.approx(
+        sorted(1e-3 * (i + d) for i in range(1, 11) for d in (0, 0.5))
+    )
+    rec = runtime_record(reports, steps=3)
+    assert set(rec) == {
+        "case", "n", "density", "median_s", "min_s", "max_s", "runs",
+        "target_s", "met", "p99_s", "steps", "round_timeouts",
+    }  # fmt: skip
+    assert (rec["case"], rec["n"], rec["density"], rec["runs"]) == ("runtime", 10, "uniform", 20)
+    # 20 samples: median between the 10th (5.5 ms) and 11th (6 ms); p99 the 20th, 10.5 ms.
+    assert rec["median_s"] == pytest.approx(5.75e-3)
+    assert rec["p99_s"] == pytest.approx(10.5e-3)
+    assert rec["min_s"] == pytest.approx(1e-3) and rec["max_s"] == pytest.approx(10.5e-3)
+    assert rec["target_s"] == TARGETS[("runtime", 10, "uniform")] == 20e-3 and rec["met"] is True
+    assert (rec["steps"], rec["round_timeouts"]) == (3, 5)
+    slow = [{"step_ms": [900.0, 30.0, 40.0]} for _ in range(10)]
+    assert runtime_record(slow, steps=3)["met"] is False
+    with pytest.raises(RuntimeError, match="no steady-state steps"):
+        runtime_record([{"step_ms": [900.0]}] * 10, steps=1)
+
+
+def test_runtime_is_a_case_with_its_p99_in_the_table(tmp_path: Path) -> None:
+    assert "runtime" in CASES and "runtime" in BenchPlan.make(False).cases
+    assert (BenchPlan.make(True).runtime_steps, BenchPlan.make(False).runtime_steps) == (20, 60)
+    assert BenchPlan.make(True, ["runtime"]).cases == ("runtime",)
+    report = _report()
+    report["cases"].append(runtime_record(_robot_reports(), steps=3))
+    report["slopes"] = slopes(report["cases"])
+    rows = table_rows(report)
+    i = next(k for k, r in enumerate(rows) if r[0] == "runtime")
+    assert rows[i] == [
+        "runtime",
+        "10",
+        "uniform",
+        "5.75 ms",
+        "1.00 ms",
+        "10.50 ms",
+        "20",
+        "≤ 20.00 ms ✓",
+    ]
+    assert rows[i + 1] == ["runtime p99", "10", "uniform", "10.50 ms", "", "", "20", ""]
+    assert [s["case"] for s in report["slopes"]] == ["aoc-step"]  # no slope for runtime
+    files = write(report, tmp_path)  # the plot ignores the case
+    assert json.loads(files[0].read_text())["cases"][-1]["p99_s"] == pytest.approx(10.5e-3)
 
 
 def test_team_scenario_is_one_robot_per_square_metre() -> None:

@@ -117,3 +117,59 @@ def test_parse_kill() -> None:
     assert parse_kill("2@50") == (2, 50)
     with pytest.raises(ValueError, match="ROBOT@STEP"):
         parse_kill("2@")
+
+
+# -- faults ----------------------------------------------------------------------------------
+
+# Where "converges" is each robot's own test ‖C_i − p_i‖ ≤ ε (see the restart test).
+_CONVERGING = ["metrics.workspace=agreed", "convergence.epsilon=0.05", "sensors.anchor_sigma=0.01"]
+
+
+def test_a_killed_robot_is_noticed_and_the_survivors_re_cover() -> None:
+    # The agreed workspace: the survivors cover the square they agreed on, and a fresh CVT of
+    # the survivors is computed on that same square (the nominal one would charge both the
+    # proposals' boundary error, see the issue-3 finding).
+    overrides = ["steps=150", "metrics.workspace=agreed"]
+    out = _launch(overrides, kills=[(2, 40)])
+    assert out["survivors"] == 3 and out["lost_robots"] == 1
+    assert out["survivor_cost"] <= 1.05 * out["survivor_optimal"]
+    (kill,) = out["killed"]
+    survivors = [r for r in out["robots"] if r["robot"] != 2]
+    assert len(survivors) == 3
+    for report in survivors:
+        assert report["steps"] == 150
+        assert report["gone_at"]["2"] - kill["time"] <= 1.0
+
+
+def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
+    # ε = 5 cm: Lloyd's last centimetres take hundreds of steps (also in `run`); σ_AP = 1 cm:
+    # with the scenario's 10 cm, re-drawn every step, each robot's own test flickers near ε.
+    overrides = [*_CONVERGING, "steps=800"]
+    out = _launch(overrides, kills=[(1, 30)], restarts=[(1, 40)])
+    assert "survivors" not in out  # everyone is back at the end
+    # The killed process reports nothing (SIGKILL). The new one joins once it is up (the
+    # world does not wait for it: a few seconds of start-up, a few hundred steps here) and
+    # then takes part in every step.
+    (report,) = [r for r in out["robots"] if r["robot"] == 1]
+    assert 200 <= report["steps"] <= 760, report["steps"]
+    # It entered consensus with its own proposal again: the team agrees anew (on a boundary
+    # that is no longer the original proposals' mean, so truth's centroid distances on that
+    # square do not apply) and every robot's own convergence test passes again after it.
+    assert out["consensus_error"] <= 1e-4
+    assert out["last_converged_step"] > out["rejoined_step"]
+
+
+@pytest.mark.parametrize("drop", [0.1, 0.3])
+def test_the_team_converges_under_message_loss(drop: float) -> None:
+    overrides = [*_CONVERGING, "steps=400"]
+    out = _launch(overrides, drop=drop)
+    dropped = sum(r["dropped_at_sender"] for r in out["robots"])
+    sent = sum(r["sent"] for r in out["robots"])
+    assert dropped > 0 and dropped / (dropped + sent) == pytest.approx(drop, abs=0.1)
+    # Lost messages make the linear consensus asymmetric, so the team agrees on a boundary
+    # near, not at, the proposals' mean: convergence is each robot's own test (‖C_i − p_i‖ ≤ ε
+    # in its frame, on the boundary it agreed on), and the team agrees.
+    assert out["consensus_error"] <= 1e-3
+    assert out["converged_step"] is not None
+    for report in out["robots"]:
+        assert report["steps"] == 400 and report["round_timeouts"] == 0

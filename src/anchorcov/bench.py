@@ -17,6 +17,11 @@ fewer repetitions):
 5. ``memory``: peak resident memory of a 100-step AOC run with N = 1000, in a fresh process.
 6. ``cold-start``: from process start to the first finished AOC step, with the JIT cache warm
    (``cached``) and with an empty one (``uncached``, everything compiled).
+7. ``runtime``: one full control step (observation in, the message rounds with consensus, command
+   out) of 10 robot processes and a world process over Zenoh on 127.0.0.1
+   (:func:`~anchorcov.runtime.launch.launch`, scenario ``small``, AOC), as each robot times it;
+   the steady-state steps (≥ 1) of all robots pooled, median and p99 (nearest rank). 60 steps
+   (``--quick``: 20).
 
 Timings are wall-clock medians (min and max beside them) of ``time.perf_counter``; a benchmark
 never runs inside the test suite and a test never asserts a time. The table, ``bench.json`` and
@@ -45,7 +50,7 @@ import numpy as np
 
 __all__ = ["CASES", "TARGETS", "machine_info", "run_bench"]
 
-CASES = ("cells", "aoc-step", "cvt-step", "reproduce", "memory", "cold-start")
+CASES = ("cells", "aoc-step", "cvt-step", "reproduce", "memory", "cold-start", "runtime")
 CELL_SIZES = (4, 50, 200, 1000)
 STEP_SIZES = (4, 10, 50, 200, 1000)
 #: The performance issue's targets: (case, n, density) → seconds (memory: MB).
@@ -57,11 +62,13 @@ TARGETS: dict[tuple[str, int | None, str | None], float] = {
     ("memory", 1000, "gaussian_mixture"): 300.0,
     ("reproduce", None, None): 60.0,
     ("cold-start", None, "cached"): 3.0,
+    ("runtime", 10, "uniform"): 20e-3,
 }
 #: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
 SLOPE_TARGET = 1.2
 DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
 DISK_RANGE = 3.0  # m, with one robot per m² about 28 neighbours
+RUNTIME_ROBOTS = 10  # robot processes of the runtime case
 
 
 # -- the set-ups -----------------------------------------------------------------------------
@@ -120,6 +127,14 @@ def _times(fn: Callable[[], object], runs: int, warmup: int = 2) -> list[float]:
         fn()
         out.append(time.perf_counter() - t0)
     return out
+
+
+def nearest_rank(values: Sequence[float], q: float) -> float:
+    """The ``q``-quantile (0 < q ≤ 1) by the nearest-rank definition: the ⌈q·n⌉-th smallest."""
+    if not values:
+        raise ValueError("nearest_rank: no values")
+    ordered = sorted(values)
+    return ordered[max(0, min(len(ordered) - 1, math.ceil(q * len(ordered)) - 1))]
 
 
 def _record(case: str, n: int | None, density: str | None, times: Sequence[float]) -> dict:
@@ -339,6 +354,45 @@ def bench_cold_start(runs: int) -> list[dict]:
     return out
 
 
+def steady_step_seconds(reports: Sequence[dict]) -> list[float]:
+    """Every robot's steady-state step times (steps ≥ 1; step 0 runs consensus to agreement),
+    pooled, in seconds, from the robots' reports (their ``"step_ms"``)."""
+    return [1e-3 * float(ms) for rep in reports for ms in rep.get("step_ms", [])[1:]]
+
+
+def runtime_record(reports: Sequence[dict], steps: int) -> dict:
+    """The ``runtime`` case's record from the robot reports of one launch: :func:`_record` of
+    the pooled steady-state step times plus ``p99_s`` (nearest rank)."""
+    times = steady_step_seconds(reports)
+    if not times:
+        raise RuntimeError("bench: the runtime robots reported no steady-state steps")
+    rec = _record("runtime", len(reports), "uniform", times)
+    rec["p99_s"] = nearest_rank(times, 0.99)
+    rec["steps"] = steps
+    rec["round_timeouts"] = sum(int(rep.get("round_timeouts", 0)) for rep in reports)
+    return rec
+
+
+def bench_runtime(steps: int, robots: int = RUNTIME_ROBOTS) -> list[dict]:
+    """A world and ``robots`` robot processes over Zenoh on loopback for ``steps`` steps."""
+    from .experiments import load_scenario, simulate
+    from .runtime.launch import LaunchOptions, launch
+
+    # Compile (or load) the kernels once here, so the 11 processes find a warm JIT cache rather
+    # than each compiling at once.
+    simulate(load_scenario("small", ["steps=2", "robots.count=3"]), "aoc", 0, batched=False)
+    overrides = [f"robots.count={robots}", f"steps={steps}"]
+    summary = launch(
+        LaunchOptions(
+            scenario="small", overrides=overrides, method="aoc", robots=robots, timeout=600
+        )
+    )
+    reports = summary.get("robots", [])
+    if len(reports) != robots:
+        raise RuntimeError(f"bench: {len(reports)} of {robots} runtime robots reported")
+    return [runtime_record(reports, steps)]
+
+
 # -- the report ------------------------------------------------------------------------------
 
 
@@ -402,11 +456,12 @@ class BenchPlan:
     cases: tuple[str, ...]
     runs: int
     reproduce_trials: int
+    runtime_steps: int = 60
 
     @classmethod
     def make(cls, quick: bool, only: Sequence[str] = ()) -> BenchPlan:
         cases = tuple(only) if only else CASES
-        return cls(cases, 5 if quick else 21, 2 if quick else 10)
+        return cls(cases, 5 if quick else 21, 2 if quick else 10, 20 if quick else 60)
 
 
 def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None) -> dict:
@@ -426,6 +481,8 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += bench_memory()
         elif case == "cold-start":
             cases += bench_cold_start(3 if plan.runs < 10 else 5)
+        elif case == "runtime":
+            cases += bench_runtime(plan.runtime_steps)
         else:
             raise ValueError(f"bench: unknown case {case!r}; allowed: {', '.join(CASES)}")
     return {"machine": machine_info(), "cases": cases, "slopes": slopes(cases)}
@@ -440,7 +497,9 @@ def _seconds(x: float) -> str:
 
 
 def table_rows(report: dict) -> list[list[str]]:
-    """Rows of the printed table: case, N, density, median, min, max, runs, target."""
+    """Rows of the printed table: case, N, density, median, min, max, runs, target. A case
+    with a p99 (``runtime``) gets a second row, ``"<case> p99"``, with the p99 in the median
+    column; slopes come last."""
     rows = []
     for c in report["cases"]:
         if "peak_mb" in c:
@@ -453,6 +512,21 @@ def table_rows(report: dict) -> list[list[str]]:
             target += " ✓" if c["met"] else " ✗"
         n = "" if c.get("n") is None else str(c["n"])
         rows.append([c["case"], n, c.get("density") or "", med, lo, hi, str(c["runs"]), target])
+        if "p99_s" in c:
+            # A second statistic of the same samples: its own row right below, its value in the
+            # statistic column as the slope rows do.
+            rows.append(
+                [
+                    f"{c['case']} p99",
+                    n,
+                    c.get("density") or "",
+                    _seconds(c["p99_s"]),
+                    "",
+                    "",
+                    str(c["runs"]),
+                    "",
+                ]
+            )
     for s in report["slopes"]:
         mark = " ✓" if s["met"] else " ✗"
         rows.append(
@@ -503,7 +577,8 @@ def draw(report: dict, path: Path) -> None:
     m = report["machine"]
     ax.set_title(f"anchorcov bench: {m['cores']} cores, Python {m['python']}", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    if groups:  # e.g. ``--only runtime``: nothing to plot, and no legend to draw
+        ax.legend(fontsize=8)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

@@ -198,7 +198,11 @@ def _add_runtime_parsers(sub: Any) -> None:
     launch.add_argument(
         "--kill", action="append", default=[], metavar="ROBOT@STEP", help="SIGKILL a robot"
     )
+    launch.add_argument(
+        "--restart", action="append", default=[], metavar="ROBOT@STEP", help="start it again"
+    )
     launch.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit, s")
+    launch.add_argument("--log-dir", default=None, help="write each process's output here")
     launch.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -313,11 +317,16 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         _fail(f"--drop: must be in [0, 1]; got {args.drop}")
     try:
         kills = [parse_kill(k) for k in args.kill]
+        restarts = [parse_kill(k, "--restart") for k in args.restart]
     except ValueError as exc:
         _fail(str(exc))
-    for robot, _ in kills:
-        if not 0 <= robot < scenario.robots.count:
-            _fail(f"--kill: robot {robot} is not in the team of {scenario.robots.count}")
+    for flag, events in (("--kill", kills), ("--restart", restarts)):
+        for robot, _ in events:
+            if not 0 <= robot < scenario.robots.count:
+                _fail(f"{flag}: robot {robot} is not in the team of {scenario.robots.count}")
+    for robot, at in restarts:
+        if not any(v == robot and k < at for v, k in kills):
+            _fail(f"--restart: robot {robot} at step {at} needs an earlier --kill {robot}@STEP")
     if args.key_file is not None:
         _runtime_key(args)  # refuse a bad key here, not in every child
     opts = LaunchOptions(
@@ -328,9 +337,11 @@ def _cmd_launch(args: argparse.Namespace) -> int:
         robots=scenario.robots.count,
         drop=args.drop,
         kills=kills,
+        restarts=restarts,
         key_file=args.key_file,
         team=args.team,
         timeout=args.timeout,
+        log_dir=args.log_dir,
     )
     try:
         summary = launch(opts, log=_log)

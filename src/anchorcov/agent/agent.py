@@ -170,6 +170,11 @@ class CoverageAgent:
             except ConsensusDomainError:
                 self.consensus_failed = True
 
+    def forget(self, robot_id: int) -> None:
+        """Drop what it knows of robot ``robot_id`` (its network reported it gone): its cell no
+        longer counts it, instead of waiting ``max_age`` steps for its position to age out."""
+        self._known.pop(int(robot_id), None)
+
     def anchor_relative_pose(self) -> tuple[float, float, float]:
         """``(x, y, ψ)``: its position relative to the anchor, ``p_i − p_AP``, and its heading,
         both in the common heading reference (what it sends; NOTES §2–3)."""

@@ -2,9 +2,10 @@
 
 The world process hosts the Zenoh router (``mode = router``, listening on a free loopback
 port); each robot is a Zenoh client connected to it, with multicast scouting off. The launcher
-starts every process, can kill one robot at a given step (``--kill I@STEP``, SIGKILL: no
-goodbye, its liveliness token vanishes with its connection), waits for the world to finish,
-then stops every process it started, whatever happened.
+starts every process, can kill a robot at a given step (``--kill I@STEP``, SIGKILL: no
+goodbye, its liveliness token vanishes with its connection) and start it again later
+(``--restart I@STEP``: a new process with a fresh agent), waits for the world to finish, then
+stops every process it started, whatever happened.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["LaunchOptions", "free_port", "launch", "parse_kill"]
@@ -27,11 +29,11 @@ __all__ = ["LaunchOptions", "free_port", "launch", "parse_kill"]
 _KILL = re.compile(r"(\d+)@(\d+)")
 
 
-def parse_kill(text: str) -> tuple[int, int]:
+def parse_kill(text: str, flag: str = "--kill") -> tuple[int, int]:
     """``"I@STEP"`` → (robot id, step)."""
     m = _KILL.fullmatch(text.strip())
     if m is None:
-        raise ValueError(f"--kill: {text!r} is not ROBOT@STEP (e.g. 2@50)")
+        raise ValueError(f"{flag}: {text!r} is not ROBOT@STEP (e.g. 2@50)")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -53,8 +55,14 @@ class LaunchOptions:
     robots: int = 0  # the scenario's count after overrides; set by the caller
     drop: float = 0.0
     kills: list[tuple[int, int]] = field(default_factory=list)
+    #: Robots started again (a new process, fresh state) at a step, after a kill.
+    restarts: list[tuple[int, int]] = field(default_factory=list)
     key_file: str | None = None
     team: str = "team"
+    #: Directory to write every process's stdout and stderr to (``world.err``, ``robot2.out``, …).
+    log_dir: str | None = None
+    #: Loopback port of the world's router (None: a free one).
+    port: int | None = None
     #: Wall-clock limit of the whole run, seconds.
     timeout: float = 600.0
 
@@ -92,14 +100,17 @@ def _pump(stream: IO[str], sink: list[str], on_line: Any = None) -> None:
 
 def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     """Run the team; returns the world's summary (``anchorcov run --json``'s object) with the
-    robots' own reports under ``"robots"``. Raises RuntimeError if a process fails."""
-    port = free_port()
+    robots' own reports under ``"robots"`` and the kills done (robot, step, Unix time) under
+    ``"killed"``. Raises RuntimeError if a process fails."""
+    port = opts.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    log(f"launch: the world's router listens on {endpoint}")
     procs: list[subprocess.Popen[str]] = []
     robots: dict[int, subprocess.Popen[str]] = {}
     outputs: dict[str, list[str]] = {}
     threads: list[threading.Thread] = []
     step_seen = [-1]
+    killed: list[dict[str, Any]] = []
     step_lock = threading.Condition()
 
     def on_world_line(line: str) -> None:
@@ -125,7 +136,8 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         procs.append(world)
         reader("world.out", world.stdout)
         reader("world.err", world.stderr, on_world_line)
-        for i in range(opts.robots):
+
+        def start_robot(i: int, tag: str = "") -> None:
             p = _spawn(
                 [
                     "robot",
@@ -144,10 +156,15 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             )
             procs.append(p)
             robots[i] = p
-            reader(f"robot{i}.out", p.stdout)
-            reader(f"robot{i}.err", p.stderr)
+            reader(f"robot{i}{tag}.out", p.stdout)
+            reader(f"robot{i}{tag}.err", p.stderr)
+
+        for i in range(opts.robots):
+            start_robot(i)
         deadline = time.monotonic() + opts.timeout
         pending = sorted(opts.kills, key=lambda k: k[1])
+        revive = sorted(opts.restarts, key=lambda k: k[1])
+        faulty = {v for v, _ in opts.kills}
         while world.poll() is None:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"launch: the run did not finish within {opts.timeout:g} s")
@@ -161,10 +178,14 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                     log(f"launch: killing robot {victim} at step {now} (asked for {at})")
                     with contextlib.suppress(ProcessLookupError):
                         os.killpg(proc.pid, signal.SIGKILL)
+                    killed.append({"robot": victim, "step": now, "time": time.time()})
+            # A killed process may take a moment to exit: its restart waits for that.
+            while revive and now >= revive[0][1] and robots[revive[0][0]].poll() is not None:
+                robot, at = revive.pop(0)
+                log(f"launch: restarting robot {robot} at step {now} (asked for {at})")
+                start_robot(robot, f".{at}")
             for i, p in robots.items():
-                if p.poll() not in (None, 0, -signal.SIGKILL) and not any(
-                    i == v for v, _ in opts.kills
-                ):
+                if p.poll() not in (None, 0, -signal.SIGKILL) and i not in faulty:
                     raise RuntimeError(
                         f"launch: robot {i} failed (exit {p.returncode}): "
                         + _last_line(outputs.get(f"robot{i}.err", []))
@@ -183,12 +204,20 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             raise RuntimeError("launch: the world printed no summary") from None
     finally:
         _stop_all(procs)
+        for t in threads:
+            t.join(timeout=2)
+        if opts.log_dir is not None:
+            out = Path(opts.log_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            for name, lines in outputs.items():
+                (out / name).write_text("".join(lines))
     reports = []
-    for i in range(opts.robots):
-        lines = [ln for ln in outputs.get(f"robot{i}.out", []) if ln.startswith("{")]
+    for name in sorted(n for n in outputs if n.startswith("robot") and n.endswith(".out")):
+        lines = [ln for ln in outputs[name] if ln.startswith("{")]
         with contextlib.suppress(json.JSONDecodeError, IndexError):
             reports.append(json.loads(lines[-1]))
     summary["robots"] = reports
+    summary["killed"] = killed
     return summary
 
 

@@ -17,12 +17,19 @@ Per control step *k*:
 state message therefore carries a bit mask: bit d is the AND of the settled flags of round
 r − 1 − d over every robot within d hops of the sender, as far as it knows. Merging the
 neighbours' masks widens each AND by one hop per round, so after D rounds (D ≥ the graph's
-diameter: 1 on a complete graph, N − 1 otherwise, at most 64) every robot knows, at the same
+diameter: 1 on a complete graph, N − 1 otherwise, at most 63) every robot knows, at the same
 round, whether round r − D was the first at which all robots were settled. The robot runs those D
 rounds ahead (they are cheap) and then goes back to the state it had after the stopping round
 (:meth:`CoverageAgent.exchange_state`). With no loss this reproduces the engine's rounds, so
-``launch`` gives ``run``'s positions to rounding; with loss or a dead neighbour a robot stops
-when a neighbour has moved on to the next step, or at the round cap.
+``launch`` gives ``run``'s positions to rounding.
+
+**Loss and faults.** A neighbour that has already sent a later round of the step is not waited
+for (its message was lost), and leaves the rounds it did not confirm unconfirmed. A robot that
+stops announces it (a state message with the mask's top bit set, round = the stopping round;
+never dropped): a neighbour still in the step stops at that round too, so robots that saw
+different messages still act on one decision. A neighbour silent for a whole round timeout is
+not counted for the rest of the step; one whose liveliness token vanished is forgotten
+(:meth:`CoverageAgent.forget`).
 """
 
 from __future__ import annotations
@@ -45,8 +52,10 @@ from .session import TeamKeys, open_session, session_config
 
 __all__ = ["RobotNode", "RobotOptions", "diameter_bound"]
 
-#: Most rounds a settled mask can look back (its bits).
-MAX_DIAMETER = 64
+#: Most rounds a settled mask can look back (its low bits).
+MAX_DIAMETER = 63
+#: The mask's top bit marks a "stopped this step at this round" notice instead of a round.
+DONE_BIT = 1 << 63
 
 
 def diameter_bound(graph: str, n: int) -> int:
@@ -56,7 +65,7 @@ def diameter_bound(graph: str, n: int) -> int:
     if graph in ("ring", "line") and n - 1 > MAX_DIAMETER:
         raise ValueError(
             f"runtime: a {graph} of {n} robots may have a diameter above {MAX_DIAMETER}, the "
-            "most the round protocol supports; allowed: at most 65 robots on a ring or line"
+            "most the round protocol supports; allowed: at most 64 robots on a ring or line"
         )
     return max(1, min(n - 1, MAX_DIAMETER))
 
@@ -80,6 +89,8 @@ class RobotOptions:
     obs_timeout: float = 60.0
     #: Seconds to wait for a round's messages from live neighbours.
     round_timeout: float = 5.0
+    #: Seconds between resends of the robot's own round message while it waits for others.
+    resend: float = 0.02
     #: Seconds to wait at start for the neighbours the radio reports to be alive.
     startup_timeout: float = 30.0
 
@@ -93,11 +104,15 @@ class RobotStats:
     sent: int = 0
     dropped_at_sender: int = 0
     round_timeouts: int = 0
+    resent: int = 0
     stale: int = 0
+    duplicates: int = 0
     rejected: wire.DropCounter = field(default_factory=wire.DropCounter)
     #: Wall time of each step from its observation's arrival to its command's publication
     #: (observe, the rounds, act), seconds.
     step_seconds: list[float] = field(default_factory=list)
+    #: When (Unix time, s) this robot saw each other robot's token vanish.
+    gone_at: dict[int, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         # Step 0 runs consensus to agreement (hundreds of rounds): the steady state is after it.
@@ -115,9 +130,12 @@ class RobotStats:
             "sent": self.sent,
             "dropped_at_sender": self.dropped_at_sender,
             "round_timeouts": self.round_timeouts,
+            "resent": self.resent,
             "stale": self.stale,
+            "duplicates": self.duplicates,
             "rejected": self.rejected.as_dict(),
             "rejected_total": self.rejected.total,
+            "gone_at": {str(k): v for k, v in sorted(self.gone_at.items())},
         }
 
 
@@ -139,9 +157,16 @@ class RobotNode:
         self._cv = threading.Condition()
         # (step, round) → sender → envelope; observations by step.
         self._states: dict[tuple[int, int], dict[int, wire.StateEnvelope]] = {}
-        self._newest_step: dict[int, int] = {}
+        #: The latest (step, round) each robot has sent: one that has sent a later round of
+        #: this step has finished this round, so its message for it was lost.
+        self._newest: dict[int, tuple[int, int]] = {}
         self._obs: dict[int, wire.ObsEnvelope] = {}
+        #: step → sender → the round it announced it stopped that step at.
+        self._done: dict[int, dict[int, int]] = {}
         self._alive: set[int] = set()
+        #: Robots whose token vanished since the agent last forgot them.
+        self._gone: set[int] = set()
+        self._first_step = True
         self._world_alive = False
         self._world_seen = False
         self._stopping = False
@@ -189,15 +214,22 @@ class RobotNode:
             if TeamKeys.robot_of(str(sample.key_expr)) != env.sender:
                 self.stats.rejected.count("sender")
                 return
+            if env.settled & DONE_BIT:
+                # A neighbour's "stopped step k at this round" (late ones are harmless).
+                if env.step >= self._step:
+                    self._done.setdefault(env.step, {})[env.sender] = env.round
+                    self._cv.notify_all()
+                return
             if env.step < self._step:
                 self.stats.stale += 1  # an old step: a replay or a straggler
                 return
             slot = self._states.setdefault((env.step, env.round), {})
             if env.sender in slot:
-                self.stats.stale += 1  # a second copy of a round: a replay
+                self.stats.duplicates += 1  # a copy of a round (a resend, or a replay of one)
                 return
             slot[env.sender] = env
-            self._newest_step[env.sender] = max(self._newest_step.get(env.sender, -1), env.step)
+            newest = self._newest.get(env.sender, (-1, -1))
+            self._newest[env.sender] = max(newest, (env.step, env.round))
             self._cv.notify_all()
 
     def _on_obs(self, sample: Any) -> None:
@@ -229,7 +261,14 @@ class RobotNode:
             else:
                 robot = TeamKeys.robot_of(key)
                 if robot is not None and robot != self.id:
-                    (self._alive.add if up else self._alive.discard)(robot)
+                    if up:
+                        self._alive.add(robot)
+                        self._gone.discard(robot)
+                    else:
+                        self._alive.discard(robot)
+                        self._gone.add(robot)
+                        self.stats.gone_at[robot] = time.time()
+                        self.log(f"robot {self.id}: robot {robot} is gone")
             self._cv.notify_all()
 
     # -- the loop ------------------------------------------------------------------------------
@@ -274,10 +313,15 @@ class RobotNode:
             self._step = k
             for key in [key for key in self._states if key[0] < k]:
                 del self._states[key]
+            for step in [step for step in self._done if step < k]:
+                del self._done[step]
         agent = self.agent
         agent.observe(env.observation())
-        if k == 0:
+        if self._first_step:
+            # Just started (or restarted): give the robots the radio hears time to be seen.
             self._await_neighbours(env.neighbours)
+            self._first_step = False
+        self._forget_gone()
         used = self._exchange(k, env.neighbours)
         command = agent.act()
         r, theta = agent.boundary
@@ -289,6 +333,12 @@ class RobotNode:
         self.stats.steps += 1
         with self._cv:
             self._step = k + 1
+
+    def _forget_gone(self) -> None:
+        with self._cv:
+            gone, self._gone = self._gone, set()
+        for j in gone:
+            self.agent.forget(j)
 
     def _await_neighbours(self, heard: tuple[int, ...]) -> None:
         deadline = time.monotonic() + self.opts.startup_timeout
@@ -302,26 +352,25 @@ class RobotNode:
         depth = self.depth
         settled: dict[int, bool] = {}
         saved: dict[int, object] = {}
+        silent: set[int] = set()  # live but timed out this step: finished, or cut off
         r = 0
         while True:
             mask = 0
             for d in range(depth):
                 if settled.get(r - 1 - d, False):
                     mask |= 1 << d
-            msg = agent.message(r)
-            if self.opts.drop > 0 and self._rng.random() < self.opts.drop:
-                self.stats.dropped_at_sender += 1
-            else:
-                self._pub_state.put(wire.encode_state(msg, mask, self.opts.key))
-                self.stats.sent += 1
-            got, moved_on = self._await_round(k, r, heard)
+            packet = wire.encode_state(agent.message(r), mask, self.opts.key)
+            self._send(packet)
+            got, live, done = self._await_round(k, r, heard, silent, packet)
             for d in range(depth):
                 rp = r - 1 - d
                 if rp < 0:
                     break
                 if not settled.get(rp, False):
                     continue
-                for j in heard:
+                # A neighbour that is gone or silent no longer counts; a live one whose
+                # message was lost leaves the round unconfirmed.
+                for j in live:
                     if j not in got or not (got[j].settled >> d) & 1:
                         settled[rp] = False
                         break
@@ -332,39 +381,79 @@ class RobotNode:
             self.stats.rounds += 1
             stop = None
             rp = r - depth
-            if 0 <= rp <= self.max_rounds - 2 and settled.get(rp, False):
+            if done is not None:
+                # A neighbour has stopped this step at round `done`: stop there too (where this
+                # robot still has that round's state), so the team acts on one decision.
+                stop = done if done in saved else r
+            elif 0 <= rp <= self.max_rounds - 2 and settled.get(rp, False):
                 stop = rp
             elif rp >= self.max_rounds - 2:
                 stop = self.max_rounds - 1
-            elif moved_on:
-                stop = r  # a neighbour finished the step: follow with what this robot has
             if stop is not None:
                 if stop < r:
                     agent.restore_exchange_state(saved[stop])
+                # Tell the neighbours (never dropped: a control message) so that one who
+                # missed a message does not wait for rounds that will not come.
+                notice = agent.message(stop)
+                self._pub_state.put(wire.encode_state(notice, DONE_BIT, self.opts.key))
                 return stop + 1
             r += 1
 
+    def _send(self, packet: bytes) -> None:
+        """Publish a round's state, or lose it with probability ``drop`` (at the sender)."""
+        if self.opts.drop > 0 and self._rng.random() < self.opts.drop:
+            self.stats.dropped_at_sender += 1
+        else:
+            self._pub_state.put(packet)
+            self.stats.sent += 1
+
     def _await_round(
-        self, k: int, r: int, heard: tuple[int, ...]
-    ) -> tuple[dict[int, wire.StateEnvelope], bool]:
-        """Round r's messages of step k from the live robots the radio hears; and whether one
-        of them has already sent a later step's message."""
+        self, k: int, r: int, heard: tuple[int, ...], silent: set[int], packet: bytes
+    ) -> tuple[dict[int, wire.StateEnvelope], list[int], int | None]:
+        """Round r's messages of step k from the robots the radio hears; the ones still
+        counted (alive, not ``silent``: a neighbour that times out is added there for the rest
+        of the step); and the round a neighbour announced it stopped this step at, if any.
+
+        While it waits, the robot sends its own round message again every ``resend`` seconds:
+        a neighbour missing it may be what everyone waits for (two lost messages of one round
+        would otherwise hold both senders until the timeout). Copies are idempotent.
+        """
         deadline = time.monotonic() + self.opts.round_timeout
+        resend_at = time.monotonic() + self.opts.resend
         with self._cv:
             while True:
                 slot = self._states.get((k, r), {})
-                live = [j for j in heard if j in self._alive]
-                moved_on = any(self._newest_step.get(j, -1) > k for j in heard)
-                if all(j in slot for j in live) or moved_on or self._stopping:
+                live = [j for j in heard if j in self._alive and j not in silent]
+                newest = self._newest
+                done = self._done.get(k)
+                # Waiting for j ends with its message, or once it has sent a later round (it
+                # finished this one: its message was lost), or once it is gone.
+                if (
+                    all(j in slot or newest.get(j, (-1, -1)) > (k, r) for j in live)
+                    or done
+                    or self._stopping
+                ):
                     break
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                left = deadline - now
                 if left <= 0:
                     self.stats.round_timeouts += 1
+                    silent.update(j for j in live if j not in slot)
                     break
-                self._cv.wait(min(left, 0.1))
+                if now >= resend_at:
+                    self._cv.release()
+                    try:
+                        self._send(packet)
+                        self.stats.resent += 1
+                    finally:
+                        self._cv.acquire()
+                    resend_at = now + self.opts.resend
+                self._cv.wait(min(left, max(resend_at - now, 1e-3)))
             got = {j: slot[j] for j in heard if j in slot}
+            live = [j for j in heard if j in self._alive and j not in silent]
+            stop = min(done.values()) if done else None
             self._states.pop((k, r - 1), None)
-        return got, moved_on
+        return got, live, stop
 
     def _publish_ros(self, sim_time: float) -> None:
         x, y, heading = self.agent.anchor_relative_pose()

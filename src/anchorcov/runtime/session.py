@@ -30,7 +30,8 @@ from typing import Any
 __all__ = ["MODES", "TeamKeys", "open_session", "session_config"]
 
 MODES = ("peer", "client", "router")
-_TEAM = re.compile(r"[A-Za-z0-9_-]{1,64}")
+# A team name is also part of each robot's ROS 2 topic name, so it follows ROS naming.
+_TEAM = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 _ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws|unixsock-stream)/\S+")
 
 
@@ -43,7 +44,8 @@ class TeamKeys:
     def __post_init__(self) -> None:
         if not _TEAM.fullmatch(self.team):
             raise ValueError(
-                f"team: {self.team!r} is not allowed; use 1-64 letters, digits, '_' or '-'"
+                f"team: {self.team!r} is not allowed; use a letter, then up to 63 letters, "
+                "digits or '_' (it is part of ROS 2 topic names)"
             )
 
     @property

@@ -7,8 +7,10 @@ key, takes each robot's command, integrates the dynamics and records truth with 
 
 Per step: the communication graph from true positions (over the robots alive), every robot's
 :class:`~anchorcov.agent.observation.Observation` with the ids its radio hears, then the
-commands of every live robot (a robot whose liveliness token vanished is dropped from the team:
-it no longer moves, is heard or counts in the cost).
+commands of every live robot. A robot whose liveliness token vanished is dropped from the team:
+it is no longer sent observations, heard by the others or moved (it stays where it stopped, and
+truth's cost H(t) still counts it, as the engine's would); the summary then adds the survivors'
+own cost and a fresh CVT of the survivors on the same workspace.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from ..agent.observation import Command
 from ..experiments.config import Scenario
 from ..experiments.runner import prepare
 from ..sim.engine import Recorder, RunResult, SimulationError
+from ..sim.metrics import coverage_state, optimal_cost
 from ..sim.network import adjacency, is_connected, neighbours
 from . import wire
 from .session import TeamKeys, open_session, session_config
@@ -65,6 +68,7 @@ class WorldNode:
         self._cv = threading.Condition()
         self._alive: set[int] = set()
         self._ever: set[int] = set()
+        self._rejoined: dict[int, int] = {}
         self._cmds: dict[int, wire.CmdEnvelope] = {}
         self._step = 0
         config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
@@ -109,6 +113,9 @@ class WorldNode:
             return
         with self._cv:
             if sample.kind == zenoh.SampleKind.PUT:
+                if robot in self._ever and robot not in self._alive:
+                    self._rejoined[robot] = self._step
+                    self.log(f"world: robot {robot} is back")
                 self._alive.add(robot)
                 self._ever.add(robot)
             else:
@@ -152,6 +159,7 @@ class WorldNode:
         self._await_team()
         record = Recorder(world, spec, trial.rngs)
         boundary = np.array([[a.config.radius, a.config.angle] for a in trial.agents])
+        record_converged: list[bool] = []
         for step in range(spec.steps):
             progress(step)
             with self._cv:
@@ -181,22 +189,55 @@ class WorldNode:
                 boundary[i] = (env.radius, env.angle)
             used = max((env.rounds for env in cmds.values()), default=0)
             all_converged = bool(cmds) and all(cmds[i].converged for i in cmds)
-            record.step(step, boundary.copy(), used, all_converged and set(cmds) >= alive)
+            all_converged = all_converged and set(cmds) >= alive
+            record_converged.append(all_converged)
+            record.step(step, boundary.copy(), used, all_converged)
             world.advance(commands, spec.dt)
             record.snapshot()
             if spec.stop_on_convergence and record.converged_step is not None:
                 break
+        extra: dict[str, Any] = {
+            "team_path": "runtime",
+            "rejected_messages": self.rejected.total,
+            # The last step at which every live robot's own test ‖C_i − p_i‖ ≤ ε passed (in
+            # its frame; with anchor noise re-drawn each step the test flickers near ε).
+            "last_converged_step": max(
+                (k for k, ok in enumerate(record_converged) if ok), default=None
+            ),
+        }
+        if self._rejoined:
+            # The step at which the last robot to come back was seen again (a scalar: the
+            # summary keeps scalars only).
+            extra["rejoined_step"] = max(self._rejoined.values())
+        with self._cv:
+            survivors = sorted(self._alive)
+        if len(survivors) < self.n:
+            extra.update(self._survivors(survivors))
         return record.result(
             method=trial.method,
             seed=trial.seed,
             proposals=trial.start.proposals,
             target=trial.target,
             consensus=any(a.config.consensus is not None for a in trial.agents),
-            extra={
-                "team_path": "runtime",
-                "rejected_messages": self.rejected.total,
-            },
+            extra=extra,
         )
+
+    def _survivors(self, survivors: list[int]) -> dict[str, Any]:
+        """With robots gone: the survivors' own coverage cost on the nominal workspace, and a
+        fresh CVT of the survivors (Lloyd from their positions and the scenario's restarts,
+        from a generator of its own so the run's streams are untouched)."""
+        world = self.trial.world
+        region, density = world.nominal_workspace(), world.density
+        lost = self.n - len(survivors)
+        extra: dict[str, Any] = {"survivors": len(survivors), "lost_robots": lost}
+        if not survivors:
+            return extra
+        p = world.positions[survivors]
+        cost, _ = coverage_state(p, region, density)
+        rng = np.random.default_rng([self.trial.seed, 0x5A7E])
+        best, _, _ = optimal_cost(p, region, density, max(self.trial.spec.restarts, 5), rng)
+        extra.update(survivor_cost=float(cost), survivor_optimal=float(best))
+        return extra
 
     def close(self) -> None:
         for closer in (self._token.undeclare, *(s.undeclare for s in self._subs)):
