@@ -8,8 +8,10 @@ hard wall-clock limit.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -173,3 +175,202 @@ def test_the_team_converges_under_message_loss(drop: float) -> None:
     assert out["converged_step"] is not None
     for report in out["robots"]:
         assert report["steps"] == 400 and report["round_timeouts"] == 0
+
+
+# -- who may speak -------------------------------------------------------------------------
+
+
+class _Rogue:
+    """A process on the team's keys that is not on the team: it records robot 1's genuine
+    state messages and publishes garbage, forgeries and replays until told to stop."""
+
+    def __init__(self, port: int, team: str = "team") -> None:
+        import random
+
+        from anchorcov.runtime.session import TeamKeys, open_session, session_config
+
+        self.keys = TeamKeys(team)
+        self.session = open_session(
+            session_config("client", connect=[f"tcp/127.0.0.1:{port}"], connect_timeout=60)
+        )
+        self.recorded: list[bytes] = []
+        self.sent = 0
+        self._random = random.Random(7)
+        import zenoh
+
+        # Only what the team publishes (not this process's own garbage on the same key).
+        self._sub = self.session.declare_subscriber(
+            self.keys.state(1),
+            lambda s: self.recorded.append(s.payload.to_bytes()),
+            allowed_origin=zenoh.Locality.REMOTE,
+        )
+
+    def _garbage(self) -> list[bytes]:
+        from anchorcov.runtime import wire
+
+        rnd = self._random
+        out = [rnd.randbytes(rnd.randrange(1, 300)), b"AOCR" + rnd.randbytes(40)]
+        out.append(rnd.randbytes(wire.MAX_ENVELOPE_BYTES + 1))  # oversize
+        if self.recorded:
+            genuine = bytearray(self.recorded[-1])
+            schema = bytearray(genuine)
+            schema[4:6] = (2).to_bytes(2, "big")  # a newer schema
+            out.append(bytes(schema))
+            nan = bytearray(genuine)
+            nan[62:70] = bytes.fromhex("7ff8000000000000")  # the radius field: NaN
+            out.append(bytes(nan))
+            untagged = bytearray(genuine[: len(genuine) - (32 if genuine[7] & 1 else 0)])
+            untagged[7] = 0
+            out.append(bytes(untagged))
+            if genuine[7] & 1:
+                forged = bytearray(genuine)
+                forged[-1] ^= 0x55  # a tag that is not the team's
+                out.append(bytes(forged))
+            out.extend(self.recorded[:3])  # replays of the first steps
+        return out
+
+    def run(self, until: threading.Event) -> None:
+        while not until.is_set():
+            for robot in range(4):
+                for packet in self._garbage():
+                    self.session.put(self.keys.state(robot), packet)
+                    self.sent += 1
+                self.session.put(self.keys.obs(robot), self._random.randbytes(90))
+                self.session.put(self.keys.cmd(robot), self._random.randbytes(70))
+            until.wait(0.01)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self.session.close()
+
+
+def _launch_with_rogue(overrides: list[str], key_file: str | None) -> tuple[dict, _Rogue]:
+    from anchorcov.runtime.launch import free_port
+
+    s = load_scenario("small", overrides)
+    port = free_port()
+    opts = LaunchOptions(
+        scenario="small",
+        overrides=overrides,
+        robots=s.robots.count,
+        timeout=LIMIT_S,
+        key_file=key_file,
+        port=port,
+    )
+    result: dict = {}
+    done = threading.Event()
+
+    def team() -> None:
+        try:
+            result["out"] = launch(opts)
+        except BaseException as exc:  # reported below, after the rogue is stopped
+            result["error"] = exc
+        finally:
+            done.set()
+
+    runner = threading.Thread(target=team)
+    runner.start()
+    rogue = _Rogue(port)
+    try:
+        rogue.run(done)
+    finally:
+        runner.join(timeout=LIMIT_S)
+        rogue.close()
+    if "error" in result:
+        raise result["error"]
+    return result["out"], rogue
+
+
+def test_a_rogue_without_the_team_key_changes_nothing(tmp_path: Path) -> None:
+    key = tmp_path / "team.key"
+    key.write_bytes(b"a-shared-team-key-of-some-length\n")
+    overrides = ["steps=60"]
+    out, rogue = _launch_with_rogue(overrides, str(key))
+    assert rogue.sent > 100 and rogue.recorded
+    _same_run(out, overrides)  # positions, rounds and convergence as without the rogue
+    rejected: dict[str, int] = {}
+    for report in out["robots"]:
+        for reason, n in report["rejected"].items():
+            rejected[reason] = rejected.get(reason, 0) + n
+        assert report["stale"] > 0  # replayed old steps
+    for reason in ("untagged", "bad-tag", "oversize", "magic"):
+        assert rejected.get(reason, 0) > 0, (reason, rejected)
+    assert out["rejected_messages"] > 0  # the world's garbage commands
+
+
+def test_malformed_messages_are_dropped_and_counted_without_a_key() -> None:
+    overrides = ["steps=40"]
+    out, _ = _launch_with_rogue(overrides, None)
+    _same_run(out, overrides)
+    rejected: dict[str, int] = {}
+    for report in out["robots"]:
+        for reason, n in report["rejected"].items():
+            rejected[reason] = rejected.get(reason, 0) + n
+    # Random bytes, a newer schema, NaN in a field, oversize; the untagged copies are the
+    # genuine bytes here (no key), so they count as duplicates or stale replays.
+    for reason in ("magic", "schema", "message", "oversize"):
+        assert rejected.get(reason, 0) > 0, (reason, rejected)
+
+
+# -- the ROS 2 view ----------------------------------------------------------------------------
+
+
+def test_each_robot_publishes_its_pose_as_ros2_pose_stamped() -> None:
+    """A ROS 2 node on rmw_zenoh would read these bytes: decoded here by rosbags (an
+    independent ROS 2 message library), they are each robot's anchor-relative pose at each
+    step, equal to the simulator's truth when the anchor is seen exactly."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from anchorcov.runtime import ros
+    from anchorcov.runtime.launch import free_port
+    from anchorcov.runtime.session import open_session, session_config
+
+    overrides = ["steps=15", "sensors.anchor_sigma=0"]
+    s = load_scenario("small", overrides)
+    port = free_port()
+    samples: dict[int, list[tuple[bytes, bytes]]] = {i: [] for i in range(4)}
+    opts = LaunchOptions(
+        scenario="small", overrides=overrides, robots=4, timeout=LIMIT_S, port=port
+    )
+    result: dict = {}
+    runner = threading.Thread(target=lambda: result.update(out=launch(opts)))
+    runner.start()
+    # The world's router comes up first and the robots publish only once all of them are up,
+    # so a listener connecting now hears (nearly) every step.
+    listener = open_session(
+        session_config("client", connect=[f"tcp/127.0.0.1:{port}"], connect_timeout=60)
+    )
+    subs = [
+        listener.declare_subscriber(
+            ros.ros_topic_key(f"/anchorcov/team/robot_{i}/pose"),
+            lambda smp, i=i: samples[i].append((smp.payload.to_bytes(), smp.attachment.to_bytes())),
+        )
+        for i in range(4)
+    ]
+    try:
+        runner.join(timeout=LIMIT_S)
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        listener.close()
+    assert "out" in result
+    truth = simulate(s, "aoc", None)
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    for i in range(4):
+        assert len(samples[i]) >= 10
+        for data, attachment in samples[i]:
+            msg = typestore.deserialize_cdr(data, "geometry_msgs/msg/PoseStamped")
+            assert msg.header.frame_id == "anchor"
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            k = round(stamp / s.dt)
+            assert stamp == pytest.approx(k * s.dt, abs=1e-9) and 0 <= k < 15
+            p = msg.pose.position
+            np.testing.assert_allclose([p.x, p.y], truth.positions[k, i], rtol=0, atol=1e-9)
+            q = msg.pose.orientation
+            assert (q.x, q.y, p.z) == (0.0, 0.0, 0.0)
+            heading = 2.0 * math.atan2(q.z, q.w)
+            assert math.remainder(heading - truth.headings[k, i], 2 * math.pi) == pytest.approx(
+                0.0, abs=1e-9
+            )
+            seq, _, gid = ros.decode_rmw_attachment(attachment)
+            assert seq == k + 1 and len(gid) == ros.RMW_GID_SIZE
