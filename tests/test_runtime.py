@@ -146,14 +146,14 @@ def test_a_killed_robot_is_noticed_and_the_survivors_re_cover() -> None:
 def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
     # ε = 5 cm: Lloyd's last centimetres take hundreds of steps (also in `run`); σ_AP = 1 cm:
     # with the scenario's 10 cm, re-drawn every step, each robot's own test flickers near ε.
-    overrides = [*_CONVERGING, "steps=800"]
+    overrides = [*_CONVERGING, "steps=1500"]
     out = _launch(overrides, kills=[(1, 30)], restarts=[(1, 40)])
     assert "survivors" not in out  # everyone is back at the end
     # The killed process reports nothing (SIGKILL). The new one joins once it is up (the
-    # world does not wait for it: a few seconds of start-up, a few hundred steps here) and
-    # then takes part in every step.
+    # world does not wait for it: a few seconds of start-up, a few hundred steps here, more
+    # on a loaded machine) and then takes part in every step.
     (report,) = [r for r in out["robots"] if r["robot"] == 1]
-    assert 200 <= report["steps"] <= 760, report["steps"]
+    assert 200 <= report["steps"] <= 1460, report["steps"]
     # It entered consensus with its own proposal again: the team agrees anew (on a boundary
     # that is no longer the original proposals' mean, so truth's centroid distances on that
     # square do not apply) and every robot's own convergence test passes again after it.

@@ -107,10 +107,12 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     log(f"launch: the world's router listens on {endpoint}")
     procs: list[subprocess.Popen[str]] = []
     robots: dict[int, subprocess.Popen[str]] = {}
+    names: dict[int, str] = {}  # pid → output name
     outputs: dict[str, list[str]] = {}
     threads: list[threading.Thread] = []
     step_seen = [-1]
     killed: list[dict[str, Any]] = []
+    killed_procs: set[int] = set()
     step_lock = threading.Condition()
 
     def on_world_line(line: str) -> None:
@@ -156,6 +158,7 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             )
             procs.append(p)
             robots[i] = p
+            names[p.pid] = f"robot{i}{tag}"
             reader(f"robot{i}{tag}.out", p.stdout)
             reader(f"robot{i}{tag}.err", p.stderr)
 
@@ -164,7 +167,6 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         deadline = time.monotonic() + opts.timeout
         pending = sorted(opts.kills, key=lambda k: k[1])
         revive = sorted(opts.restarts, key=lambda k: k[1])
-        faulty = {v for v, _ in opts.kills}
         while world.poll() is None:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"launch: the run did not finish within {opts.timeout:g} s")
@@ -179,16 +181,17 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                     with contextlib.suppress(ProcessLookupError):
                         os.killpg(proc.pid, signal.SIGKILL)
                     killed.append({"robot": victim, "step": now, "time": time.time()})
+                    killed_procs.add(proc.pid)
             # A killed process may take a moment to exit: its restart waits for that.
             while revive and now >= revive[0][1] and robots[revive[0][0]].poll() is not None:
                 robot, at = revive.pop(0)
                 log(f"launch: restarting robot {robot} at step {now} (asked for {at})")
                 start_robot(robot, f".{at}")
             for i, p in robots.items():
-                if p.poll() not in (None, 0, -signal.SIGKILL) and i not in faulty:
+                if p.poll() not in (None, 0) and p.pid not in killed_procs:
                     raise RuntimeError(
                         f"launch: robot {i} failed (exit {p.returncode}): "
-                        + _last_line(outputs.get(f"robot{i}.err", []))
+                        + _last_line(outputs.get(names[p.pid] + ".err", []))
                     )
         for t in threads[:2]:
             t.join(timeout=5)
@@ -212,7 +215,8 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             for name, lines in outputs.items():
                 (out / name).write_text("".join(lines))
     reports = []
-    for name in sorted(n for n in outputs if n.startswith("robot") and n.endswith(".out")):
+    robot_outputs = [n for n in outputs if n.startswith("robot") and n.endswith(".out")]
+    for name in sorted(robot_outputs, key=lambda n: int(re.match(r"robot(\d+)", n).group(1))):
         lines = [ln for ln in outputs[name] if ln.startswith("{")]
         with contextlib.suppress(json.JSONDecodeError, IndexError):
             reports.append(json.loads(lines[-1]))

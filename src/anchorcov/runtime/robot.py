@@ -108,14 +108,15 @@ class RobotStats:
     stale: int = 0
     duplicates: int = 0
     rejected: wire.DropCounter = field(default_factory=wire.DropCounter)
-    #: Wall time of each step from its observation's arrival to its command's publication
+    #: Wall time of each step from taking its observation to publishing its command
     #: (observe, the rounds, act), seconds.
     step_seconds: list[float] = field(default_factory=list)
     #: When (Unix time, s) this robot saw each other robot's token vanish.
     gone_at: dict[int, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        # Step 0 runs consensus to agreement (hundreds of rounds): the steady state is after it.
+        # Step 0 runs consensus to agreement (many rounds, and the processes' start-up): the
+        # steady state is after it.
         steady = sorted(self.step_seconds[1:])
         median = p99 = None
         if steady:
@@ -222,6 +223,13 @@ class RobotNode:
                 return
             if env.step < self._step:
                 self.stats.stale += 1  # an old step: a replay or a straggler
+                return
+            if env.step > self._step + 1 or env.round > self.max_rounds + self.depth:
+                # Nobody on the team can be this far ahead: not buffered (bounded memory). A
+                # robot that has not had its first observation yet (just restarted) does not
+                # know the step: it ignores the team's traffic without counting it.
+                if not self._first_step:
+                    self.stats.rejected.count("future")
                 return
             slot = self._states.setdefault((env.step, env.round), {})
             if env.sender in slot:
@@ -381,7 +389,9 @@ class RobotNode:
             self.stats.rounds += 1
             stop = None
             rp = r - depth
-            if done is not None:
+            if self._stopping:
+                stop = r
+            elif done is not None and done <= r:
                 # A neighbour has stopped this step at round `done`: stop there too (where this
                 # robot still has that round's state), so the team acts on one decision.
                 stop = done if done in saved else r
@@ -427,10 +437,13 @@ class RobotNode:
                 newest = self._newest
                 done = self._done.get(k)
                 # Waiting for j ends with its message, or once it has sent a later round (it
-                # finished this one: its message was lost), or once it is gone.
+                # finished this one: its message was lost), or once it is gone; and for all of
+                # them once a neighbour announced it stopped at an earlier round (this one's
+                # messages will not all come). A stop at this very round still needs all of
+                # this round's messages: every robot got to send them.
                 if (
                     all(j in slot or newest.get(j, (-1, -1)) > (k, r) for j in live)
-                    or done
+                    or (done and min(done.values()) < r)
                     or self._stopping
                 ):
                     break
