@@ -374,3 +374,26 @@ def test_each_robot_publishes_its_pose_as_ros2_pose_stamped() -> None:
             )
             seq, _, gid = ros.decode_rmw_attachment(attachment)
             assert seq == k + 1 and len(gid) == ros.RMW_GID_SIZE
+
+
+def test_a_zenoh_config_file_is_read_and_the_options_win(tmp_path: Path) -> None:
+    """What TLS or access control would go through: a JSON5 file, explicit options on top."""
+    from anchorcov.runtime.session import session_config
+
+    conf = tmp_path / "zenoh.json5"
+    conf.write_text(
+        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:9"] },'
+        " transport: { unicast: { max_links: 3 } } }"
+    )
+    config = session_config("peer", listen=["tcp/127.0.0.1:0"], config_file=conf)
+    assert json.loads(config.get_json("mode")) == "peer"  # the option wins over the file
+    assert json.loads(config.get_json("transport/unicast/max_links")) == 3  # the file's own
+    assert json.loads(config.get_json("scouting/multicast/enabled")) is False
+    with pytest.raises(ValueError, match="does not exist"):
+        session_config(config_file=tmp_path / "missing.json5")
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ValueError, match="zenoh config"):
+        session_config(config_file=bad)
+    with pytest.raises(ValueError, match="not an endpoint"):
+        session_config(listen=["127.0.0.1:7447"])

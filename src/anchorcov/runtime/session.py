@@ -13,10 +13,11 @@ key expression                              writer  what
 ``anchorcov/<team>/alive/world``            world   liveliness token of the simulated world
 ==========================================  ======  ==========================================
 
-Sessions never scout by multicast: every endpoint is explicit (``tcp/127.0.0.1:PORT`` in
-tests and ``launch``), so nothing leaves the machine unless a user asks for it. A JSON5 Zenoh
-configuration file (for TLS, access control, …) can be given; the explicit options are
-applied on top of it.
+Sessions never scout by multicast: peers are found only through explicit endpoints
+(``launch`` and the tests use ``tcp/127.0.0.1:PORT`` only). Without ``--listen``, Zenoh's own
+default listeners apply (all interfaces for a router or a peer): pass ``--listen`` to choose.
+A JSON5 Zenoh configuration file (for TLS, access control, …) can be given; the explicit
+options are applied on top of it.
 """
 
 from __future__ import annotations
