@@ -72,6 +72,14 @@ def test_launch_equals_run_on_a_ring_many_hops_to_agree() -> None:
     _same_run(out, overrides)
 
 
+def test_launch_equals_run_when_the_round_cap_stops_consensus() -> None:
+    # With at most 3 rounds per step the team stops at the cap, unsettled, every step early on.
+    overrides = ["steps=12", "boundary.max_rounds=3"]
+    out = _launch(overrides)
+    assert out["consensus_rounds"] == 3
+    _same_run(out, overrides)
+
+
 def test_launch_with_a_team_key_gives_the_same_run(tmp_path: Path) -> None:
     key = tmp_path / "team.key"
     key.write_bytes(b"0123456789abcdef-a-shared-team-key\n")
