@@ -300,7 +300,8 @@ def test_a_rogue_without_the_team_key_changes_nothing(tmp_path: Path) -> None:
     for report in out["robots"]:
         for reason, n in report["rejected"].items():
             rejected[reason] = rejected.get(reason, 0) + n
-        assert report["stale"] > 0  # replayed old steps
+        if report["robot"] != 1:  # the replays are robot 1's own messages: it ignores them
+            assert report["stale"] > 0  # replayed old steps
     for reason in ("untagged", "bad-tag", "oversize", "magic"):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     assert out["rejected_messages"] > 0  # the world's garbage commands

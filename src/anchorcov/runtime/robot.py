@@ -196,15 +196,31 @@ class RobotNode:
 
     # -- callbacks (Zenoh's threads) --------------------------------------------------------
     def _decode(self, sample: Any) -> Any:
+        return self._decode_bytes(sample.payload.to_bytes())
+
+    def _decode_bytes(self, data: bytes) -> Any:
         try:
-            return wire.decode(sample.payload.to_bytes(), self.opts.key)
+            return wire.decode(data, self.opts.key)
         except wire.WireError as exc:
             with self._cv:
                 self.stats.rejected.count(exc.reason)
             return None
 
     def _on_state(self, sample: Any) -> None:
-        env = self._decode(sample)
+        data = sample.payload.to_bytes()
+        head = wire.peek(data)
+        # (A stop notice repeats a round's header: its mask's top bit, the payload's first
+        # byte, tells it apart.)
+        notice = len(data) > wire.HEADER_BYTES and data[wire.HEADER_BYTES] & 0x80
+        if head is not None and head[0] == wire.KIND_STATE and not notice:
+            # A copy of a round already accepted (resends are frequent): skip decoding and
+            # verifying it again. Only a verified message is ever in a slot.
+            with self._cv:
+                slot = self._states.get((head[2], head[3]))
+                if slot is not None and head[1] in slot:
+                    self.stats.duplicates += 1
+                    return
+        env = self._decode_bytes(data)
         if env is None:
             return
         with self._cv:
@@ -424,12 +440,15 @@ class RobotNode:
         counted (alive, not ``silent``: a neighbour that times out is added there for the rest
         of the step); and the round a neighbour announced it stopped this step at, if any.
 
-        While it waits, the robot sends its own round message again every ``resend`` seconds:
-        a neighbour missing it may be what everyone waits for (two lost messages of one round
-        would otherwise hold both senders until the timeout). Copies are idempotent.
+        While it waits, the robot sends its own round message again after ``resend`` seconds,
+        then after twice as long each time (at most 0.5 s): a neighbour missing it may be what
+        everyone waits for (two lost messages of one round would otherwise hold both senders
+        until the timeout), and the backoff keeps a slow round from filling up with copies.
+        Copies are idempotent.
         """
         deadline = time.monotonic() + self.opts.round_timeout
-        resend_at = time.monotonic() + self.opts.resend
+        backoff = self.opts.resend
+        resend_at = time.monotonic() + backoff
         with self._cv:
             while True:
                 slot = self._states.get((k, r), {})
@@ -460,7 +479,8 @@ class RobotNode:
                         self.stats.resent += 1
                     finally:
                         self._cv.acquire()
-                    resend_at = now + self.opts.resend
+                    backoff = min(2.0 * backoff, 0.5)
+                    resend_at = now + backoff
                 self._cv.wait(min(left, max(resend_at - now, 1e-3)))
             got = {j: slot[j] for j in heard if j in slot}
             live = [j for j in heard if j in self._alive and j not in silent]

@@ -141,6 +141,7 @@ __all__ = [
     "encode_obs",
     "encode_state",
     "load_key",
+    "peek",
 ]
 
 MAGIC: Final = b"AOCR"
@@ -667,6 +668,16 @@ def encode(envelope: Envelope, key: bytes | None) -> bytes:
 
 
 # -- decoder --------------------------------------------------------------------------------------
+
+
+def peek(data: bytes) -> tuple[int, int, int, int] | None:
+    """``(kind, sender, step, round)`` from an envelope's header, unverified (None if it is not
+    even a header): lets a receiver skip decoding a copy of something it has already accepted,
+    never to accept anything (that is :func:`decode`'s job)."""
+    if len(data) < HEADER_BYTES or data[:4] != MAGIC:
+        return None
+    _, _, kind, _, sender, step, round_, _ = _HEADER.unpack_from(data)
+    return kind, sender, step, round_
 
 
 def decode(data: bytes, key: bytes | None) -> Envelope:
