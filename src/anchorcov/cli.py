@@ -240,29 +240,37 @@ def _on_sigterm(stop: Any) -> None:
     signal.signal(signal.SIGTERM, lambda *_: stop())
 
 
+def _node_options(args: argparse.Namespace, scenario: Any) -> dict[str, Any]:
+    """What ``robot`` and ``world`` share: the trial, the team, its key and the Zenoh session."""
+    return {
+        "scenario": scenario,
+        "method": args.method,
+        "seed": scenario.seed if args.seed is None else args.seed,
+        "team": args.team,
+        "key": _runtime_key(args),
+        "mode": args.mode,
+        "listen": args.listen,
+        "connect": args.connect,
+        "zenoh_config": args.zenoh_config,
+    }
+
+
+def _start_node(node_class: Any, opts: Any) -> Any:
+    """The robot or world node, or a one-line error for what it cannot start with."""
+    try:
+        return node_class(opts, log=_log)
+    except (ValueError, RuntimeError) as exc:
+        _fail(str(exc).splitlines()[0])
+
+
 def _cmd_robot(args: argparse.Namespace) -> int:
     from .runtime.robot import RobotNode, RobotOptions
 
     scenario = _runtime_scenario(args)
     if not 0 <= args.drop <= 1:
         _fail(f"--drop: must be in [0, 1]; got {args.drop}")
-    opts = RobotOptions(
-        robot_id=args.robot_id,
-        scenario=scenario,
-        method=args.method,
-        seed=scenario.seed if args.seed is None else args.seed,
-        team=args.team,
-        key=_runtime_key(args),
-        drop=args.drop,
-        mode=args.mode,
-        listen=args.listen,
-        connect=args.connect,
-        zenoh_config=args.zenoh_config,
-    )
-    try:
-        node = RobotNode(opts, log=_log)
-    except (ValueError, RuntimeError) as exc:
-        _fail(str(exc).splitlines()[0])
+    opts = RobotOptions(robot_id=args.robot_id, drop=args.drop, **_node_options(args, scenario))
+    node = _start_node(RobotNode, opts)
     _on_sigterm(node.stop)
     try:
         node.run()
@@ -276,21 +284,7 @@ def _cmd_world(args: argparse.Namespace) -> int:
     from .runtime.world import WorldNode, WorldOptions
 
     scenario = _runtime_scenario(args)
-    opts = WorldOptions(
-        scenario=scenario,
-        method=args.method,
-        seed=scenario.seed if args.seed is None else args.seed,
-        team=args.team,
-        key=_runtime_key(args),
-        mode=args.mode,
-        listen=args.listen,
-        connect=args.connect,
-        zenoh_config=args.zenoh_config,
-    )
-    try:
-        node = WorldNode(opts, log=_log)
-    except (ValueError, RuntimeError) as exc:
-        _fail(str(exc).splitlines()[0])
+    node = _start_node(WorldNode, WorldOptions(**_node_options(args, scenario)))
     try:
         result = node.run(progress=lambda k: _log(f"world: step {k}"))
     finally:

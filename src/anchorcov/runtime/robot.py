@@ -48,7 +48,7 @@ from ..agent.agent import CoverageAgent
 from ..experiments.config import Scenario
 from ..experiments.runner import agent_config
 from . import ros, wire
-from .session import TeamKeys, open_session, session_config
+from .session import TeamKeys, close_session, open_session, session_config
 
 __all__ = ["RobotNode", "RobotOptions", "diameter_bound"]
 
@@ -498,12 +498,7 @@ class RobotNode:
         )
 
     def close(self) -> None:
-        for closer in (self._token.undeclare, *(s.undeclare for s in self._subs)):
-            try:
-                closer()
-            except Exception:  # already gone with the session
-                pass
-        self.session.close()
+        close_session(self.session, self._token, self._subs)
 
     def summary(self) -> str:
         return json.dumps({"robot": self.id, **self.stats.as_dict()})

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MODES", "TeamKeys", "open_session", "session_config"]
+__all__ = ["MODES", "TeamKeys", "close_session", "open_session", "session_config"]
 
 MODES = ("peer", "client", "router")
 # A team name is also part of each robot's ROS 2 topic name, so it follows ROS naming.
@@ -131,3 +131,14 @@ def open_session(config: Any) -> Any:
         return zenoh.open(config)
     except Exception as exc:  # e.g. an endpoint already in use
         raise RuntimeError(f"zenoh: cannot open a session: {exc}".splitlines()[0]) from None
+
+
+def close_session(session: Any, token: Any, subscribers: list[Any]) -> None:
+    """Undeclare a node's liveliness token and subscribers (each may already be gone with the
+    session), then close the session."""
+    for closer in (token.undeclare, *(s.undeclare for s in subscribers)):
+        try:
+            closer()
+        except Exception:  # already gone with the session
+            pass
+    session.close()

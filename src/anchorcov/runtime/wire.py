@@ -106,6 +106,7 @@ from typing import Final
 import numpy as np
 
 from ..agent.messages import MAX_COORDINATE, MAX_MESSAGE_BYTES, AgentMessage, MessageError
+from ..agent.messages import _real as _message_real
 from ..agent.observation import Command, Observation
 from ..geometry import SE2, Density, GaussianMixture, Uniform
 
@@ -305,18 +306,11 @@ def _field(message: str) -> WireError:
 
 
 def _real(name: str, value: object) -> float:
-    if type(value) is float:
-        x = value
-    else:
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise _field(f"{name} must be a real number; got {type(value).__name__}")
-        try:
-            x = float(value)
-        except OverflowError:
-            raise _field(f"{name} must be finite; got an integer beyond range") from None
-    if not math.isfinite(x):
-        raise _field(f"{name} must be finite; got {x!r}")
-    return x
+    """A finite float by the same rule (and words) as an AgentMessage field, as a field error."""
+    try:
+        return _message_real(name, value)
+    except MessageError as exc:
+        raise _field(str(exc)) from None
 
 
 def _integer(name: str, value: object, low: int, high: int, range_text: str) -> int:

@@ -30,7 +30,7 @@ from ..sim.engine import Recorder, RunResult, SimulationError
 from ..sim.metrics import coverage_state, optimal_cost
 from ..sim.network import adjacency, is_connected, neighbours
 from . import wire
-from .session import TeamKeys, open_session, session_config
+from .session import TeamKeys, close_session, open_session, session_config
 
 __all__ = ["WorldNode", "WorldOptions"]
 
@@ -240,9 +240,4 @@ class WorldNode:
         return extra
 
     def close(self) -> None:
-        for closer in (self._token.undeclare, *(s.undeclare for s in self._subs)):
-            try:
-                closer()
-            except Exception:  # already gone with the session
-                pass
-        self.session.close()
+        close_session(self.session, self._token, self._subs)
