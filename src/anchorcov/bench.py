@@ -200,10 +200,12 @@ def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES) -> list[dict]:
 
 
 class _TeamStepper:
-    """One steady-state AOC team, stepped by the batched path exactly as the engine does."""
+    """One steady-state AOC team, stepped exactly as the engine does: the batched team and the
+    world in one compiled call per step (:class:`~anchorcov.sim.fused.FusedStep`)."""
 
     def __init__(self, n: int, method: str = "aoc") -> None:
         from .experiments.runner import prepare
+        from .sim.fused import FusedStep
         from .sim.network import neighbours
         from .sim.team import BatchedTeam
 
@@ -213,6 +215,8 @@ class _TeamStepper:
         self.team = BatchedTeam(
             [a.config for a in self.trial.agents], complete_graph=spec.graph == "complete"
         )
+        self.fused = FusedStep(self.trial.world, self.team, spec.dt, spec.exact_global)
+        self._neighbours = neighbours
         # As the engine does: a graph that follows robot ids is computed once.
         self._graph = (
             None if spec.graph == "disk" else neighbours(spec.graph, self.trial.world.positions)
@@ -225,13 +229,9 @@ class _TeamStepper:
             self.step()
 
     def step(self) -> None:
-        from .sim.network import neighbours
-
         world, spec = self.trial.world, self.trial.spec
-        graph = self._graph or neighbours(spec.graph, world.positions, spec.comm_range)
-        self.team.observe(world.observe_team(exact_global=spec.exact_global))
-        self.team.exchange(graph, spec.max_rounds)
-        world.advance(self.team.act(), spec.dt)
+        graph = self._graph or self._neighbours(spec.graph, world.positions, spec.comm_range)
+        self.fused.step(graph, spec.max_rounds)
 
 
 def bench_aoc_step(runs: int, sizes: Sequence[int] = STEP_SIZES) -> list[dict]:

@@ -21,6 +21,7 @@ from ..geometry import wrap_angle
 from ..geometry.polygon import FloatArray
 from .metrics import coverage_state, optimal_cost
 from .network import InProcessBus, adjacency, is_connected, neighbours
+from .fused import FusedStep, fused_problem
 from .team import BatchedTeam, batch_problem
 from .world import World
 
@@ -166,6 +167,13 @@ def run(
         if spec.batched and batch_problem(configs, spec.drop) is None
         else None
     )
+    # The one-call step needs no observer between acting and moving (it would see the world
+    # already moved).
+    fused = (
+        FusedStep(world, team, spec.dt, spec.exact_global)
+        if team is not None and observer is None and fused_problem(world, team) is None
+        else None
+    )
     batched_messages = 0
     # Graphs that follow robot ids do not change: computed once.
     static_graph = spec.graph in ("complete", "ring", "line")
@@ -186,6 +194,15 @@ def run(
                 "another network.graph"
             )
         assert graph is not None
+        if fused is not None:
+            # Sense, exchange, act and integrate in one compiled call (the same bits).
+            used = fused.step(graph, spec.max_rounds)
+            batched_messages += used * int(graph[1].shape[0])
+            record.step(step, team.boundary, used, bool(team.converged.all()))
+            record.snapshot()
+            if spec.stop_on_convergence and record.converged_step is not None:
+                break
+            continue
         if team is not None:
             team.observe(world.observe_team(exact_global=spec.exact_global))
             used = team.exchange(graph, spec.max_rounds)

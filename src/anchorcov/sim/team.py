@@ -700,14 +700,7 @@ class BatchedTeam:
         obs = self._require_obs()
         c = self.config
         n = self.n
-        if self._known is None:
-            points, key, stamp = self._offset, self._ids, self._zeros
-            sites, view = self._ids, self._all_visible
-        else:
-            points, key, stamp = _fresh_points(self._known, self._history, obs.step, c.max_age)
-            view = self._known
-            # A robot's own current position is the entry (i, age 0); entries are by key.
-            sites = np.flatnonzero(stamp == 0)
+        points, key, stamp, sites, view = self._cell_inputs(obs)
         boundary = self._boundary
         density = obs.density
         unicycle = c.dynamics == "unicycle"
@@ -771,6 +764,26 @@ class BatchedTeam:
             )
         self._cells = (flat, offsets)
         return commands
+
+    def _cell_inputs(
+        self, obs: TeamObservation
+    ) -> tuple[FloatArray, IntArray, IntArray, IntArray, np.ndarray]:
+        """``(points, key, stamp, sites, view)`` of :func:`cells_with_views` for this step."""
+        if self._known is None:
+            return self._offset, self._ids, self._zeros, self._ids, self._all_visible
+        max_age = self.config.max_age
+        points, key, stamp = _fresh_points(self._known, self._history, obs.step, max_age)
+        # A robot's own current position is the entry (i, age 0); entries are by key.
+        return points, key, stamp, np.flatnonzero(stamp == 0), self._known
+
+    def cells_after(self, obs: TeamObservation) -> tuple[FloatArray, IntArray]:
+        """The packed cells (anchor-relative frame) that :meth:`act` computed for ``obs``,
+        recomputed from the state it left (for the one-call step, :mod:`anchorcov.sim.fused`,
+        when they did not fit its buffer)."""
+        flat, offsets, _ = _team_cells(
+            self._boundary, self.config.radius_min, *self._cell_inputs(obs)
+        )
+        return flat, offsets
 
     def cells_in_own_frames(self) -> list[FloatArray]:
         """Each robot's last cell in its own frame (for inspection and tests)."""

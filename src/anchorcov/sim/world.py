@@ -79,7 +79,31 @@ def _sense(
     own_from_world = np.empty((n, 3))
     anchor_own = np.empty((n, 2))
     heading = np.empty(n)
-    for i in range(n):
+    _sense_into(
+        poses, to_odom, drift, anchor, sigmas, noise, heading_base, initial,
+        odom, own_from_world, anchor_own, heading,
+    )  # fmt: skip
+    return odom, own_from_world, anchor_own, heading
+
+
+@njit(cache=True)
+def _sense_into(
+    poses: FloatArray,
+    to_odom: FloatArray,
+    drift: FloatArray,
+    anchor: FloatArray,
+    sigmas: FloatArray,
+    noise: FloatArray,
+    heading_base: FloatArray,
+    initial: bool,
+    odom: FloatArray,
+    own_from_world: FloatArray,
+    anchor_own: FloatArray,
+    heading: FloatArray,
+) -> None:
+    """:func:`_sense` into given ``(N, 3)``, ``(N, 3)``, ``(N, 2)``, ``(N,)`` outputs (the
+    engine's one-call step, :mod:`anchorcov.sim.fused`, keeps them between steps)."""
+    for i in range(poses.shape[0]):
         ax, ay, at = to_odom[i, 0], to_odom[i, 1], to_odom[i, 2]
         bx, by, bt = poses[i, 0], poses[i, 1], poses[i, 2]
         c, s = math.cos(at), math.sin(at)
@@ -104,7 +128,6 @@ def _sense(
             heading[i] = wrap_scalar(heading_base[i] + ot)
         else:
             heading[i] = wrap_scalar(bt + heading_base[i])
-    return odom, own_from_world, anchor_own, heading
 
 
 class TeamObservation(NamedTuple):
@@ -236,15 +259,7 @@ class World:
                 density=density,
                 own_from_world=np.zeros((n, 3)),
             )
-        noise = self._anchor_noise()
-        initial = p.heading_reference == "initial"
-        if initial:
-            # Initial heading (ψ_i(0) + error), carried forward by the odometry's heading.
-            heading_base = self._initial_heading
-        elif p.heading_sigma > 0:
-            heading_base = p.heading_sigma * self.rngs["heading"].standard_normal(n)
-        else:
-            heading_base = self._zeros  # an exact compass: nothing to draw
+        noise, heading_base, initial = self.sensor_draws()
         odom, own_from_world, anchor_own, heading = _sense(
             self.poses,
             self._to_odom,
@@ -266,6 +281,19 @@ class World:
             density,
             own_from_world,
         )
+
+    def sensor_draws(self) -> tuple[FloatArray, FloatArray, bool]:
+        """This step's random draws for sensing: ``(anchor noise (N, 2), heading base (N,),
+        initial)`` (see :func:`_sense`); each call is one step's draws, in the streams' order."""
+        p = self.params
+        noise = self._anchor_noise()
+        initial = p.heading_reference == "initial"
+        if initial:
+            # Initial heading (ψ_i(0) + error), carried forward by the odometry's heading.
+            return noise, self._initial_heading, True
+        if p.heading_sigma > 0:
+            return noise, p.heading_sigma * self.rngs["heading"].standard_normal(self.n), False
+        return noise, self._zeros, False  # an exact compass: nothing to draw
 
     def _anchor_noise(self) -> FloatArray:
         """This step's ``(N, 2)`` standard-normal anchor noise."""
@@ -291,9 +319,16 @@ class World:
             u = np.array([[c.vx, c.vy, c.omega] for c in commands], dtype=np.float64)
         if u.shape != (self.n, 3):
             raise ValueError(f"World.advance: need {self.n} commands; got shape {u.shape}")
-        self.poses = integrate_all(
-            self.poses, u, dt, p.dynamics, p.max_speed, p.max_turn_rate, wrap=True
+        self.moved(
+            integrate_all(self.poses, u, dt, p.dynamics, p.max_speed, p.max_turn_rate, wrap=True),
+            dt,
         )
+
+    def moved(self, poses: FloatArray, dt: float) -> None:
+        """Commit the poses integrated over ``dt`` (by :meth:`advance`, or by the engine's
+        one-call step with the same kernel), then drift the odometry and advance time."""
+        p = self.params
+        self.poses = poses
         if p.odometry_drift > 0:
             walk = self.rngs["drift"].standard_normal((self.n, 2))
             self._drift += p.odometry_drift * math.sqrt(dt) * walk
