@@ -19,9 +19,9 @@ import numpy as np
 from ..agent.agent import CoverageAgent
 from ..geometry import wrap_angle
 from ..geometry.polygon import FloatArray
+from .fused import FusedStep, fused_problem
 from .metrics import coverage_state, optimal_cost
 from .network import InProcessBus, adjacency, is_connected, neighbours
-from .fused import FusedStep, fused_problem
 from .team import BatchedTeam, batch_problem
 from .world import World
 
@@ -155,7 +155,9 @@ def run(
     same members. It must not mutate them.
 
     Where :func:`~anchorcov.sim.team.batch_problem` allows it and ``spec.batched``, the team is
-    stepped as arrays (:class:`~anchorcov.sim.team.BatchedTeam`); otherwise one
+    stepped as arrays (:class:`~anchorcov.sim.team.BatchedTeam`), and without an observer the
+    world's sensing, the team's step and the integration run as one compiled call
+    (:class:`~anchorcov.sim.fused.FusedStep`, the same bits); otherwise one
     :class:`CoverageAgent` per robot exchanges encoded messages over the bus. The two agree to
     rounding; ``extra["team_path"]`` says which ran.
     """

@@ -3,7 +3,8 @@
 :class:`~anchorcov.agent.agent.CoverageAgent` is the reference: one robot, one object, messages
 through the byte encoding, exactly what a robot process runs. Simulating N of them costs Python
 work per robot per round. This module computes the same step for the whole team at once, with a
-few compiled calls per step, for the configurations it supports (:func:`batch_problem`):
+few compiled calls per step (one, world included, through :mod:`anchorcov.sim.fused`), for the
+configurations it supports (:func:`batch_problem`):
 
 - **One shared frame.** Robot *i*'s reconstruction of the team in its own frame,
   ``ⁱp_j = ⁱp_AP + R(δ_i)ᵀ o_j`` (eq. ``eq: anchor_oriented_voronoi``), is the rigid image of the
