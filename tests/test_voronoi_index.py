@@ -243,6 +243,34 @@ def test_cells_with_views_parallel_spans_equal_the_serial_walk() -> None:
     assert np.array_equal(one_flat, got_flat)
 
 
+def test_grid_path_parallel_spans_equal_all_pairs_and_one_thread() -> None:
+    """``voronoi_cells_packed``'s grid path walks its queries in parallel spans too: with a
+    cell over its slot (a site ringed by 40 others), every cell is the all-pairs reference's
+    bits, and the same bits as one thread's."""
+    import numba
+
+    rng = np.random.default_rng(22)
+    angles = np.linspace(0.0, 2.0 * math.pi, 40, endpoint=False)
+    around = [0.5, 0.5] + 0.05 * np.column_stack([np.cos(angles), np.sin(angles)])
+    raw = np.vstack([[0.5, 0.5], around, rng.uniform(0.0, 1.0, (300, 2))])
+    points = vor.snap_points(np.ascontiguousarray(raw), 1.0)
+    assert points.shape[0] >= vor.INDEX_MIN_POINTS
+    index = np.arange(points.shape[0], dtype=np.int64)
+    got_flat, got_off = vor.voronoi_cells_packed(points, UNIT, index)
+    assert got_off[1] - got_off[0] > vor._SLOT
+    ref_flat, ref_off = vor._cells_all_pairs(points, UNIT, index)
+    assert np.array_equal(ref_off, got_off)
+    assert np.array_equal(ref_flat, got_flat)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one_flat, one_off = vor.voronoi_cells_packed(points, UNIT, index)
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(one_off, got_off)
+    assert np.array_equal(one_flat, got_flat)
+
+
 def test_cells_with_views_rejects_a_query_blind_to_itself() -> None:
     points = np.array([[0.2, 0.2], [0.8, 0.8]])
     key = np.array([0, 1], dtype=np.int64)

@@ -84,9 +84,10 @@ GRID_POINTS_PER_CELL = 2.0
 # The far² test for discarding a visited point keeps this relative margin: clipping can only
 # shrink the cell, but rounding may move a new vertex outwards by a few ulps per clip.
 _FAR_MARGIN = 1.0 + 1e-6
-# Queries walked in parallel spans (cells_with_views): at most _MAX_SPANS (fixed, not the
-# thread count, so that the compiled code caches), of at least _SPAN_MIN queries each, and
-# each cell copied back through a slot of _SLOT vertices (a cell with more is walked again).
+# Queries walked in parallel spans (cells_with_views and the grid path of
+# voronoi_cells_packed): at most _MAX_SPANS (fixed, not the thread count, so that the compiled
+# code caches), of at least _SPAN_MIN queries each, and each cell copied back through a slot of
+# _SLOT vertices (a cell with more is walked again).
 _MAX_SPANS = 16
 _SPAN_MIN = 8
 _SLOT = 24
@@ -572,24 +573,19 @@ def _cells_indexed(
         gx[s] = points[perm[s], 0]
         gy[s] = points[perm[s], 1]
     m = indices.shape[0]
-    return _walk_queries(
-        points,
-        bx,
-        by,
-        start,
-        cell,
-        gx,
-        gy,
-        perm,
-        perm,
-        indices,
-        indices,
-        np.zeros((1, 1), dtype=np.int64),
-        True,
-        region,
-        np.zeros(m, dtype=np.int64),
-        np.full(m, region.shape[0], dtype=np.int64),
-    )
+    no_view = np.zeros((m, 1), dtype=np.int64)  # every point is visible: never read
+    rlo = np.zeros(m, dtype=np.int64)
+    rhi = np.full(m, region.shape[0], dtype=np.int64)
+    nspan = min(max(m // _SPAN_MIN, 1), _MAX_SPANS)
+    if nspan == 1:
+        return _walk_queries(
+            points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
+            region, rlo, rhi,
+        )  # fmt: skip
+    return _walk_spans(
+        points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
+        region, rlo, rhi, nspan,
+    )  # fmt: skip
 
 
 @njit(cache=True)
@@ -676,8 +672,8 @@ def cells_with_views(
             regions_flat, rlo, rhi,
         )  # fmt: skip
     return _walk_spans(
-        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, regions_flat,
-        rlo, rhi, nspan,
+        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
+        regions_flat, rlo, rhi, nspan,
     )  # fmt: skip
 
 
@@ -695,6 +691,7 @@ def _walk_spans(
     sites: IntArray,
     site_tie: IntArray,
     view: IntArray,
+    all_visible: bool,
     regions_flat: FloatArray,
     rlo: IntArray,
     rhi: IntArray,
@@ -715,7 +712,7 @@ def _walk_spans(
         c1 = (k + 1) * nq // nspan
         flat, offsets = _walk_queries(
             points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c0:c1], site_tie[c0:c1],
-            view[c0:c1], False, regions_flat, rlo[c0:c1], rhi[c0:c1],
+            view[c0:c1], all_visible, regions_flat, rlo[c0:c1], rhi[c0:c1],
         )  # fmt: skip
         for c in range(c1 - c0):
             m = offsets[c + 1] - offsets[c]
@@ -733,7 +730,7 @@ def _walk_spans(
         else:
             flat, _ = _walk_queries(
                 points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c : c + 1],
-                site_tie[c : c + 1], view[c : c + 1], False, regions_flat, rlo[c : c + 1],
+                site_tie[c : c + 1], view[c : c + 1], all_visible, regions_flat, rlo[c : c + 1],
                 rhi[c : c + 1],
             )  # fmt: skip
             out[out_offsets[c] : out_offsets[c + 1]] = flat
