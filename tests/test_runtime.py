@@ -12,7 +12,10 @@ import math
 import subprocess
 import sys
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -123,6 +126,18 @@ def test_cli_launch_refuses_bad_input_in_one_line(args: list[str], needle: str) 
     assert "Traceback" not in out.stderr
 
 
+@pytest.mark.parametrize("command", ["robot", "world"])
+@pytest.mark.parametrize("run_id", ["two words", "", "a" * 65, "run/1"])
+def test_cli_nodes_refuse_a_bad_run_id_in_one_line(command: str, run_id: str) -> None:
+    extra = ["--id", "0"] if command == "robot" else []
+    out = _cli(command, "--scenario", "small", *extra, "--run-id", run_id)
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+    assert lines[0].startswith("anchorcov: error: --run-id: ")
+    assert "use 1 to 64 letters, digits, '_' or '-'" in lines[0]
+
+
 def test_parse_kill() -> None:
     assert parse_kill("2@50") == (2, 50)
     with pytest.raises(ValueError, match="ROBOT@STEP"):
@@ -169,10 +184,15 @@ def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
     assert out["last_converged_step"] > out["rejoined_step"]
 
 
-@pytest.mark.parametrize("drop", [0.1, 0.3])
-def test_the_team_converges_under_message_loss(drop: float) -> None:
+@pytest.mark.parametrize(("drop", "source"), [(0.1, "--drop"), (0.3, "network.drop")])
+def test_the_team_converges_under_message_loss(drop: float, source: str) -> None:
+    # The loss comes from the launcher's --drop, or from the scenario's own network.drop.
     overrides = [*_CONVERGING, "steps=400"]
-    out = _launch(overrides, drop=drop)
+    if source == "--drop":
+        out = _launch(overrides, drop=drop)
+    else:
+        out = _launch([*overrides, f"network.drop={drop}"])
+    assert all(r["drop"] == drop for r in out["robots"])
     dropped = sum(r["dropped_at_sender"] for r in out["robots"])
     sent = sum(r["sent"] for r in out["robots"])
     assert dropped > 0 and dropped / (dropped + sent) == pytest.approx(drop, abs=0.1)
@@ -183,6 +203,14 @@ def test_the_team_converges_under_message_loss(drop: float) -> None:
     assert out["converged_step"] is not None
     for report in out["robots"]:
         assert report["steps"] == 400 and report["round_timeouts"] == 0
+
+
+def test_drop_on_the_command_line_overrides_the_scenario() -> None:
+    out = _launch(["steps=8", "network.drop=0.5"], drop=0.0)
+    for report in out["robots"]:
+        assert report["drop"] == 0.0 and report["dropped_at_sender"] == 0
+    # Without loss the run is the simulator's without loss.
+    _same_run(out, ["steps=8"])
 
 
 # -- who may speak -------------------------------------------------------------------------
@@ -252,41 +280,70 @@ class _Rogue:
         self.session.close()
 
 
-def _launch_with_rogue(overrides: list[str], key_file: str | None) -> tuple[dict, _Rogue]:
-    from anchorcov.runtime.launch import free_port
-
-    s = load_scenario("small", overrides)
-    port = free_port()
-    opts = LaunchOptions(
-        scenario="small",
-        overrides=overrides,
-        robots=s.robots.count,
-        timeout=LIMIT_S,
-        key_file=key_file,
-        port=port,
-    )
+def _launch_beside(opts: LaunchOptions, beside: Callable[[threading.Event], None]) -> dict:
+    """``launch(opts)`` in a thread while ``beside(done)`` runs here until ``done`` is set (the
+    launch has ended); the launch's error, if any, is raised after ``beside`` returned."""
     result: dict = {}
     done = threading.Event()
 
     def team() -> None:
         try:
             result["out"] = launch(opts)
-        except BaseException as exc:  # reported below, after the rogue is stopped
+        except BaseException as exc:  # reported below, after `beside` is stopped
             result["error"] = exc
         finally:
             done.set()
 
     runner = threading.Thread(target=team)
     runner.start()
-    rogue = _Rogue(port)
     try:
-        rogue.run(done)
+        beside(done)
     finally:
         runner.join(timeout=LIMIT_S)
-        rogue.close()
     if "error" in result:
         raise result["error"]
-    return result["out"], rogue
+    assert "out" in result, "the launch did not end within its limit"
+    return result["out"]
+
+
+def _options(overrides: list[str], **kw: object) -> LaunchOptions:
+    """Launch options on a known free port (for a process beside the team to connect to)."""
+    from anchorcov.runtime.launch import free_port
+
+    s = load_scenario("small", overrides)
+    return LaunchOptions(
+        scenario="small",
+        overrides=overrides,
+        robots=s.robots.count,
+        timeout=LIMIT_S,
+        port=free_port(),
+        **kw,
+    )
+
+
+def _client(port: int) -> Any:
+    """A Zenoh client session on the launch's router (127.0.0.1 only)."""
+    from anchorcov.runtime.session import open_session, session_config
+
+    return open_session(
+        session_config("client", connect=[f"tcp/127.0.0.1:{port}"], connect_timeout=60)
+    )
+
+
+def _launch_with_rogue(overrides: list[str], key_file: str | None) -> tuple[dict, _Rogue]:
+    opts = _options(overrides, key_file=key_file)
+    rogues: list[_Rogue] = []
+
+    def beside(done: threading.Event) -> None:
+        rogue = _Rogue(opts.port or 0)
+        rogues.append(rogue)
+        try:
+            rogue.run(done)
+        finally:
+            rogue.close()
+
+    out = _launch_beside(opts, beside)
+    return out, rogues[0]
 
 
 def test_a_rogue_without_the_team_key_changes_nothing(tmp_path: Path) -> None:
@@ -305,6 +362,85 @@ def test_a_rogue_without_the_team_key_changes_nothing(tmp_path: Path) -> None:
     for reason in ("untagged", "bad-tag", "oversize", "magic"):
         assert rejected.get(reason, 0) > 0, (reason, rejected)
     assert out["rejected_messages"] > 0  # the world's garbage commands
+
+
+def test_a_recording_of_an_earlier_run_under_the_same_key_is_dropped(tmp_path: Path) -> None:
+    """Steps restart at 0 in every run: without the run id in the tag, an earlier run's state
+    messages (another seed here, so other proposals) would pass for this run's, and replayed
+    one step ahead of the team they would be the first copies and replace the genuine ones.
+    Each launch draws a fresh run id, so they fail as ``bad-tag``."""
+    import zenoh
+
+    from anchorcov.runtime import wire
+    from anchorcov.runtime.session import TeamKeys
+
+    key = tmp_path / "team.key"
+    key.write_bytes(b"one-key-for-every-run-of-the-team\n")
+    overrides = ["steps=30"]
+    keys = TeamKeys("team")
+    # step → the first copy of each (sender, round, kind of message) recorded in that step.
+    recorded: dict[int, dict[tuple[int, int, bool], tuple[str, bytes]]] = {}
+    earlier = _options(overrides, key_file=str(key), seed=1)
+
+    def on_earlier(sample: Any) -> None:
+        data = sample.payload.to_bytes()
+        head = wire.peek(data)
+        if head is not None and len(data) > wire.HEADER_BYTES:
+            notice = bool(data[wire.HEADER_BYTES] & 0x80)
+            slot = recorded.setdefault(head[2], {})
+            slot.setdefault((head[1], head[3], notice), (str(sample.key_expr), data))
+
+    def record(done: threading.Event) -> None:
+        client = _client(earlier.port or 0)
+        sub = client.declare_subscriber(
+            keys.state("*"), on_earlier, allowed_origin=zenoh.Locality.REMOTE
+        )
+        try:
+            done.wait(LIMIT_S)
+        finally:
+            sub.undeclare()
+            client.close()
+
+    first = _launch_beside(earlier, record)
+    assert len(recorded) == 30
+
+    replayed = [0]
+    step = [-1]
+    later = _options(overrides, key_file=str(key))
+
+    def on_later(sample: Any) -> None:
+        head = wire.peek(sample.payload.to_bytes())
+        if head is not None:
+            step[0] = max(step[0], head[2])
+
+    def replay(done: threading.Event) -> None:
+        # The step the team is in, from its own traffic: the earlier run's messages of that
+        # step and the next go out whenever it changes, and again every 50 ms.
+        client = _client(later.port or 0)
+        sub = client.declare_subscriber(
+            keys.state("*"), on_later, allowed_origin=zenoh.Locality.REMOTE
+        )
+        last, at = -2, 0.0
+        try:
+            while not done.is_set():
+                now = time.monotonic()
+                if step[0] != last or now - at > 0.05:
+                    last, at = step[0], now
+                    for k in (last, last + 1):
+                        for where, packet in recorded.get(k, {}).values():
+                            client.put(where, packet)
+                            replayed[0] += 1
+                done.wait(0.002)
+        finally:
+            sub.undeclare()
+            client.close()
+
+    out = _launch_beside(later, replay)
+    assert out["run_id"] != first["run_id"]
+    assert replayed[0] > 100
+    _same_run(out, overrides)  # as if nothing had been replayed
+    bad_tags = sum(report["rejected"].get("bad-tag", 0) for report in out["robots"])
+    assert bad_tags > 0
 
 
 def test_malformed_messages_are_dropped_and_counted_without_a_key() -> None:
@@ -383,6 +519,63 @@ def test_each_robot_publishes_its_pose_as_ros2_pose_stamped() -> None:
             )
             seq, _, gid = ros.decode_rmw_attachment(attachment)
             assert seq == k + 1 and len(gid) == ros.RMW_GID_SIZE
+
+
+def test_each_robot_declares_the_ros2_liveliness_tokens_rmw_zenoh_declares() -> None:
+    """``ros2 node list`` / ``ros2 topic list`` under rmw_zenoh build the ROS graph from
+    ``@ros2_lv/**`` liveliness tokens: every robot declares one for its node and one for its
+    pose publisher, each parsed here field by field as rmw_zenoh's ``Entity::make`` splits it."""
+    import zenoh
+
+    from anchorcov.runtime import ros
+
+    opts = _options(["steps=20"])
+    seen: set[str] = set()
+
+    def watch(done: threading.Event) -> None:
+        client = _client(opts.port or 0)
+
+        def on_token(sample: Any) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                seen.add(str(sample.key_expr))
+
+        sub = client.liveliness().declare_subscriber("@ros2_lv/**", on_token, history=True)
+        try:
+            done.wait(LIMIT_S)
+        finally:
+            sub.undeclare()
+            client.close()
+
+    _launch_beside(opts, watch)
+    nodes: dict[str, list[str]] = {}
+    publishers: dict[str, list[str]] = {}
+    for key in seen:
+        parts = key.split("/")
+        # admin space, domain, zid, node id, entity id, kind, enclave, namespace, node name
+        # [, topic, type name, type hash, qos]
+        assert parts[0] == "@ros2_lv" and parts[1] == "0" and all(parts), key
+        assert parts[6] == "%" and parts[7] == "%anchorcov%team", key  # enclave, namespace
+        if parts[5] == "NN":
+            assert len(parts) == 9 and parts[3] == parts[4] == "0", key
+            nodes[parts[8]] = parts
+        else:
+            assert parts[5] == "MP" and len(parts) == 13, key
+            assert (parts[3], parts[4]) == ("0", "1"), key  # its node's id, its own id
+            publishers[parts[8]] = parts
+    names = {f"robot_{i}" for i in range(4)}
+    assert set(nodes) == names and set(publishers) == names
+    for name in names:
+        pub = publishers[name]
+        assert pub[2] == nodes[name][2]  # one robot process, one Zenoh session
+        assert pub[9].replace("%", "/") == f"/anchorcov/team/{name}/pose"
+        assert pub[10] == ros.POSE_STAMPED_TYPE_NAME
+        assert pub[11] == ros.POSE_STAMPED_TYPE_HASH
+        assert pub[12] == "::,10:,:,:,,"  # the ROS default: reliable, volatile, keep last 10
+        # The data key the same robot publishes its samples on (the topic's key).
+        assert ros.ros_topic_key(pub[9].replace("%", "/")) == (
+            f"0/anchorcov/team/{name}/pose/{pub[10]}/{pub[11]}"
+        )
+    assert len({nodes[name][2] for name in names}) == 4  # a session per robot
 
 
 def test_a_zenoh_config_file_is_read_and_the_options_win(tmp_path: Path) -> None:

@@ -180,21 +180,41 @@ def _add_runtime_parsers(sub: Any) -> None:
         p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT")
         p.add_argument("--zenoh-config", default=None, help="a Zenoh JSON5 config (e.g. TLS)")
 
+    def run_id(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--run-id",
+            default=None,
+            metavar="ID",
+            help="this run's id, bound into every HMAC tag (launch makes a fresh one)",
+        )
+
     robot = sub.add_parser("robot", help="one robot agent in this process (over Zenoh)")
     robot.add_argument("--id", type=int, required=True, dest="robot_id")
     common(robot, positional=False)
+    run_id(robot)
     zenoh_opts(robot, "peer")
-    robot.add_argument("--drop", type=float, default=0.0, help="drop own messages with prob. P")
+    robot.add_argument(
+        "--drop",
+        type=float,
+        default=None,
+        help="drop own messages with prob. P (default: the scenario's network.drop)",
+    )
 
     world = sub.add_parser("world", help="the simulated world for robot processes (over Zenoh)")
     common(world, positional=False)
+    run_id(world)
     zenoh_opts(world, "router")
     world.add_argument("--json", action="store_true", help="print the run's summary as JSON")
 
     launch = sub.add_parser("launch", help="a world and N robot processes on 127.0.0.1")
     common(launch, positional=True)
     launch.add_argument("--robots", type=int, default=None, help="team size (robots.count)")
-    launch.add_argument("--drop", type=float, default=0.0, help="message loss P at each sender")
+    launch.add_argument(
+        "--drop",
+        type=float,
+        default=None,
+        help="message loss P at each sender (default: the scenario's network.drop)",
+    )
     launch.add_argument(
         "--kill", action="append", default=[], metavar="ROBOT@STEP", help="SIGKILL a robot"
     )
@@ -230,6 +250,12 @@ def _runtime_scenario(args: argparse.Namespace) -> Any:
     return load_scenario(args.scenario, args.overrides)
 
 
+def _check_drop(drop: float | None) -> None:
+    """``--drop`` is a probability (None: the scenario's ``network.drop``, already checked)."""
+    if drop is not None and not 0 <= drop <= 1:  # NaN fails too
+        _fail(f"--drop: must be in [0, 1]; got {drop}")
+
+
 def _log(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
@@ -240,14 +266,28 @@ def _on_sigterm(stop: Any) -> None:
     signal.signal(signal.SIGTERM, lambda *_: stop())
 
 
+def _run_id(args: argparse.Namespace) -> str:
+    """``--run-id`` checked ("" without it: the tags then bind no run, see docs/runtime.md)."""
+    from .runtime.wire import check_run_id
+
+    if args.run_id is None:
+        return ""
+    try:
+        return check_run_id(args.run_id)
+    except ValueError as exc:
+        _fail(str(exc).replace("run id:", "--run-id:", 1))
+
+
 def _node_options(args: argparse.Namespace, scenario: Any) -> dict[str, Any]:
-    """What ``robot`` and ``world`` share: the trial, the team, its key and the Zenoh session."""
+    """What ``robot`` and ``world`` share: the trial, the team, its key and run id, and the
+    Zenoh session."""
     return {
         "scenario": scenario,
         "method": args.method,
         "seed": scenario.seed if args.seed is None else args.seed,
         "team": args.team,
         "key": _runtime_key(args),
+        "run_id": _run_id(args),
         "mode": args.mode,
         "listen": args.listen,
         "connect": args.connect,
@@ -267,8 +307,7 @@ def _cmd_robot(args: argparse.Namespace) -> int:
     from .runtime.robot import RobotNode, RobotOptions
 
     scenario = _runtime_scenario(args)
-    if not 0 <= args.drop <= 1:
-        _fail(f"--drop: must be in [0, 1]; got {args.drop}")
+    _check_drop(args.drop)
     opts = RobotOptions(robot_id=args.robot_id, drop=args.drop, **_node_options(args, scenario))
     node = _start_node(RobotNode, opts)
     _on_sigterm(node.stop)
@@ -307,8 +346,7 @@ def _cmd_launch(args: argparse.Namespace) -> int:
             _fail(f"--robots: must be ≥ 1; got {args.robots}")
         overrides.append(f"robots.count={args.robots}")
         scenario = _runtime_scenario(argparse.Namespace(**{**vars(args), "overrides": overrides}))
-    if not 0 <= args.drop <= 1:
-        _fail(f"--drop: must be in [0, 1]; got {args.drop}")
+    _check_drop(args.drop)
     try:
         kills = [parse_kill(k) for k in args.kill]
         restarts = [parse_kill(k, "--restart") for k in args.restart]

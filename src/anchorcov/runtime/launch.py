@@ -14,6 +14,7 @@ import contextlib
 import json
 import os
 import re
+import secrets
 import signal
 import socket
 import subprocess
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["LaunchOptions", "free_port", "launch", "parse_kill"]
+__all__ = ["LaunchOptions", "free_port", "launch", "new_run_id", "parse_kill"]
 
 _KILL = re.compile(r"(\d+)@(\d+)")
 
@@ -53,12 +54,16 @@ class LaunchOptions:
     method: str = "aoc"
     seed: int | None = None
     robots: int = 0  # the scenario's count after overrides; set by the caller
-    drop: float = 0.0
+    #: Loss at every robot's sender; None: the scenario's ``network.drop``.
+    drop: float | None = None
     kills: list[tuple[int, int]] = field(default_factory=list)
     #: Robots started again (a new process, fresh state) at a step, after a kill.
     restarts: list[tuple[int, int]] = field(default_factory=list)
     key_file: str | None = None
     team: str = "team"
+    #: The run id every process binds into its HMAC tags (None: a fresh random one per launch,
+    #: so that no recording of an earlier run is accepted).
+    run_id: str | None = None
     #: Directory to write every process's stdout and stderr to (``world.err``, ``robot2.out``, …).
     log_dir: str | None = None
     #: Loopback port of the world's router (None: a free one).
@@ -67,8 +72,14 @@ class LaunchOptions:
     timeout: float = 600.0
 
 
-def _common(opts: LaunchOptions) -> list[str]:
+def new_run_id() -> str:
+    """A fresh run id: 128 random bits in hex, so no two launches share one."""
+    return secrets.token_hex(16)
+
+
+def _common(opts: LaunchOptions, run_id: str) -> list[str]:
     args = ["--scenario", opts.scenario, "--method", opts.method, "--team", opts.team]
+    args += ["--run-id", run_id]
     if opts.seed is not None:
         args += ["--seed", str(opts.seed)]
     for o in opts.overrides:
@@ -100,10 +111,12 @@ def _pump(stream: IO[str], sink: list[str], on_line: Any = None) -> None:
 
 def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     """Run the team; returns the world's summary (``anchorcov run --json``'s object) with the
-    robots' own reports under ``"robots"`` and the kills done (robot, step, Unix time) under
-    ``"killed"``. Raises RuntimeError if a process fails."""
+    robots' own reports under ``"robots"``, the kills done (robot, step, Unix time) under
+    ``"killed"`` and the run id every process bound into its tags under ``"run_id"``. Raises
+    RuntimeError if a process fails."""
     port = opts.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    run_id = new_run_id() if opts.run_id is None else opts.run_id
     log(f"launch: the world's router listens on {endpoint}")
     procs: list[subprocess.Popen[str]] = []
     robots: dict[int, subprocess.Popen[str]] = {}
@@ -131,7 +144,7 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
 
     try:
         world = _spawn(
-            ["world", *_common(opts), "--mode", "router", "--listen", endpoint, "--json"],
+            ["world", *_common(opts, run_id), "--mode", "router", "--listen", endpoint, "--json"],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
@@ -143,15 +156,14 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             p = _spawn(
                 [
                     "robot",
-                    *_common(opts),
+                    *_common(opts, run_id),
                     "--id",
                     str(i),
                     "--mode",
                     "client",
                     "--connect",
                     endpoint,
-                    "--drop",
-                    repr(opts.drop),
+                    *([] if opts.drop is None else ["--drop", repr(opts.drop)]),
                 ],
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
@@ -222,6 +234,7 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             reports.append(json.loads(lines[-1]))
     summary["robots"] = reports
     summary["killed"] = killed
+    summary["run_id"] = run_id
     return summary
 
 

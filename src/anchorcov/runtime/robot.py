@@ -10,7 +10,9 @@ Per control step *k*:
 2. Rounds r = 0, 1, …: publish ``agent.message(r)`` on ``…/robot/<id>/state``, wait for every live
    neighbour's round-r message of step *k* (or a timeout), hand them to ``agent.receive`` in
    sender-id order (as the in-process bus does).
-3. ``agent.act()``; publish the command (``…/cmd``) and the ROS 2 view of the pose.
+3. ``agent.act()``; publish the command (``…/cmd``) and the ROS 2 view of the pose (whose node
+   and publisher hold rmw_zenoh's ``@ros2_lv`` liveliness tokens, so ``ros2 topic list`` sees
+   it).
 
 **Stopping the rounds exactly where the simulator stops them.** The engine runs rounds until
 *every* robot's consensus is settled (or ``max_rounds``); no robot can see that at once. Each
@@ -19,9 +21,11 @@ r − 1 − d over every robot within d hops of the sender, as far as it knows. 
 neighbours' masks widens each AND by one hop per round, so after D rounds (D ≥ the graph's
 diameter: 1 on a complete graph, N − 1 otherwise, at most 63) every robot knows, at the same
 round, whether round r − D was the first at which all robots were settled. The robot runs those D
-rounds ahead (they are cheap) and then goes back to the state it had after the stopping round
-(:meth:`CoverageAgent.exchange_state`). With no loss this reproduces the engine's rounds, so
-``launch`` gives ``run``'s positions to rounding.
+rounds ahead (they are cheap) and then goes back to the state it had after the stopping round:
+it decides before handing round r to the agent, so round r − 1 is where it already is, and only
+older rounds come from a snapshot (:meth:`CoverageAgent.exchange_state`, taken when D ≥ 2).
+With no loss this reproduces the engine's rounds, so ``launch`` gives ``run``'s positions to
+rounding.
 
 **Loss and faults.** A neighbour that has already sent a later round of the step is not waited
 for (its message was lost), and leaves the rounds it did not confirm unconfirmed. A robot that
@@ -50,12 +54,37 @@ from ..experiments.runner import agent_config
 from . import ros, wire
 from .session import TeamKeys, close_session, open_session, session_config
 
-__all__ = ["RobotNode", "RobotOptions", "diameter_bound"]
+__all__ = [
+    "ROS_NODE_ID",
+    "ROS_PUBLISHER_ID",
+    "RobotNode",
+    "RobotOptions",
+    "diameter_bound",
+    "ros_namespace",
+    "ros_node_name",
+]
 
 #: Most rounds a settled mask can look back (its low bits).
 MAX_DIAMETER = 63
 #: The mask's top bit marks a "stopped this step at this round" notice instead of a round.
 DONE_BIT = 1 << 63
+
+
+#: The ROS 2 node's and its pose publisher's entity ids in the robot's Zenoh session (rmw_zenoh
+#: draws both from one counter per context: the node first).
+ROS_NODE_ID = 0
+ROS_PUBLISHER_ID = 1
+
+
+def ros_namespace(team: str) -> str:
+    """The ROS 2 namespace of a team's robot nodes, ``/anchorcov/<team>``."""
+    return f"/anchorcov/{team}"
+
+
+def ros_node_name(robot: int) -> str:
+    """The ROS 2 node name of robot ``robot``, ``robot_<id>``; its pose topic is
+    ``<namespace>/robot_<id>/pose``."""
+    return f"robot_{robot}"
 
 
 def diameter_bound(graph: str, n: int) -> int:
@@ -80,7 +109,11 @@ class RobotOptions:
     seed: int = 0
     team: str = "team"
     key: bytes | None = None
-    drop: float = 0.0
+    #: This run's id, bound into every HMAC tag with the team name ("" binds no run).
+    run_id: str = ""
+    #: Probability of losing each of its own round messages at the sender; None: the scenario's
+    #: ``network.drop``.
+    drop: float | None = None
     mode: str = "peer"
     listen: list[str] | None = None
     connect: list[str] | None = None
@@ -100,6 +133,8 @@ class RobotStats:
     """What the robot reports when it stops (its log and summary)."""
 
     steps: int = 0
+    #: The loss probability in force at the sender (``--drop``, else ``network.drop``).
+    drop: float = 0.0
     rounds: int = 0
     sent: int = 0
     dropped_at_sender: int = 0
@@ -127,6 +162,7 @@ class RobotStats:
             "step_p99_ms": p99,
             "step_ms": [round(1e3 * t, 4) for t in self.step_seconds],
             "steps": self.steps,
+            "drop": self.drop,
             "rounds": self.rounds,
             "sent": self.sent,
             "dropped_at_sender": self.dropped_at_sender,
@@ -153,7 +189,12 @@ class RobotNode:
         self.max_rounds = s.boundary.max_rounds
         self.depth = diameter_bound(s.network.graph, s.robots.count)
         self.keys = TeamKeys(opts.team)
+        self._key = None if opts.key is None else wire.TeamKey(opts.key, opts.team, opts.run_id)
         self.stats = RobotStats()
+        #: Loss at the sender: ``--drop`` when given, else the scenario's ``network.drop`` (the
+        #: simulator loses each link's copy; a sender-side drop loses every copy of a message).
+        self.drop = s.network.drop if opts.drop is None else opts.drop
+        self.stats.drop = self.drop
         self._rng = np.random.default_rng([opts.seed, opts.robot_id, 0x5EED])
         self._cv = threading.Condition()
         # (step, round) → sender → envelope; observations by step.
@@ -173,6 +214,10 @@ class RobotNode:
         self._stopping = False
         self._step = 0
         self._ros_seq = 0
+        #: Seconds a round's wait usually takes (a moving average; see ``_await_round``).
+        self._usual_wait = 0.0
+        #: (step, round, heard, silent) of the round the main thread waits for, else None.
+        self._awaiting: tuple[int, int, tuple[int, ...], set[int]] | None = None
         config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
         self.session = open_session(config)
         import zenoh
@@ -188,9 +233,23 @@ class RobotNode:
         ]
         self._pub_state = z.declare_publisher(self.keys.state(self.id), congestion_control=block)
         self._pub_cmd = z.declare_publisher(self.keys.cmd(self.id), congestion_control=block)
-        self._ros_key = ros.ros_topic_key(f"/anchorcov/{opts.team}/robot_{self.id}/pose")
+        node, namespace = ros_node_name(self.id), ros_namespace(opts.team)
+        topic = f"{namespace}/{node}/pose"
+        self._ros_key = ros.ros_topic_key(topic)
         self._pub_ros = z.declare_publisher(self._ros_key)
         self._gid = self.id.to_bytes(4, "big") + bytes(12)
+        # The ROS 2 graph's view (``ros2 node list``, ``ros2 topic list``): the tokens rmw_zenoh
+        # declares for a node and for its PoseStamped publisher, ids unique in this session.
+        zid = str(z.zid())
+        self._ros_tokens = [
+            z.liveliness().declare_token(key)
+            for key in (
+                ros.ros_node_liveliness_key(zid, ROS_NODE_ID, node, namespace),
+                ros.ros_publisher_liveliness_key(
+                    zid, ROS_NODE_ID, ROS_PUBLISHER_ID, node, topic, namespace
+                ),
+            )
+        ]
         # Declared last: whoever sees the token can reach this robot's subscribers.
         self._token = z.liveliness().declare_token(self.keys.alive(self.id))
 
@@ -200,7 +259,7 @@ class RobotNode:
 
     def _decode_bytes(self, data: bytes) -> Any:
         try:
-            return wire.decode(data, self.opts.key)
+            return wire.decode(data, self._key)
         except wire.WireError as exc:
             with self._cv:
                 self.stats.rejected.count(exc.reason)
@@ -254,7 +313,12 @@ class RobotNode:
             slot[env.sender] = env
             newest = self._newest.get(env.sender, (-1, -1))
             self._newest[env.sender] = max(newest, (env.step, env.round))
-            self._cv.notify_all()
+            # Wake the main thread once its round is complete, not for every message: with N
+            # robots a wake-up per message is N − 1 thread switches a round per process, which
+            # on a few shared cores costs more than the round itself.
+            waiting = self._awaiting
+            if waiting is None or self._round_complete(*waiting):
+                self._cv.notify_all()
 
     def _on_obs(self, sample: Any) -> None:
         env = self._decode(sample)
@@ -350,7 +414,7 @@ class RobotNode:
         command = agent.act()
         r, theta = agent.boundary
         self._pub_cmd.put(
-            wire.encode_cmd(self.id, k, command, r, theta, agent.converged, used, self.opts.key)
+            wire.encode_cmd(self.id, k, command, r, theta, agent.converged, used, self._key)
         )
         self.stats.step_seconds.append(time.perf_counter() - started)
         self._publish_ros(env.time)
@@ -371,7 +435,14 @@ class RobotNode:
                 self._cv.wait(0.05)
 
     def _exchange(self, k: int, heard: tuple[int, ...]) -> int:
-        """This step's rounds (module docstring); returns the rounds the team used."""
+        """This step's rounds (module docstring); returns the rounds the team used.
+
+        The stop decision needs only the masks, so it is taken before round r's messages are
+        handed to the agent: a robot that stops at an earlier round never runs round r's
+        update (it would be thrown away), and one that stops at round r − 1 is already in
+        that round's state. Only rounds further back are restored from a snapshot, so
+        snapshots are taken only when D ≥ 2 (never on a complete graph).
+        """
         agent = self.agent
         depth = self.depth
         settled: dict[int, bool] = {}
@@ -383,7 +454,7 @@ class RobotNode:
             for d in range(depth):
                 if settled.get(r - 1 - d, False):
                     mask |= 1 << d
-            packet = wire.encode_state(agent.message(r), mask, self.opts.key)
+            packet = wire.encode_state(agent.message(r), mask, self._key)
             self._send(packet)
             got, live, done = self._await_round(k, r, heard, silent, packet)
             for d in range(depth):
@@ -398,10 +469,6 @@ class RobotNode:
                     if j not in got or not (got[j].settled >> d) & 1:
                         settled[rp] = False
                         break
-            agent.receive([got[j].message for j in sorted(got)])
-            settled[r] = agent.consensus_converged
-            saved[r] = agent.exchange_state()
-            saved.pop(r - depth - 1, None)
             self.stats.rounds += 1
             stop = None
             rp = r - depth
@@ -410,24 +477,32 @@ class RobotNode:
             elif done is not None and done <= r:
                 # A neighbour has stopped this step at round `done`: stop there too (where this
                 # robot still has that round's state), so the team acts on one decision.
-                stop = done if done in saved else r
+                stop = done if done >= r - 1 or done in saved else r
             elif 0 <= rp <= self.max_rounds - 2 and settled.get(rp, False):
                 stop = rp
             elif rp >= self.max_rounds - 2:
                 stop = self.max_rounds - 1
+            if stop is None or stop == r:
+                agent.receive([got[j].message for j in sorted(got)])
+                settled[r] = agent.consensus_converged
+                if stop is None and depth >= 2:
+                    # Rounds r − D + 1 … r: with the current one and the next, the D + 1
+                    # rounds a later stop may go back to.
+                    saved[r] = agent.exchange_state()
+                    saved.pop(r - depth, None)
+            elif stop < r - 1:
+                agent.restore_exchange_state(saved[stop])
             if stop is not None:
-                if stop < r:
-                    agent.restore_exchange_state(saved[stop])
                 # Tell the neighbours (never dropped: a control message) so that one who
                 # missed a message does not wait for rounds that will not come.
                 notice = agent.message(stop)
-                self._pub_state.put(wire.encode_state(notice, DONE_BIT, self.opts.key))
+                self._pub_state.put(wire.encode_state(notice, DONE_BIT, self._key))
                 return stop + 1
             r += 1
 
     def _send(self, packet: bytes) -> None:
         """Publish a round's state, or lose it with probability ``drop`` (at the sender)."""
-        if self.opts.drop > 0 and self._rng.random() < self.opts.drop:
+        if self.drop > 0 and self._rng.random() < self.drop:
             self.stats.dropped_at_sender += 1
         else:
             self._pub_state.put(packet)
@@ -440,53 +515,77 @@ class RobotNode:
         counted (alive, not ``silent``: a neighbour that times out is added there for the rest
         of the step); and the round a neighbour announced it stopped this step at, if any.
 
-        While it waits, the robot sends its own round message again after ``resend`` seconds,
-        then after twice as long each time (at most 0.5 s): a neighbour missing it may be what
-        everyone waits for (two lost messages of one round would otherwise hold both senders
-        until the timeout), and the backoff keeps a slow round from filling up with copies.
-        Copies are idempotent.
+        While it waits, the robot sends its own round message again after ``resend`` seconds, or
+        after twice the usual wait of a round if that is longer, then after twice as long each
+        time (at most 0.5 s): a neighbour missing it may be what everyone waits for (two lost
+        messages of one round would otherwise hold both senders until the timeout), and the
+        backoff keeps a slow round from filling up with copies. Copies are idempotent; on a
+        loaded machine, where every round is slow, resending at a fixed 20 ms would only add
+        copies for every process to handle.
         """
-        deadline = time.monotonic() + self.opts.round_timeout
-        backoff = self.opts.resend
-        resend_at = time.monotonic() + backoff
+        started = time.monotonic()
+        deadline = started + self.opts.round_timeout
+        backoff = max(self.opts.resend, 2.0 * self._usual_wait)
+        resend_at = started + backoff
+        resent_any = False
         with self._cv:
-            while True:
-                slot = self._states.get((k, r), {})
-                live = [j for j in heard if j in self._alive and j not in silent]
-                newest = self._newest
-                done = self._done.get(k)
-                # Waiting for j ends with its message, or once it has sent a later round (it
-                # finished this one: its message was lost), or once it is gone; and for all of
-                # them once a neighbour announced it stopped at an earlier round (this one's
-                # messages will not all come). A stop at this very round still needs all of
-                # this round's messages: every robot got to send them.
-                if (
-                    all(j in slot or newest.get(j, (-1, -1)) > (k, r) for j in live)
-                    or (done and min(done.values()) < r)
-                    or self._stopping
-                ):
-                    break
-                now = time.monotonic()
-                left = deadline - now
-                if left <= 0:
-                    self.stats.round_timeouts += 1
-                    silent.update(j for j in live if j not in slot)
-                    break
-                if now >= resend_at:
-                    self._cv.release()
-                    try:
-                        self._send(packet)
-                        self.stats.resent += 1
-                    finally:
-                        self._cv.acquire()
-                    backoff = min(2.0 * backoff, 0.5)
-                    resend_at = now + backoff
-                self._cv.wait(min(left, max(resend_at - now, 1e-3)))
+            self._awaiting = (k, r, heard, silent)
+            try:
+                while not self._round_complete(k, r, heard, silent):
+                    now = time.monotonic()
+                    left = deadline - now
+                    if left <= 0:
+                        self.stats.round_timeouts += 1
+                        slot = self._states.get((k, r), {})
+                        silent.update(j for j in heard if j in self._alive and j not in slot)
+                        break
+                    if now >= resend_at:
+                        self._cv.release()
+                        try:
+                            self._send(packet)
+                            self.stats.resent += 1
+                            resent_any = True
+                        finally:
+                            self._cv.acquire()
+                        backoff = min(2.0 * backoff, 0.5)
+                        resend_at = now + backoff
+                    self._cv.wait(min(left, max(resend_at - now, 1e-3)))
+            finally:
+                self._awaiting = None
+            if not resent_any:
+                # The usual wait: a moving average of the rounds that needed no resend (a lost
+                # message's wait would count its resend period in).
+                waited = time.monotonic() - started
+                self._usual_wait += 0.1 * (min(waited, 0.25) - self._usual_wait)
+            slot = self._states.get((k, r), {})
+            done = self._done.get(k)
             got = {j: slot[j] for j in heard if j in slot}
             live = [j for j in heard if j in self._alive and j not in silent]
             stop = min(done.values()) if done else None
             self._states.pop((k, r - 1), None)
         return got, live, stop
+
+    def _round_complete(self, k: int, r: int, heard: tuple[int, ...], silent: set[int]) -> bool:
+        """Whether waiting for round r of step k is over (call with the lock held).
+
+        Waiting for a counted neighbour j ends with its message, or once it has sent a later
+        round (it finished this one: its message was lost), or once it is gone; and for all of
+        them once a neighbour announced it stopped at an earlier round (this one's messages
+        will not all come). A stop at this very round still needs all of this round's
+        messages: every robot got to send them.
+        """
+        if self._stopping:
+            return True
+        done = self._done.get(k)
+        if done and min(done.values()) < r:
+            return True
+        slot = self._states.get((k, r), {})
+        newest, alive, now = self._newest, self._alive, (k, r)
+        return all(
+            j in slot or newest.get(j, (-1, -1)) > now
+            for j in heard
+            if j in alive and j not in silent
+        )
 
     def _publish_ros(self, sim_time: float) -> None:
         x, y, heading = self.agent.anchor_relative_pose()
@@ -498,7 +597,7 @@ class RobotNode:
         )
 
     def close(self) -> None:
-        close_session(self.session, self._token, self._subs)
+        close_session(self.session, self._token, [*self._ros_tokens, *self._subs])
 
     def summary(self) -> str:
         return json.dumps({"robot": self.id, **self.stats.as_dict()})

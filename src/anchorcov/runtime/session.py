@@ -11,6 +11,8 @@ key expression                              writer  what
 ``anchorcov/<team>/robot/<id>/cmd``         robot   its velocity command, once per step
 ``anchorcov/<team>/alive/robot/<id>``       robot   liveliness token while the process lives
 ``anchorcov/<team>/alive/world``            world   liveliness token of the simulated world
+``@ros2_lv/0/<zid>/…``                      robot   rmw_zenoh graph tokens of its ROS 2 node
+                                                    and pose publisher (``ros.py``)
 ==========================================  ======  ==========================================
 
 Sessions never scout by multicast: peers are found only through explicit endpoints

@@ -29,7 +29,7 @@ Envelope (schema 1), big-endian, no padding::
           16     2  uint16   round (consensus round; 0 for obs and cmd)
           18     4  uint32   payload length L (at most MAX_PAYLOAD_BYTES)
           22     L  bytes    payload (below)
-        22+L    32  bytes    HMAC-SHA256 over bytes [0, 22+L) under the team key (iff flags bit 0)
+        22+L    32  bytes    HMAC-SHA256 tag (iff flags bit 0): see Authentication below
 
 A whole envelope is at most ``MAX_ENVELOPE_BYTES`` = 65536 + 22 + 32 + 4096 = 69686 bytes; longer
 input is rejected before any of it is parsed. State and cmd come from robots (``sender <
@@ -82,6 +82,18 @@ key the encoders send no tag and :func:`decode` accepts one only if it is presen
 value is not checked). The header is validated before the tag: a damaged header is reported as
 what it is.
 
+The tag binds the envelope to a context, the team name and the run id (:class:`TeamKey`), so
+that a message recorded under another team, or in an earlier run with the same key (whose steps
+restart at 0), fails as ``"bad-tag"``::
+
+    tag = HMAC-SHA256(secret, b"AOCR-ctx" || uint16 len(T) || T || uint16 len(R) || R
+                              || envelope bytes [0, 22+L))
+
+with ``T`` the team name and ``R`` the run id as UTF-8 (both ASCII in practice), lengths
+big-endian byte counts. A plain ``bytes`` key is the secret with an empty team and run id
+(``T = R = b""``). Without a run id (``R`` empty) a recording of an earlier run of the same team
+and key is still accepted.
+
 Reasons (:attr:`WireError.reason`, :data:`REASONS`): ``"type"`` (not bytes), ``"oversize"``
 (input, declared payload or carried AgentMessage over its cap), ``"magic"``, ``"schema"``,
 ``"truncated"`` (fewer bytes than the header or length field needs), ``"kind"``, ``"flags"``,
@@ -98,6 +110,7 @@ import hmac
 import math
 import numbers
 import os
+import re
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -128,14 +141,18 @@ __all__ = [
     "MIN_KEY_BYTES",
     "REASONS",
     "RUNTIME_SCHEMA",
+    "RUN_ID_CHARS",
     "TAG_BYTES",
+    "TAG_CONTEXT_MAGIC",
     "WORLD_ID",
     "CmdEnvelope",
     "DropCounter",
     "Envelope",
     "ObsEnvelope",
     "StateEnvelope",
+    "TeamKey",
     "WireError",
+    "check_run_id",
     "decode",
     "encode",
     "encode_cmd",
@@ -143,6 +160,7 @@ __all__ = [
     "encode_state",
     "load_key",
     "peek",
+    "tag_context",
 ]
 
 MAGIC: Final = b"AOCR"
@@ -162,6 +180,11 @@ MAX_ENVELOPE_BYTES: Final = MAX_MESSAGE_BYTES + HEADER_BYTES + TAG_BYTES + 4096
 #: The largest payload length field accepted.
 MAX_PAYLOAD_BYTES: Final = MAX_ENVELOPE_BYTES - HEADER_BYTES - TAG_BYTES
 MIN_KEY_BYTES: Final = 16
+#: What the HMAC input starts with, before the team and the run id (module docstring).
+TAG_CONTEXT_MAGIC: Final = b"AOCR-ctx"
+#: What a run id may be made of, for messages: 1 to 64 of these.
+RUN_ID_CHARS: Final = "letters, digits, '_' or '-'"
+_RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 #: Largest |v| of a velocity component (m/s) and |ω| (rad/s) in a command.
 MAX_SPEED: Final = 1e3
@@ -409,18 +432,69 @@ def _neighbours(values: Iterable[int], robot_id: int) -> None:
 # -- envelope -------------------------------------------------------------------------------------
 
 
-def _check_key(key: object) -> bytes | None:
-    if key is None:
-        return None
-    if not isinstance(key, bytes | bytearray | memoryview):
-        raise WireError("key", f"team key must be bytes or None; got {type(key).__name__}")
-    key = bytes(key)
-    if len(key) < MIN_KEY_BYTES:
-        raise WireError(
-            "key",
-            f"team key must be at least MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes; got {len(key)}",
-        )
-    return key
+def check_run_id(run_id: object) -> str:
+    """``run_id`` if it is 1 to 64 ASCII letters, digits, ``_`` or ``-``; else ValueError with
+    a one-line message saying what is allowed (the CLI's ``--run-id``)."""
+    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
+        raise ValueError(f"run id: {run_id!r} is not allowed; use 1 to 64 {RUN_ID_CHARS}")
+    return run_id
+
+
+def tag_context(team: str, run_id: str) -> bytes:
+    """The bytes the HMAC input starts with (module docstring): ``TAG_CONTEXT_MAGIC``, then the
+    team and the run id, each as a big-endian uint16 byte count and its UTF-8 bytes."""
+    parts = [TAG_CONTEXT_MAGIC]
+    for name, text in (("team", team), ("run id", run_id)):
+        if not isinstance(text, str):
+            raise WireError("key", f"tag context: {name} must be a str; got {type(text).__name__}")
+        raw = text.encode("utf-8")
+        if len(raw) >= _UINT16:
+            raise WireError("key", f"tag context: {name} is {len(raw)} bytes; at most 65535")
+        parts += [len(raw).to_bytes(2, "big"), raw]
+    return b"".join(parts)
+
+
+class TeamKey:
+    """The team's shared secret bound to a context: the team name and the run id.
+
+    Every tag made or checked with it covers :func:`tag_context` ``(team, run_id)`` before the
+    envelope, so a message tagged for another team or another run fails as ``"bad-tag"`` (a
+    replay of an earlier run's recording among them). ``run_id = ""`` binds no run. The secret
+    is never shown by ``repr``.
+    """
+
+    __slots__ = ("_prefix", "_secret", "run_id", "team")
+
+    def __init__(self, secret: bytes, team: str = "", run_id: str = "") -> None:
+        if not isinstance(secret, bytes | bytearray | memoryview):
+            raise WireError(
+                "key", f"team key must be bytes, a TeamKey or None; got {type(secret).__name__}"
+            )
+        raw = bytes(secret)
+        if len(raw) < MIN_KEY_BYTES:
+            raise WireError(
+                "key",
+                f"team key must be at least MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes; got {len(raw)}",
+            )
+        if run_id != "":
+            check_run_id(run_id)
+        self._prefix = tag_context(team, run_id)
+        self._secret = raw
+        self.team = team
+        self.run_id = run_id
+
+    def tag(self, body: bytes) -> bytes:
+        """The 32-byte HMAC-SHA256 tag of the envelope bytes ``body`` in this context."""
+        return hmac.digest(self._secret, self._prefix + body, "sha256")
+
+    def __repr__(self) -> str:
+        return f"TeamKey(team={self.team!r}, run_id={self.run_id!r})"
+
+
+def _check_key(key: object) -> TeamKey | None:
+    if key is None or isinstance(key, TeamKey):
+        return key
+    return TeamKey(key)  # type: ignore[arg-type]
 
 
 def _seal(kind: int, sender: int, step: int, round_: int, payload: bytes, key: object) -> bytes:
@@ -436,7 +510,7 @@ def _seal(kind: int, sender: int, step: int, round_: int, payload: bytes, key: o
     body = _HEADER.pack(MAGIC, RUNTIME_SCHEMA, kind, flags, sender, step, round_, size) + payload
     if key is None:
         return body
-    return body + hmac.digest(key, body, "sha256")
+    return body + key.tag(body)
 
 
 def _step(value: object) -> int:
@@ -446,7 +520,7 @@ def _step(value: object) -> int:
 # -- encoders -------------------------------------------------------------------------------------
 
 
-def encode_state(msg: AgentMessage, settled: int, key: bytes | None) -> bytes:
+def encode_state(msg: AgentMessage, settled: int, key: bytes | TeamKey | None) -> bytes:
     """The state envelope of robot ``msg.robot_id``'s consensus message for ``(msg.step,
     msg.round)``, with the termination-detection mask ``settled`` (``0 <= settled < 2**64``),
     tagged under ``key`` when one is given."""
@@ -492,7 +566,7 @@ def _density_bytes(density: object) -> bytes:
 
 
 def encode_obs(
-    obs: Observation, robot_id: int, neighbours: Iterable[int], key: bytes | None
+    obs: Observation, robot_id: int, neighbours: Iterable[int], key: bytes | TeamKey | None
 ) -> bytes:
     """The obs envelope (sent by the world, ``sender = WORLD_ID``) carrying robot ``robot_id``'s
     observation ``obs`` and the ids of the robots it can hear (``neighbours``, any order; they are
@@ -584,7 +658,7 @@ def encode_cmd(
     angle: float,
     converged: bool,
     rounds: int,
-    key: bytes | None,
+    key: bytes | TeamKey | None,
 ) -> bytes:
     """The cmd envelope of robot ``sender`` for ``step``: its velocity ``command``, its boundary
     estimate ``(radius, angle)`` (``angle`` already wrapped to ``[−π, π]``), whether it
@@ -612,7 +686,7 @@ def encode_cmd(
     return _seal(KIND_CMD, robot, step, 0, payload, key)
 
 
-def encode(envelope: Envelope, key: bytes | None) -> bytes:
+def encode(envelope: Envelope, key: bytes | TeamKey | None) -> bytes:
     """Encode a record as :func:`decode` returns it, tagged under ``key`` when one is given.
 
     Canonical: ``encode(decode(b, k), k) == b`` for every ``b`` that ``decode`` accepts with a
@@ -674,12 +748,13 @@ def peek(data: bytes) -> tuple[int, int, int, int] | None:
     return kind, sender, step, round_
 
 
-def decode(data: bytes, key: bytes | None) -> Envelope:
+def decode(data: bytes, key: bytes | TeamKey | None) -> Envelope:
     """Validate and decode one envelope; raise :class:`WireError` for anything malformed.
 
-    With ``key``, an untagged envelope or a wrong tag is rejected; without one, a tag that is
-    present is only required to be complete. Input longer than :data:`MAX_ENVELOPE_BYTES` is
-    rejected before it is parsed.
+    With ``key`` (a :class:`TeamKey`, or bytes: the secret with an empty team and run id), an
+    untagged envelope or a tag made for another secret, team or run id is rejected; without
+    one, a tag that is present is only required to be complete. Input longer than
+    :data:`MAX_ENVELOPE_BYTES` is rejected before it is parsed.
     """
     if not isinstance(data, bytes | bytearray | memoryview):
         raise WireError("type", f"envelope must be bytes; got {type(data).__name__}")
@@ -729,8 +804,10 @@ def decode(data: bytes, key: bytes | None) -> Envelope:
     if key is not None:
         if not tagged:
             raise WireError("untagged", f"{name} envelope has no tag; this receiver requires one")
-        if not hmac.compare_digest(data[end:], hmac.digest(key, data[:end], "sha256")):
-            raise WireError("bad-tag", f"{name} envelope tag does not match the team key")
+        if not hmac.compare_digest(data[end:], key.tag(data[:end])):
+            raise WireError(
+                "bad-tag", f"{name} envelope tag does not match the team key, team and run id"
+            )
     if kind == KIND_STATE:
         return _decode_state(data, sender, step, round_, end)
     if round_ != 0:

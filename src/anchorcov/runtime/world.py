@@ -44,6 +44,8 @@ class WorldOptions:
     seed: int = 0
     team: str = "team"
     key: bytes | None = None
+    #: This run's id, bound into every HMAC tag with the team name ("" binds no run).
+    run_id: str = ""
     mode: str = "router"
     listen: list[str] | None = None
     connect: list[str] | None = None
@@ -64,6 +66,7 @@ class WorldNode:
         self.trial = prepare(opts.scenario, opts.method, opts.seed)
         self.n = self.trial.world.n
         self.keys = TeamKeys(opts.team)
+        self._key = None if opts.key is None else wire.TeamKey(opts.key, opts.team, opts.run_id)
         self.rejected = wire.DropCounter()
         self._cv = threading.Condition()
         self._alive: set[int] = set()
@@ -89,7 +92,7 @@ class WorldNode:
     # -- callbacks -------------------------------------------------------------------------
     def _on_cmd(self, sample: Any) -> None:
         try:
-            env = wire.decode(sample.payload.to_bytes(), self.opts.key)
+            env = wire.decode(sample.payload.to_bytes(), self._key)
         except wire.WireError as exc:
             with self._cv:
                 self.rejected.count(exc.reason)
@@ -176,12 +179,17 @@ class WorldNode:
                     "another network.graph"
                 )
             indptr, indices = neighbours(spec.graph, positions, spec.comm_range)
-            key = self.opts.key
+            key = self._key
+            packets = []
             for i, obs in enumerate(world.observe(spec.exact_global)):
                 if i not in alive:
                     continue
                 heard = tuple(int(j) for j in indices[indptr[i] : indptr[i + 1]] if j in alive)
-                self._pubs[i].put(wire.encode_obs(obs, i, heard, key))
+                packets.append((i, wire.encode_obs(obs, i, heard, key)))
+            # Encoded first, then sent together: the robots start the step (and time it) as
+            # close together as the transport allows, rather than one encode apart each.
+            for i, packet in packets:
+                self._pubs[i].put(packet)
             cmds = self._await_commands(alive)
             commands = [Command(0.0, 0.0, 0.0)] * self.n
             for i, env in cmds.items():
