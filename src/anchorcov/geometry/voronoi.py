@@ -576,9 +576,15 @@ def _cells_indexed(
     no_view = np.zeros((m, 1), dtype=np.int64)  # every point is visible: never read
     rlo = np.zeros(m, dtype=np.int64)
     rhi = np.full(m, region.shape[0], dtype=np.int64)
-    return _walk(
+    nspan = min(max(m // _SPAN_MIN, 1), _MAX_SPANS)
+    if nspan == 1:
+        return _walk_queries(
+            points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
+            region, rlo, rhi,
+        )  # fmt: skip
+    return _walk_spans(
         points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
-        region, rlo, rhi,
+        region, rlo, rhi, nspan,
     )  # fmt: skip
 
 
@@ -659,41 +665,14 @@ def cells_with_views(
         site_key[c] = key[sites[c]]
     rlo = region_offsets[:-1]
     rhi = region_offsets[1:]
-    return _walk(
-        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
-        regions_flat, rlo, rhi,
-    )  # fmt: skip
-
-
-@njit(cache=True)
-def _walk(
-    points: FloatArray,
-    bx: FloatArray,
-    by: FloatArray,
-    start: IntArray,
-    pcell: IntArray,
-    gx: FloatArray,
-    gy: FloatArray,
-    gtie: IntArray,
-    gstamp: IntArray,
-    sites: IntArray,
-    site_tie: IntArray,
-    view: IntArray,
-    all_visible: bool,
-    regions_flat: FloatArray,
-    rlo: IntArray,
-    rhi: IntArray,
-) -> tuple[FloatArray, IntArray]:
-    """:func:`_walk_queries` for every query: serially for a few, else over parallel spans of
-    at least _SPAN_MIN queries (:func:`_walk_spans`); the same bits either way."""
-    nspan = min(max(sites.shape[0] // _SPAN_MIN, 1), _MAX_SPANS)
+    nspan = min(max(nq // _SPAN_MIN, 1), _MAX_SPANS)
     if nspan == 1:
         return _walk_queries(
-            points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites, site_tie, view,
-            all_visible, regions_flat, rlo, rhi,
+            points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
+            regions_flat, rlo, rhi,
         )  # fmt: skip
     return _walk_spans(
-        points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites, site_tie, view, all_visible,
+        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
         regions_flat, rlo, rhi, nspan,
     )  # fmt: skip
 
