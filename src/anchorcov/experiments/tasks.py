@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import re
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -227,6 +228,38 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             proc.join(timeout=5)
 
 
+# How often the pool loop looks for a deferred Ctrl-C while no task finishes.
+_INTERRUPT_POLL_S = 0.1
+
+
+@contextlib.contextmanager
+def _deferred_sigint() -> Iterator[threading.Event]:
+    """Turn Ctrl-C into a flag while the block runs, so the caller raises it where it is safe.
+
+    ``concurrent.futures.wait`` takes every pending future's lock in a loop; a KeyboardInterrupt
+    raised inside that loop leaves the locks it already took held, and at exit the pool's
+    manager thread then blocks on one of them forever (seen: one sweep in ten hung after Ctrl-C
+    under Python 3.11). Outside the main thread, or when SIGINT is not Python's default
+    handler (someone else owns it), nothing changes and the flag is never set.
+    """
+    flag = threading.Event()
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield flag
+        return
+
+    def note(signum: int, frame: object) -> None:
+        flag.set()
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOutput]]:
     workers = min(jobs, len(tasks))
     pool = ProcessPoolExecutor(
@@ -236,29 +269,36 @@ def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOu
         initargs=((os.cpu_count() or 1) // workers,),
     )
     finished = False
-    try:
-        pending: dict[Future[TaskOutput], Task] = {pool.submit(run_task, t): t for t in tasks}
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                task = pending.pop(future)
-                try:
-                    output = future.result()
-                except BrokenProcessPool as exc:
-                    raise TaskFailed(
-                        f"task {task.task_id}: a worker process died ({exc}); "
-                        "out of memory? try fewer --jobs",
-                        None,
-                    ) from None
-                except Exception as exc:
-                    raise _failed(task, exc) from exc
-                yield task, output
-        finished = True
-    finally:
-        if finished:
-            pool.shutdown(wait=True)
-        else:
-            _stop_pool(pool)
+    # The stop below runs under the same guard: a second Ctrl-C must not break into the
+    # pool's own locks either.
+    with _deferred_sigint() as interrupted:
+        try:
+            pending: dict[Future[TaskOutput], Task] = {pool.submit(run_task, t): t for t in tasks}
+            while pending:
+                # Checked here only: between the pool's calls, and after the caller has written
+                # what the last yield handed it.
+                if interrupted.is_set():
+                    raise KeyboardInterrupt
+                done, _ = wait(pending, timeout=_INTERRUPT_POLL_S, return_when=FIRST_COMPLETED)
+                for future in done:
+                    task = pending.pop(future)
+                    try:
+                        output = future.result()
+                    except BrokenProcessPool as exc:
+                        raise TaskFailed(
+                            f"task {task.task_id}: a worker process died ({exc}); "
+                            "out of memory? try fewer --jobs",
+                            None,
+                        ) from None
+                    except Exception as exc:
+                        raise _failed(task, exc) from exc
+                    yield task, output
+            finished = True
+        finally:
+            if finished:
+                pool.shutdown(wait=True)
+            else:
+                _stop_pool(pool)
 
 
 def _dask(tasks: Sequence[Task], address: str) -> Iterator[tuple[Task, TaskOutput]]:
