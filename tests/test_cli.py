@@ -223,3 +223,33 @@ def test_plot_and_animate_are_thin_wrappers(tmp_path, capsys, fake_reports):
         with pytest.raises(SystemExit) as exc:
             main([*argv, *bad])
         assert exc.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_log_lines_from_many_threads_never_interleave(monkeypatch):
+    """The runtime's nodes log from transport threads as well as the main one; the launcher
+    parses those lines, so each must reach stderr whole, in one write."""
+    import threading
+
+    from anchorcov import cli
+
+    writes: list[str] = []
+
+    class Recorder:
+        def write(self, text: str) -> int:
+            writes.append(text)
+            return len(text)
+
+        def flush(self) -> None:
+            pass
+
+    monkeypatch.setattr(sys, "stderr", Recorder())
+    threads = [
+        threading.Thread(target=lambda i=i: [cli._log(f"world: step {i}") for _ in range(200)])
+        for i in range(4)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=30)
+    assert len(writes) == 800
+    assert all(w.startswith("world: step ") and w.endswith("\n") for w in writes)

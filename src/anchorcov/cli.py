@@ -25,6 +25,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -256,8 +257,16 @@ def _check_drop(drop: float | None) -> None:
         _fail(f"--drop: must be in [0, 1]; got {drop}")
 
 
+_LOG_LOCK = threading.Lock()
+
+
 def _log(text: str) -> None:
-    print(text, file=sys.stderr, flush=True)
+    # One write per line under a lock: the runtime's nodes log from their transport threads
+    # too, and print()'s two writes (text, then newline) let another thread's line in between,
+    # which the launcher (reading "world: step K" lines) then misread.
+    with _LOG_LOCK:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
 
 
 def _on_sigterm(stop: Any) -> None:

@@ -102,6 +102,10 @@ def _spawn(args: list[str], **kw: Any) -> subprocess.Popen[str]:
     )
 
 
+# The world's progress line (cli: ``world: step K``); anything else on its stderr is passed on.
+_STEP_LINE = re.compile(r"world: step (\d+)")
+
+
 def _pump(stream: IO[str], sink: list[str], on_line: Any = None) -> None:
     for line in stream:
         sink.append(line)
@@ -129,9 +133,10 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     step_lock = threading.Condition()
 
     def on_world_line(line: str) -> None:
-        if line.startswith("world: step "):
+        match = _STEP_LINE.fullmatch(line.rstrip("\n"))
+        if match is not None:
             with step_lock:
-                step_seen[0] = int(line.split()[2])
+                step_seen[0] = int(match.group(1))
                 step_lock.notify_all()
 
     def reader(name: str, stream: IO[str] | None, on_line: Any = None) -> None:
