@@ -203,6 +203,10 @@ def test_the_team_converges_under_message_loss(drop: float, source: str) -> None
     assert out["converged_step"] is not None
     for report in out["robots"]:
         assert report["steps"] == 400 and report["round_timeouts"] == 0
+    # On this complete graph a robot keeps its stop notice and sends it only to a neighbour
+    # still asking (one that missed the robot's last round message resends its own while it
+    # waits): with loss that happens, and the asking robots still stopped with the team.
+    assert sum(r["notices_on_demand"] for r in out["robots"]) > 0
 
 
 def test_drop_on_the_command_line_overrides_the_scenario() -> None:

@@ -31,9 +31,11 @@ rounding.
 for (its message was lost), and leaves the rounds it did not confirm unconfirmed. A robot that
 stops announces it (a state message with the mask's top bit set, round = the stopping round;
 never dropped): a neighbour still in the step stops at that round too, so robots that saw
-different messages still act on one decision. A neighbour silent for a whole round timeout is
-not counted for the rest of the step; one whose liveliness token vanished is forgotten
-(:meth:`CoverageAgent.forget`).
+different messages still act on one decision. On a complete graph (D = 1) the announcement is
+kept and sent only to a neighbour that asks: one still waiting in that step resends its round
+message, and the stopped robot answers from its main thread. A neighbour silent for a whole
+round timeout is not counted for the rest of the step; one whose liveliness token vanished is
+forgotten (:meth:`CoverageAgent.forget`).
 """
 
 from __future__ import annotations
@@ -140,6 +142,8 @@ class RobotStats:
     dropped_at_sender: int = 0
     round_timeouts: int = 0
     resent: int = 0
+    #: Stop notices sent because a late neighbour asked (complete graph; see ``_exchange``).
+    notices_on_demand: int = 0
     stale: int = 0
     duplicates: int = 0
     rejected: wire.DropCounter = field(default_factory=wire.DropCounter)
@@ -168,6 +172,7 @@ class RobotStats:
             "dropped_at_sender": self.dropped_at_sender,
             "round_timeouts": self.round_timeouts,
             "resent": self.resent,
+            "notices_on_demand": self.notices_on_demand,
             "stale": self.stale,
             "duplicates": self.duplicates,
             "rejected": self.rejected.as_dict(),
@@ -205,6 +210,12 @@ class RobotNode:
         self._obs: dict[int, wire.ObsEnvelope] = {}
         #: step → sender → the round it announced it stopped that step at.
         self._done: dict[int, dict[int, int]] = {}
+        #: On a complete graph (D = 1) a stop notice is kept rather than sent (see
+        #: ``_exchange``): step → the notice; the steps a late neighbour asked for; who asked.
+        self._on_demand = self.depth == 1
+        self._kept: dict[int, bytes] = {}
+        self._asked: set[int] = set()
+        self._answered: set[tuple[int, int]] = set()
         self._alive: set[int] = set()
         #: Robots whose token vanished since the agent last forgot them.
         self._gone: set[int] = set()
@@ -231,7 +242,13 @@ class RobotNode:
                 f"{self.keys.prefix}/alive/**", self._on_alive, history=True
             ),
         ]
-        self._pub_state = z.declare_publisher(self.keys.state(self.id), congestion_control=block)
+        # Its own round messages never come back to it: a robot skips them anyway, and each
+        # one it received would cost a callback (decoding, a lock) per round.
+        self._pub_state = z.declare_publisher(
+            self.keys.state(self.id),
+            congestion_control=block,
+            allowed_destination=zenoh.Locality.REMOTE,
+        )
         self._pub_cmd = z.declare_publisher(self.keys.cmd(self.id), congestion_control=block)
         node, namespace = ros_node_name(self.id), ros_namespace(opts.team)
         topic = f"{namespace}/{node}/pose"
@@ -276,7 +293,9 @@ class RobotNode:
             # verifying it again. Only a verified message is ever in a slot.
             with self._cv:
                 slot = self._states.get((head[2], head[3]))
-                if slot is not None and head[1] in slot:
+                # (A copy from a step this robot has stopped may be a late neighbour asking
+                # for the kept notice: it is verified below.)
+                if slot is not None and head[1] in slot and head[2] not in self._kept:
                     self.stats.duplicates += 1
                     return
         env = self._decode_bytes(data)
@@ -296,6 +315,13 @@ class RobotNode:
                     self._done.setdefault(env.step, {})[env.sender] = env.round
                     self._cv.notify_all()
                 return
+            if env.step in self._kept and (env.step, env.sender) not in self._answered:
+                # A neighbour still in the rounds of a step this robot stopped: the main
+                # thread sends it the kept notice (never from here: a publish from Zenoh's
+                # callback on a key this session subscribes to can wait on itself).
+                self._answered.add((env.step, env.sender))
+                self._asked.add(env.step)
+                self._cv.notify_all()
             if env.step < self._step:
                 self.stats.stale += 1  # an old step: a replay or a straggler
                 return
@@ -392,6 +418,9 @@ class RobotNode:
                 if left <= 0:
                     self.log(f"robot {self.id}: no observation for {self.opts.obs_timeout} s")
                     return None
+                if self._asked:
+                    self._answer_asks()
+                    continue
                 self._cv.wait(min(left, 0.25))
 
     def _run_step(self, env: wire.ObsEnvelope) -> None:
@@ -494,11 +523,34 @@ class RobotNode:
                 agent.restore_exchange_state(saved[stop])
             if stop is not None:
                 # Tell the neighbours (never dropped: a control message) so that one who
-                # missed a message does not wait for rounds that will not come.
-                notice = agent.message(stop)
-                self._pub_state.put(wire.encode_state(notice, DONE_BIT, self._key))
+                # missed a message does not wait for rounds that will not come. With D = 1
+                # every robot that got this round's messages decides the same from them, so
+                # the notice is kept and sent only to a neighbour still asking (it resends its
+                # round message while it waits): nine fewer deliveries per robot and step.
+                notice = wire.encode_state(agent.message(stop), DONE_BIT, self._key)
+                if self._on_demand and not self._stopping:
+                    with self._cv:
+                        self._kept[k] = notice
+                        for old in [step for step in self._kept if step < k - 1]:
+                            del self._kept[old]
+                        self._answered = {x for x in self._answered if x[0] >= k - 1}
+                else:
+                    self._pub_state.put(notice)
                 return stop + 1
             r += 1
+
+    def _answer_asks(self) -> None:
+        """Send the kept notices that late neighbours asked for (call with the lock held; it
+        is released while publishing)."""
+        packets = [self._kept[k] for k in sorted(self._asked) if k in self._kept]
+        self._asked.clear()
+        self._cv.release()
+        try:
+            for packet in packets:
+                self._pub_state.put(packet)
+                self.stats.notices_on_demand += 1
+        finally:
+            self._cv.acquire()
 
     def _send(self, packet: bytes) -> None:
         """Publish a round's state, or lose it with probability ``drop`` (at the sender)."""
@@ -539,6 +591,9 @@ class RobotNode:
                         slot = self._states.get((k, r), {})
                         silent.update(j for j in heard if j in self._alive and j not in slot)
                         break
+                    if self._asked:
+                        self._answer_asks()
+                        continue
                     if now >= resend_at:
                         self._cv.release()
                         try:
