@@ -19,13 +19,8 @@ from anchorcov.sim.fused import FusedStep, fused_problem
 from anchorcov.sim.network import neighbours
 from anchorcov.sim.team import BatchedTeam
 
-MIXTURE = [
-    "density.kind=gaussian_mixture",
-    "density.means=[[0.3, -0.2], [-0.5, 0.4], [0.1, 0.6]]",
-    "density.covs=[[[0.2, 0.05], [0.05, 0.1]], [[0.05, 0.0], [0.0, 0.3]],"
-    " [[0.4, -0.1], [-0.1, 0.2]]]",
-    "density.weights=[0.5, 0.3, 0.2]",
-]
+# The batched-team tests' mixture (pytest puts tests/ on the path).
+from test_team import MIXTURE
 
 CASES = [
     ("small", "aoc", []),
