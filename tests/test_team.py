@@ -19,7 +19,7 @@ from anchorcov.agent.consensus import _angular_distance as reference_angular_dis
 from anchorcov.experiments.config import load_scenario
 from anchorcov.experiments.runner import simulate
 from anchorcov.sim.engine import RunResult
-from anchorcov.sim.team import _angular_distance, _fsum
+from anchorcov.sim.team import _angular_distance, _fsum, _used_ages
 
 MIXTURE = [
     "density.kind=gaussian_mixture",
@@ -180,3 +180,16 @@ def test_observers_see_the_same_own_views(graph: str) -> None:
         np.testing.assert_allclose(w1, w0, rtol=0, atol=1e-12)
         np.testing.assert_allclose(c1, c0, rtol=0, atol=1e-11)
         np.testing.assert_allclose(b1, b0, rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("n", "cap", "span"), [(1, 3, 1), (70, 51, 51), (130, 52, 7), (90, 99, 80)]
+)
+def test_used_ages_is_the_set_of_held_ages(n: int, cap: int, span: int) -> None:
+    """``_used_ages`` (bit masks up to 63 ages, a scatter beyond) marks exactly the (age, robot)
+    pairs some row holds, ages from ``span`` on in the last row."""
+    age = np.random.default_rng(n).integers(0, cap + 1, (n, n)).astype(np.uint8)
+    expected = np.zeros((span + 1, n), dtype=bool)
+    for row in age:
+        expected[np.minimum(row.astype(np.int64), span), np.arange(n)] = True
+    np.testing.assert_array_equal(_used_ages(age, span), expected)

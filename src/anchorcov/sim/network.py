@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..agent.consensus import graph_diameter, is_connected
 from ..agent.messages import AgentMessage
@@ -67,10 +67,18 @@ def adjacency(kind: str, positions: FloatArray, comm_range: float | None = None)
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """Disk-graph CSR rows with a grid of bins of side ≥ ``reach``: each robot is compared only
-    with the robots of the 3 × 3 bins around its own, O(N + pairs) for a spread-out team."""
+    with the robots of the 3 × 3 bins around its own, O(N + pairs) for a spread-out team.
+
+    The robots are stored bin by bin (row-major bins, ids ascending within a bin), so the
+    three bins of one bin row are one contiguous run of coordinates: the in-range test over a
+    run is a branch-free, stride-1 loop that vectorises. Every row is built on its own (a pair
+    is tested from both ends; ``Δx² + Δy²`` is the same bits either way), counted in one pass
+    and filled in a second, so rows run in parallel threads and the result does not depend on
+    their number; a last serial pass puts each row in ascending order.
+    """
     n = p.shape[0]
     indptr = np.zeros(n + 1, dtype=np.int64)
     if n < 2:
@@ -92,56 +100,61 @@ def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarra
     for b in range(cols * rows):
         start[b + 1] += start[b]
     fill = start[:-1].copy()
-    members = np.empty(n, dtype=np.int64)
+    sid = np.empty(n, dtype=np.int64)
+    sx = np.empty(n)
+    sy = np.empty(n)
     for i in range(n):
         b = by[i] * cols + bx[i]
-        members[fill[b]] = i
+        m = fill[b]
+        sid[m] = i
+        sx[m] = p[i, 0]
+        sy[m] = p[i, 1]
         fill[b] += 1
     reach2 = reach * reach
-    # Each pair is examined once, from its smaller id i, in two passes (count, then fill).
-    # Row i then holds the smaller ids first (appended while those were processed, hence
-    # ascending) and its larger ids after; only the latter need sorting (insertion sort: few).
-    # The in-range test Δx² + Δy² ≤ range² is arithmetic, not a branch: whether a random
-    # neighbour is in range is unpredictable.
-    fill = np.zeros(n + 1, dtype=np.int64)
-    indices = np.empty(1, dtype=np.int64)
-    for sweep in range(2):
-        if sweep == 1:
-            for i in range(n):
-                indptr[i + 1] = indptr[i] + fill[i]
-            indices = np.empty(indptr[n], dtype=np.int64)
-            fill[:] = indptr
-        for i in range(n):
-            xi = p[i, 0]
-            yi = p[i, 1]
-            first = fill[i]
-            count = 0
-            for gy in range(max(by[i] - 1, 0), min(by[i] + 2, rows)):
-                for gx in range(max(bx[i] - 1, 0), min(bx[i] + 2, cols)):
-                    b = gy * cols + gx
-                    for m in range(start[b], start[b + 1]):
-                        j = members[m]
-                        dx = xi - p[j, 0]
-                        dy = yi - p[j, 1]
-                        c = int(dx * dx + dy * dy <= reach2) & int(j > i)
-                        if sweep == 0:
-                            count += c
-                            fill[j] += c
-                        elif c:
-                            indices[fill[i]] = j
-                            indices[fill[j]] = i
-                            fill[i] += 1
-                            fill[j] += 1
-            if sweep == 0:
-                fill[i] += count
-            else:
-                for u in range(first + 1, fill[i]):
-                    v = indices[u]
-                    w = u - 1
-                    while w >= first and indices[w] > v:
-                        indices[w + 1] = indices[w]
-                        w -= 1
-                    indices[w + 1] = v
+    count = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        xi = p[i, 0]
+        yi = p[i, 1]
+        c = 0
+        for gy in range(max(by[i] - 1, 0), min(by[i] + 2, rows)):
+            m0 = start[gy * cols + max(bx[i] - 1, 0)]
+            m1 = start[gy * cols + min(bx[i] + 2, cols)]
+            for m in range(m0, m1):
+                dx = xi - sx[m]
+                dy = yi - sy[m]
+                c += int(dx * dx + dy * dy <= reach2) & int(sid[m] != i)
+        count[i] = c
+    for i in range(n):
+        indptr[i + 1] = indptr[i] + count[i]
+    # Each row's neighbours in bin order, one row per thread.
+    found = np.empty(indptr[n], dtype=np.int64)
+    for i in prange(n):
+        xi = p[i, 0]
+        yi = p[i, 1]
+        k = indptr[i]
+        last = indptr[i + 1]
+        for gy in range(max(by[i] - 1, 0), min(by[i] + 2, rows)):
+            m0 = start[gy * cols + max(bx[i] - 1, 0)]
+            m1 = start[gy * cols + min(bx[i] + 2, cols)]
+            for m in range(m0, m1):
+                dx = xi - sx[m]
+                dy = yi - sy[m]
+                # Branch-free append (whether a candidate is in range is unpredictable): every
+                # candidate is written, and kept by advancing k. Once the row is full (the count
+                # is exact) no write may reach the next row, which another thread may fill.
+                ok = (dx * dx + dy * dy <= reach2) & (sid[m] != i)
+                if k < last:
+                    found[k] = sid[m]
+                k += ok
+    # Ascending rows without sorting: the graph is symmetric, so its transpose is itself, and
+    # transposing row by row in ascending i appends to each row j its neighbours i in order.
+    fill = indptr[:-1].copy()
+    indices = np.empty(indptr[n], dtype=np.int64)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = found[k]
+            indices[fill[j]] = i
+            fill[j] += 1
     return indptr, indices
 
 

@@ -314,17 +314,38 @@ def _used_ages(age: np.ndarray, span: int) -> np.ndarray:
     """``used[a, j]`` (``a ≤ span``): some robot holds robot *j* at age *a* (ages above
     ``span − 1`` all land in row ``span``). Blocks of columns *j* are independent, each thread
     reading its own slice of every row of ``age``: no reduction, same result for any thread
-    count."""
+    count.
+
+    Up to 63 rows (``max_age`` ≤ 61, the default is 50) the ages a column holds are gathered as
+    bits of one integer per column, ``mask |= 1 << age``: the scan over the N × N ages is then
+    branch-free and vectorises, where setting ``used[age, j]`` scatters one byte per entry
+    (1.25 ms against 0.29 ms for the bench team of N = 1000)."""
     n = age.shape[1]
     used = np.zeros((span + 1, n), dtype=np.bool_)
     blocks = min(max(n // 64, 1), _AGE_BLOCKS)
+    if span > 62:
+        for b in prange(blocks):
+            j0 = b * n // blocks
+            j1 = (b + 1) * n // blocks
+            for i in range(age.shape[0]):
+                row = age[i]
+                for j in range(j0, j1):
+                    used[min(row[j], span), j] = True
+        return used
     for b in prange(blocks):
         j0 = b * n // blocks
         j1 = (b + 1) * n // blocks
+        mask = np.zeros(j1 - j0, dtype=np.int64)
         for i in range(age.shape[0]):
-            row = age[i]
-            for j in range(j0, j1):
-                used[min(row[j], span), j] = True
+            # A slice from 0, so that the loop is a plain stride-1 one that LLVM vectorises.
+            row = age[i, j0:j1]
+            for j in range(j1 - j0):
+                a = np.int64(row[j])
+                mask[j] |= np.int64(1) << (a if a < span else span)
+        for j in range(j0, j1):
+            bits = mask[j - j0]
+            for a in range(span + 1):
+                used[a, j] = (bits >> a) & 1 != 0
     return used
 
 
