@@ -702,6 +702,8 @@ _POLE_RATIO = 4.5
 _QUAD_PANELS = 2
 _QUAD_PANELS_SHORT = 8
 _SHORT_EDGE = 0.6
+# No panel of _panel_end is wider than its step at s = 0, √_LOG_VAR (the pole rule only shrinks).
+_MAX_PANEL = math.sqrt(_LOG_VAR) * (1.0 + 1e-12)
 # Edge parts with r² > d² + _DROP_R2 are dropped (φ₂ < e^{−45} of the cell's peak).
 _DROP_R2 = 90.0
 
@@ -815,6 +817,8 @@ def _fast_component(
         nq = _QUAD_PANELS_SHORT if ell <= _SHORT_EDGE else _QUAD_PANELS
         npan = 0
         s0 = lo
+        if hi - lo > nq * _MAX_PANEL:
+            npan = nq + 1  # longer than nq of the widest panels: the plan cannot fit
         while s0 < hi and npan <= nq:
             s1 = _panel_end(s0, hi, hh)
             if not s1 > s0:
@@ -1092,6 +1096,10 @@ _OT_C2 = np.array(
         0.39141169402373836468e-03,
     ]
 )
+# 1/j and 1/(2j − 1): the series of T1 and T4 multiply by these instead of dividing (a division
+# in their recurrences costs several times a multiplication; the product adds one rounding).
+_OT_INV = np.array([0.0] + [1.0 / j for j in range(1, 64)])
+_OT_INV_ODD = np.array([0.0] + [1.0 / (2 * j - 1) for j in range(1, 64)])
 # T5: 19-point Gauss–Legendre on [0, 1] in x² (squared nodes, weights / 2π).
 _OT_PTS = np.array(
     [
@@ -1196,20 +1204,18 @@ def _owens_t_core(h: float, a: float, ah: float, znorm1_ah: float) -> float:
         dhs = math.exp(hs)
         a2 = a * a
         j = 1
-        jj = 1.0
         aj = a * _INV_2PI
         dj = math.expm1(hs)
         gj = hs * dhs
         val = math.atan(a) * _INV_2PI
         while True:
-            val += dj * aj / jj
+            val += dj * aj * _OT_INV_ODD[j]
             if m <= j:
                 return val
             j += 1
-            jj += 2.0
             aj *= a2
             dj = gj - dj
-            gj *= hs / j
+            gj *= hs * _OT_INV[j]
     if meth == 2 or meth == 3:
         if not znorm1_ah == znorm1_ah:
             znorm1_ah = _znorm1(ah)
@@ -1249,7 +1255,7 @@ def _owens_t_core(h: float, a: float, ah: float, znorm1_ah: float) -> float:
             if maxii <= ii:
                 return val
             ii += 2
-            yi = (1.0 - hs * yi) / ii
+            yi = (1.0 - hs * yi) * _OT_INV[ii]
             ai *= a2
     if meth == 5:
         a2 = a * a

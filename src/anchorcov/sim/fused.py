@@ -24,7 +24,8 @@ as the engine does.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof, types
+from numba.experimental import structref
 
 from ..agent.agent import anchor_weight
 from ..geometry import GaussianMixture, Uniform
@@ -59,6 +60,171 @@ def fused_problem(world: World, team: BatchedTeam) -> str | None:
     return None
 
 
+@structref.register
+class _FixedArgsType(types.StructRef):
+    """The numba type of :class:`_FixedArgs` (its fields' types come from the values)."""
+
+    def preprocess_fields(self, fields: tuple) -> tuple:
+        return tuple((name, types.unliteral(t)) for name, t in fields)
+
+
+class _FixedArgs(structref.StructRefProxy):
+    """The arguments of :func:`_engine_step` that are the same objects every step, in one
+    compiled struct: a call then unboxes one object instead of some forty arrays and scalars
+    (about 4 µs of a small team's step)."""
+
+
+structref.define_boxing(_FixedArgsType, _FixedArgs)
+
+_FIXED_FIELDS = (
+    "to_odom",
+    "drift",
+    "exact_global",
+    "odom",
+    "own_from_world",
+    "anchor_own",
+    "heading",
+    "delta",
+    "offset",
+    "history",
+    "cap",
+    "max_age",
+    "linear",
+    "state",
+    "previous",
+    "previous_count",
+    "weight_sum",
+    "alpha",
+    "tol",
+    "settled",
+    "rounds",
+    "boundary",
+    "ids",
+    "zeros",
+    "all_visible",
+    "radius_min",
+    "gaussian",
+    "table",
+    "gain",
+    "max_speed",
+    "epsilon",
+    "unicycle",
+    "max_turn_rate",
+    "lookahead",
+    "centroid",
+    "converged",
+    "commands",
+    "flat_out",
+    "offsets_out",
+    "dt",
+    "world_unicycle",
+    "world_max_speed",
+    "world_max_turn_rate",
+)
+
+
+@njit(cache=True)
+def _new_fixed(
+    t: types.TypeRef,
+    to_odom: object,
+    drift: object,
+    exact_global: object,
+    odom: object,
+    own_from_world: object,
+    anchor_own: object,
+    heading: object,
+    delta: object,
+    offset: object,
+    history: object,
+    cap: object,
+    max_age: object,
+    linear: object,
+    state: object,
+    previous: object,
+    previous_count: object,
+    weight_sum: object,
+    alpha: object,
+    tol: object,
+    settled: object,
+    rounds: object,
+    boundary: object,
+    ids: object,
+    zeros: object,
+    all_visible: object,
+    radius_min: object,
+    gaussian: object,
+    table: object,
+    gain: object,
+    max_speed: object,
+    epsilon: object,
+    unicycle: object,
+    max_turn_rate: object,
+    lookahead: object,
+    centroid: object,
+    converged: object,
+    commands: object,
+    flat_out: object,
+    offsets_out: object,
+    dt: object,
+    world_unicycle: object,
+    world_max_speed: object,
+    world_max_turn_rate: object,
+) -> _FixedArgs:
+    """A :class:`_FixedArgs` of type ``t`` (cached, unlike the proxy's own constructor,
+    which compiles anew in every process)."""
+    fx = structref.new(t)
+    fx.to_odom = to_odom
+    fx.drift = drift
+    fx.exact_global = exact_global
+    fx.odom = odom
+    fx.own_from_world = own_from_world
+    fx.anchor_own = anchor_own
+    fx.heading = heading
+    fx.delta = delta
+    fx.offset = offset
+    fx.history = history
+    fx.cap = cap
+    fx.max_age = max_age
+    fx.linear = linear
+    fx.state = state
+    fx.previous = previous
+    fx.previous_count = previous_count
+    fx.weight_sum = weight_sum
+    fx.alpha = alpha
+    fx.tol = tol
+    fx.settled = settled
+    fx.rounds = rounds
+    fx.boundary = boundary
+    fx.ids = ids
+    fx.zeros = zeros
+    fx.all_visible = all_visible
+    fx.radius_min = radius_min
+    fx.gaussian = gaussian
+    fx.table = table
+    fx.gain = gain
+    fx.max_speed = max_speed
+    fx.epsilon = epsilon
+    fx.unicycle = unicycle
+    fx.max_turn_rate = max_turn_rate
+    fx.lookahead = lookahead
+    fx.centroid = centroid
+    fx.converged = converged
+    fx.commands = commands
+    fx.flat_out = flat_out
+    fx.offsets_out = offsets_out
+    fx.dt = dt
+    fx.world_unicycle = world_unicycle
+    fx.world_max_speed = world_max_speed
+    fx.world_max_turn_rate = world_max_turn_rate
+    return fx
+
+
+def _fixed_args(values: tuple[object, ...]) -> _FixedArgs:
+    """Pack ``values`` (in :data:`_FIXED_FIELDS` order) into a :class:`_FixedArgs`."""
+    t = _FixedArgsType([(name, typeof(v)) for name, v in zip(_FIXED_FIELDS, values, strict=True)])
+    return _new_fixed(t, *values)
+
+
 @njit(cache=True)
 def _engine_step(
     # what changes from step to step
@@ -75,58 +241,56 @@ def _engine_step(
     max_rounds: int,
     weight: FloatArray,
     poses_out: FloatArray,
-    # world: truth in, the robots' observations out
-    to_odom: FloatArray,
-    drift: FloatArray,
     sigmas: FloatArray,
-    exact_global: bool,
-    odom: FloatArray,
-    own_from_world: FloatArray,
-    anchor_own: FloatArray,
-    heading: FloatArray,
-    # team: offsets, gossip, consensus
-    delta: FloatArray,
-    offset: FloatArray,
-    history: FloatArray,
-    cap: int,
-    max_age: int,
-    linear: bool,
-    state: FloatArray,
-    previous: np.ndarray,
-    previous_count: IntArray,
-    weight_sum: FloatArray,
-    alpha: float,
-    tol: float,
-    settled: np.ndarray,
-    rounds: IntArray,
-    boundary: FloatArray,
-    # team: act
-    ids: IntArray,
-    zeros: IntArray,
-    all_visible: IntArray,
-    radius_min: float,
-    gaussian: bool,
-    table: FloatArray,
-    gain: float,
-    max_speed: float,
-    epsilon: float,
-    unicycle: bool,
-    max_turn_rate: float,
-    lookahead: float,
-    centroid: FloatArray,
-    converged: np.ndarray,
-    commands: FloatArray,
-    flat_out: FloatArray,
-    offsets_out: IntArray,
-    # world: integration
-    dt: float,
-    world_unicycle: bool,
-    world_max_speed: float,
-    world_max_turn_rate: float,
+    fx: _FixedArgs,
 ) -> tuple[int, int]:
     """One control step (module docstring). Returns ``(rounds used, cell vertices)``: the cells
     are copied into ``flat_out``/``offsets_out`` when they fit (else the count is −1 and the
-    caller recomputes them, the same pure function of the state this leaves)."""
+    caller recomputes them, the same pure function of the state this leaves). ``fx`` holds
+    the arguments that stay the same from step to step (:class:`_FixedArgs`)."""
+    to_odom = fx.to_odom
+    drift = fx.drift
+    exact_global = fx.exact_global
+    odom = fx.odom
+    own_from_world = fx.own_from_world
+    anchor_own = fx.anchor_own
+    heading = fx.heading
+    delta = fx.delta
+    offset = fx.offset
+    history = fx.history
+    cap = fx.cap
+    max_age = fx.max_age
+    linear = fx.linear
+    state = fx.state
+    previous = fx.previous
+    previous_count = fx.previous_count
+    weight_sum = fx.weight_sum
+    alpha = fx.alpha
+    tol = fx.tol
+    settled = fx.settled
+    rounds = fx.rounds
+    boundary = fx.boundary
+    ids = fx.ids
+    zeros = fx.zeros
+    all_visible = fx.all_visible
+    radius_min = fx.radius_min
+    gaussian = fx.gaussian
+    table = fx.table
+    gain = fx.gain
+    max_speed = fx.max_speed
+    epsilon = fx.epsilon
+    unicycle = fx.unicycle
+    max_turn_rate = fx.max_turn_rate
+    lookahead = fx.lookahead
+    centroid = fx.centroid
+    converged = fx.converged
+    commands = fx.commands
+    flat_out = fx.flat_out
+    offsets_out = fx.offsets_out
+    dt = fx.dt
+    world_unicycle = fx.world_unicycle
+    world_max_speed = fx.world_max_speed
+    world_max_turn_rate = fx.world_max_turn_rate
     n = poses.shape[0]
     # World.observe_team.
     if exact_global:
@@ -227,22 +391,24 @@ class FusedStep:
             )
         self._fixed = self._pack()
 
-    def _pack(self) -> tuple[object, ...]:
+    def _pack(self) -> _FixedArgs:
         """The arguments that are the same objects every step (neither the world nor the team
-        rebinds them after construction), in _engine_step's order: packed once, because looking
-        up some forty attributes per step costs more than a small team's arithmetic."""
+        rebinds them after construction), packed once into a :class:`_FixedArgs`: looking up
+        and unboxing some forty attributes per step costs more than a small team's arithmetic."""
         world, team, c, p = self.world, self.team, self.team.config, self.world.params
-        return (
-            world._to_odom, world._drift, self._sigmas, self.exact_global, self._odom,
-            self._own_from_world, self._anchor_own, self._heading,
-            team._delta, team._offset, team._history, team._cap, c.max_age, team._linear,
-            team._state, team._previous, team._previous_count, team._weight_sum, c.alpha,
-            c.tolerance, team._settled, team.rounds, team._boundary,
-            team._ids, team._zeros, team._all_visible, c.radius_min, self._gaussian,
-            self._table, c.gain, c.max_speed, c.epsilon, c.dynamics == "unicycle",
-            c.max_turn_rate, c.lookahead, team.centroid, team.converged, self._commands,
-            self._flat, self._offsets,
-            self.dt, p.dynamics == "unicycle", p.max_speed, p.max_turn_rate,
+        return _fixed_args(
+            (
+                world._to_odom, world._drift, self.exact_global, self._odom,
+                self._own_from_world, self._anchor_own, self._heading,
+                team._delta, team._offset, team._history, team._cap, c.max_age, team._linear,
+                team._state, team._previous, team._previous_count, team._weight_sum, c.alpha,
+                c.tolerance, team._settled, team.rounds, team._boundary,
+                team._ids, team._zeros, team._all_visible, c.radius_min, self._gaussian,
+                self._table, c.gain, c.max_speed, c.epsilon, c.dynamics == "unicycle",
+                c.max_turn_rate, c.lookahead, team.centroid, team.converged, self._commands,
+                self._flat, self._offsets,
+                self.dt, p.dynamics == "unicycle", p.max_speed, p.max_turn_rate,
+            )
         )  # fmt: skip
 
     def step(self, graph: tuple[IntArray, IntArray], max_rounds: int) -> int:
@@ -265,7 +431,7 @@ class FusedStep:
             world.poses, anchor, noise, heading_base, initial, world.step_index,
             self._no_known if known is None else known,
             self._no_known if known_next is None else known_next,
-            indptr, indices, max_rounds, team._weight, poses_out, *self._fixed,
+            indptr, indices, max_rounds, team._weight, poses_out, self._sigmas, self._fixed,
         )  # fmt: skip
         if known is not None:
             team._known, team._known_next = known_next, known
