@@ -9,10 +9,12 @@ import pytest
 
 from anchorcov.bench import (
     CASES,
+    MAX_RUNS,
     SLOPE_TARGET,
     TARGETS,
     BenchPlan,
     _record,
+    _times,
     nearest_rank,
     runtime_record,
     slopes,
@@ -78,6 +80,7 @@ def test_table_and_files(tmp_path: Path) -> None:
 def test_plan_keeps_every_case_when_quick() -> None:
     quick, full = BenchPlan.make(True), BenchPlan.make(False)
     assert quick.cases == full.cases and quick.runs < full.runs
+    assert 0 < quick.budget_s < full.budget_s
     assert (quick.reproduce_trials, full.reproduce_trials) == (2, 10)
 
 
@@ -178,3 +181,14 @@ def test_out_must_be_a_directory(tmp_path: Path, capsys) -> None:
         main(["bench", "--only", "cells", "--out", str(target)])
     assert exc.value.code == 2
     assert "is not a directory" in capsys.readouterr().err
+
+
+def test_times_repeats_short_cases_within_the_budget() -> None:
+    """``runs`` calls without a budget; with one, at least ``runs`` and at most MAX_RUNS (a
+    call that costs nothing exhausts the cap before the budget; one that exceeds the budget on
+    its own is timed exactly ``runs`` times)."""
+    calls: list[int] = []
+    assert len(_times(lambda: calls.append(1), 7, warmup=2)) == 7
+    assert len(calls) == 9
+    assert len(_times(lambda: None, 7, budget_s=1e9)) == MAX_RUNS
+    assert len(_times(lambda: sum(range(10_000)), 7, budget_s=1e-9)) == 7

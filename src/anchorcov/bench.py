@@ -1,7 +1,8 @@
 """``anchorcov bench``: how fast the hot paths run on this machine, as medians.
 
-Cases (each timed ``runs`` times after a warm-up; ``--quick`` keeps every case and size with
-fewer repetitions):
+Cases (each timed after a warm-up, at least 21 times and the short ones until a quarter of a
+second is spent, at most 2001 times; ``--quick`` keeps every case and size with fewer
+repetitions):
 
 1. ``cells``: every Voronoi cell and its moments for N random points in a square, uniform density
    and a 3-component Gaussian mixture (:func:`~anchorcov.geometry.voronoi_cells_packed` +
@@ -118,14 +119,31 @@ def _random_square(n: int, seed: int = 0) -> np.ndarray:
 # -- timing helpers --------------------------------------------------------------------------
 
 
-def _times(fn: Callable[[], object], runs: int, warmup: int = 2) -> list[float]:
+# Repetitions of the short cases: at least ``runs``, and more until this much time is spent
+# timing them (at most MAX_RUNS). A step of tens of microseconds timed 21 times spans about a
+# millisecond, so one burst of the host's other work could move its median by 2× (measured:
+# 21-step medians of 44–73 µs for the same N = 4 team within a minute); runs spread over a
+# quarter of a second give the steady-state median.
+TIME_BUDGET_S = 0.25
+QUICK_TIME_BUDGET_S = 0.02
+MAX_RUNS = 2001
+
+
+def _times(
+    fn: Callable[[], object], runs: int, warmup: int = 2, budget_s: float = 0.0
+) -> list[float]:
+    """Wall times of ``fn()`` after ``warmup`` calls: ``runs`` of them, or more until their sum
+    reaches ``budget_s`` (at most :data:`MAX_RUNS`)."""
     for _ in range(warmup):
         fn()
-    out = []
-    for _ in range(runs):
+    out: list[float] = []
+    spent = 0.0
+    while len(out) < runs or (spent < budget_s and len(out) < MAX_RUNS):
         t0 = time.perf_counter()
         fn()
-        out.append(time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        out.append(dt)
+        spent += dt
     return out
 
 
@@ -178,7 +196,7 @@ def _lloyd_step(state: dict[str, np.ndarray], region: Any, density: Any) -> None
     state["p"] = cell_moments_packed(flat, offsets, density, p, need_cost=False).centroid
 
 
-def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES) -> list[dict]:
+def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES, budget_s: float = 0.0) -> list[dict]:
     """All cells and their moments of N random points in the square [−1, 1]²."""
     from .geometry import GaussianMixture, Square, Uniform
 
@@ -195,7 +213,7 @@ def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES) -> list[dict]:
         for n in sizes:
             points = _random_square(n)
             once = partial(_all_cells, points, region, density)
-            out.append(_record("cells", n, name, _times(once, runs)))
+            out.append(_record("cells", n, name, _times(once, runs, budget_s=budget_s)))
     return out
 
 
@@ -234,15 +252,20 @@ class _TeamStepper:
         self.fused.step(graph, spec.max_rounds)
 
 
-def bench_aoc_step(runs: int, sizes: Sequence[int] = STEP_SIZES) -> list[dict]:
+def bench_aoc_step(
+    runs: int, sizes: Sequence[int] = STEP_SIZES, budget_s: float = 0.0
+) -> list[dict]:
     out = []
     for n in sizes:
         stepper = _TeamStepper(n)
-        out.append(_record("aoc-step", n, "gaussian_mixture", _times(stepper.step, runs, 1)))
+        times = _times(stepper.step, runs, 1, budget_s)
+        out.append(_record("aoc-step", n, "gaussian_mixture", times))
     return out
 
 
-def bench_cvt_step(runs: int, sizes: Sequence[int] = STEP_SIZES) -> list[dict]:
+def bench_cvt_step(
+    runs: int, sizes: Sequence[int] = STEP_SIZES, budget_s: float = 0.0
+) -> list[dict]:
     """One centralised Lloyd step: every cell, every centroid, every robot moves there."""
     from .experiments.runner import build_density
     from .geometry import Square
@@ -254,7 +277,9 @@ def bench_cvt_step(runs: int, sizes: Sequence[int] = STEP_SIZES) -> list[dict]:
         region = Square(s.anchor.position, s.workspace.radius, s.workspace.angle)
         state = {"p": region.sample(np.random.default_rng(0), n)}
         once = partial(_lloyd_step, state, region, density)
-        out.append(_record("cvt-step", n, "gaussian_mixture", _times(once, runs)))
+        out.append(
+            _record("cvt-step", n, "gaussian_mixture", _times(once, runs, budget_s=budget_s))
+        )
     return out
 
 
@@ -457,11 +482,13 @@ class BenchPlan:
     runs: int
     reproduce_trials: int
     runtime_steps: int = 60
+    budget_s: float = TIME_BUDGET_S
 
     @classmethod
     def make(cls, quick: bool, only: Sequence[str] = ()) -> BenchPlan:
         cases = tuple(only) if only else CASES
-        return cls(cases, 5 if quick else 21, 2 if quick else 10, 20 if quick else 60)
+        budget = QUICK_TIME_BUDGET_S if quick else TIME_BUDGET_S
+        return cls(cases, 5 if quick else 21, 2 if quick else 10, 20 if quick else 60, budget)
 
 
 def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None) -> dict:
@@ -470,11 +497,11 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
     for case in plan.cases:
         progress(case)
         if case == "cells":
-            cases += bench_cells(plan.runs)
+            cases += bench_cells(plan.runs, budget_s=plan.budget_s)
         elif case == "aoc-step":
-            cases += bench_aoc_step(plan.runs)
+            cases += bench_aoc_step(plan.runs, budget_s=plan.budget_s)
         elif case == "cvt-step":
-            cases += bench_cvt_step(plan.runs)
+            cases += bench_cvt_step(plan.runs, budget_s=plan.budget_s)
         elif case == "reproduce":
             cases += bench_reproduce(plan.reproduce_trials)
         elif case == "memory":
