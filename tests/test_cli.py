@@ -253,3 +253,20 @@ def test_log_lines_from_many_threads_never_interleave(monkeypatch):
         t.join(timeout=30)
     assert len(writes) == 800
     assert all(w.startswith("world: step ") and w.endswith("\n") for w in writes)
+
+
+def test_console_main_exits_hard_only_after_ctrl_c(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The process entry point: a normal code is a SystemExit; 130 (Ctrl-C) leaves through
+    os._exit, past the exit handlers that can block on an interrupted process pool."""
+    import anchorcov.cli as cli
+
+    exits: list[int] = []
+    monkeypatch.setattr(cli.os, "_exit", exits.append)
+    monkeypatch.setattr(cli, "main", lambda: 0)
+    with pytest.raises(SystemExit) as info:
+        cli.console_main()
+    assert info.value.code == 0 and exits == []
+    monkeypatch.setattr(cli, "main", lambda: cli.EXIT_INTERRUPTED)
+    with pytest.raises(SystemExit):  # only because the stand-in for os._exit returns
+        cli.console_main()
+    assert exits == [130]

@@ -436,3 +436,36 @@ def test_parquet_bytes_are_deterministic():
     assert a == b
     meta = pq.read_metadata(pa.BufferReader(a))
     assert meta.num_rows == 4
+
+
+_ORPHAN_PARENT = """
+import multiprocessing, os, sys, time
+from concurrent.futures import ProcessPoolExecutor
+from anchorcov.experiments.tasks import _init_worker
+
+if __name__ == "__main__":
+    pool = ProcessPoolExecutor(
+        1, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
+        initargs=(1,),
+    )
+    pid = pool.submit(os.getpid).result(timeout=60)
+    pool.submit(time.sleep, 600)
+    print(pid, flush=True)
+    os._exit(0)  # gone without stopping its pool
+"""
+
+
+def test_a_pool_worker_ends_when_its_sweep_is_gone(tmp_path: Path) -> None:
+    """A worker whose parent vanished (killed, or exited without stopping its pool) ends
+    itself instead of running on with the parent's standard streams open."""
+    script = tmp_path / "parent.py"
+    script.write_text(_ORPHAN_PARENT)
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    worker = psutil.Process(int(done.stdout.split()[0]))
+    deadline = time.monotonic() + 30
+    while worker.is_running() and worker.status() != psutil.STATUS_ZOMBIE:
+        assert time.monotonic() < deadline, "the orphaned worker is still running"
+        time.sleep(0.1)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
@@ -712,5 +713,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """The process entry point (console script and ``python -m anchorcov``): :func:`main`, then
+    exit. After Ctrl-C the exit skips the interpreter's exit handlers: the process pool's one
+    joins its manager thread without a timeout, and with the workers ended midway through a
+    task that thread can stay blocked forever (seen under load: the sweep printed its
+    interrupted line, then never exited). Everything the sweep keeps is written and flushed by
+    then; the pool's workers have been terminated."""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    console_main()

@@ -195,9 +195,27 @@ def _inline(tasks: Sequence[Task]) -> Iterator[tuple[Task, TaskOutput]]:
         yield task, output
 
 
+# How often a pool worker checks that the sweep that started it is still there.
+_PARENT_POLL_S = 0.5
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Watch, in a pool worker, for the sweep process that started it; end this worker once it
+    is gone. The parent normally terminates its workers, but a worker that outlives it (an
+    interrupted pool's bookkeeping can miss one) would run tasks nobody collects and hold the
+    parent's standard streams open, so that whoever waits for them never returns."""
+    while True:
+        time.sleep(_PARENT_POLL_S)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
 def _init_worker(threads: int) -> None:
     # Ctrl-C in a terminal reaches the whole process group; the parent alone decides what stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(
+        target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True
+    ).start()
     # The compiled kernels run parallel loops on every core by default; a pool of workers
     # already uses the cores, and more threads than cores only contend. Results do not depend
     # on the thread count (each parallel loop writes disjoint slots).
@@ -207,12 +225,15 @@ def _init_worker(threads: int) -> None:
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    """Cancel pending tasks and end the workers now (running tasks are abandoned).
+    """End the workers now (running tasks are abandoned), then cancel pending tasks.
 
     Called while another exception (Ctrl-C, a failed task or write) propagates: that one is the
-    news, so a worker that is already gone is not an error here."""
+    news, so a worker that is already gone is not an error here. The workers go first, by their
+    processes: ``shutdown`` takes the pool's locks, which its manager thread may hold while it
+    is stuck on a worker that stops midway, so it runs in a thread of its own that this process
+    does not wait on for long (an interrupted sweep then exits hard, see
+    :func:`anchorcov.cli.console_main`)."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
     terminate = getattr(pool, "terminate_workers", None)  # Python ≥ 3.14
     if terminate is not None:
         with contextlib.suppress(ProcessLookupError, ValueError):
@@ -225,7 +246,19 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             proc.terminate()
     for proc in processes:
         with contextlib.suppress(ValueError):
-            proc.join(timeout=5)
+            proc.join(timeout=_STOP_JOIN_S)
+    closer = threading.Thread(
+        target=pool.shutdown,
+        kwargs={"wait": False, "cancel_futures": True},
+        name="pool-shutdown",
+        daemon=True,
+    )
+    closer.start()
+    closer.join(timeout=_STOP_JOIN_S)
+
+
+# How long stopping a pool waits for each worker, and for the pool's own shutdown.
+_STOP_JOIN_S = 5.0
 
 
 # How often the pool loop looks for a deferred Ctrl-C while no task finishes.

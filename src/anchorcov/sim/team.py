@@ -288,18 +288,18 @@ def _gossip(
     # Rows are independent: one thread per block of rows, each writing only its own rows,
     # so the result does not depend on the threads.
     for i in prange(n):
-        # Same narrow dtype as the ages (cap + 1 still fits), so the min loops vectorise.
-        best = np.empty(n, dtype=age.dtype)
+        # The running minimum is kept in the output row itself (same narrow dtype as the ages,
+        # cap + 1 still fits), so the min loops vectorise and nothing is allocated per row.
         row = age[i]
+        dst = out[i]
         for j in range(n):
-            best[j] = row[j]
+            dst[j] = row[j]
         for m in range(indptr[i], indptr[i + 1]):
             src = age[indices[m]]
             for j in range(n):
-                best[j] = min(best[j], src[j])
-        dst = out[i]
+                dst[j] = min(dst[j], src[j])
         for j in range(n):
-            dst[j] = min(best[j] + 1, cap)
+            dst[j] = min(dst[j] + 1, cap)
         for m in range(indptr[i], indptr[i + 1]):
             dst[indices[m]] = 0
         dst[i] = 0
