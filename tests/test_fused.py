@@ -10,12 +10,14 @@ nothing therefore forces the separate calls, and the two runs must record the sa
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 
 from anchorcov.experiments.config import load_scenario
 from anchorcov.experiments.runner import prepare, simulate
-from anchorcov.sim.fused import FusedStep, fused_problem
+from anchorcov.sim.fused import _FIXED_FIELDS, FusedStep, _new_fixed, fused_problem
 from anchorcov.sim.network import neighbours
 from anchorcov.sim.team import BatchedTeam
 
@@ -145,3 +147,10 @@ def test_a_moving_density_takes_the_separate_calls() -> None:
     np.testing.assert_array_equal(
         simulate(s, "aoc", 0).positions, simulate(s, "aoc", 0, observer=lambda *_: None).positions
     )
+
+
+def test_fixed_arguments_keep_one_order() -> None:
+    """The packed arguments are zipped with _FIXED_FIELDS by position, then passed to
+    _new_fixed by position: the two orders must be the same (else fields get wrong values)."""
+    params = list(inspect.signature(_new_fixed.py_func).parameters)
+    assert params[0] == "t" and tuple(params[1:]) == _FIXED_FIELDS
