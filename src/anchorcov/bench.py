@@ -14,8 +14,10 @@ repetitions):
 3. ``cvt-step``: one global (GPS) Lloyd step for the same N and density: one diagram, every
    centroid, every robot moves.
 4. ``reproduce``: wall time of ``anchorcov reproduce --trials 10`` (``--quick``: 2 trials) in a
-   fresh process writing to a temporary directory.
-5. ``memory``: peak resident memory of a 100-step AOC run with N = 1000, in a fresh process.
+   fresh process writing to a temporary directory, after an untimed one-trial run (which fills
+   the JIT cache on a fresh clone).
+5. ``memory``: peak resident memory of a 100-step AOC run with N = 1000, in a fresh process,
+   after the same run once unmeasured (compiling is the cold start's cost, not the run's).
 6. ``cold-start``: from process start to the first finished AOC step, with the JIT cache warm
    (``cached``) and with an empty one (``uncached``, everything compiled).
 7. ``runtime``: one full control step (observation in, the message rounds with consensus, command
@@ -299,7 +301,16 @@ def _python(code: str, env: dict[str, str] | None = None, timeout: float = 1800)
     return done.stdout
 
 
-def bench_reproduce(trials: int, runs: int = 1) -> list[dict]:
+def bench_reproduce(trials: int, runs: int = 1, warmup: int = 1) -> list[dict]:
+    """Wall time of ``reproduce --trials N`` in a fresh process, after ``warmup`` untimed runs
+    with one trial: those compile whatever the JIT cache lacks (on a fresh clone, most of the
+    report's kernels), which is the ``cold-start`` case's business, not this one's."""
+    for _ in range(warmup):
+        with tempfile.TemporaryDirectory(prefix="anchorcov-bench-") as tmp:
+            _python(
+                "import sys; from anchorcov.cli import main; "
+                f"sys.exit(main(['reproduce', '--trials', '1', '--out', {tmp!r}, '--quiet']))"
+            )
     times = []
     for _ in range(runs):
         with tempfile.TemporaryDirectory(prefix="anchorcov-bench-") as tmp:
@@ -330,6 +341,10 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
 
 
 def bench_memory(n: int = 1000, steps: int = 100) -> list[dict]:
+    """Peak RSS of a ``steps``-step AOC run of N robots in a fresh process, after the same run
+    once, unmeasured, has filled the JIT cache (compiling holds hundreds of MB of LLVM's memory,
+    which is not the run's; a shorter warm-up run misses kernels the longer one reaches)."""
+    _python(_MEMORY_CODE.format(n=n, steps=steps))
     peak = float(_python(_MEMORY_CODE.format(n=n, steps=steps)).split()[-1])
     rec: dict[str, Any] = {
         "case": "memory",
