@@ -230,7 +230,7 @@ def test_log_lines_from_many_threads_never_interleave(monkeypatch):
     parses those lines, so each must reach stderr whole, in one write."""
     import threading
 
-    from anchorcov import cli
+    from anchorcov import _terminal
 
     writes: list[str] = []
 
@@ -244,7 +244,7 @@ def test_log_lines_from_many_threads_never_interleave(monkeypatch):
 
     monkeypatch.setattr(sys, "stderr", Recorder())
     threads = [
-        threading.Thread(target=lambda i=i: [cli._log(f"world: step {i}") for _ in range(200)])
+        threading.Thread(target=lambda i=i: [_terminal.log(f"world: step {i}") for _ in range(200)])
         for i in range(4)
     ]
     for t in threads:

@@ -364,36 +364,6 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     assert len(rows) == len(markers)
 
 
-def test_ctrl_c_in_the_pool_loop_is_deferred_to_a_safe_point():
-    """Ctrl-C inside concurrent.futures.wait could leave future locks held, and the pool's
-    manager thread then hung at exit: the pool loop takes SIGINT as a flag instead."""
-    import os
-
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        with tasks_module._deferred_sigint() as interrupted:
-            os.kill(os.getpid(), signal.SIGINT)
-            # A KeyboardInterrupt would surface at the next bytecode; the flag is all there is.
-            for _ in range(1000):
-                if interrupted.is_set():
-                    break
-                time.sleep(0.001)
-            assert interrupted.is_set()
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-        with pytest.raises(KeyboardInterrupt):
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1.0)
-        # Someone else's handler is left alone.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        with tasks_module._deferred_sigint() as interrupted:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.01)
-            assert not interrupted.is_set()
-        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def test_write_failure_leaves_no_finished_task(tiny, tmp_path, monkeypatch, capsys):
     """A full disk mid-sweep: one-line error, exit 2, and no task looks finished that is not."""
     from anchorcov.experiments import results as results_module

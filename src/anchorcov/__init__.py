@@ -6,17 +6,16 @@ anchor by consensus, partition it with Voronoi cells computed in their own frame
 their cells' centroids (Lloyd's algorithm).
 """
 
-from pathlib import Path
-
-from . import _jitcache
-
-# Before any compiled kernel is defined: the cache is keyed by the sources (see _jitcache).
-_jitcache.configure(Path(__file__).parent)
-# Before any cached kernel runs: numba's cache can drop the hook that would start it (_jitcache).
-_jitcache.start_parallel_runtime()
-
-from .geometry import lloyd  # noqa: E402
-
 __version__ = "0.1.0"
 
 __all__ = ["__version__", "lloyd"]
+
+
+def __getattr__(name: str) -> object:
+    # ``anchorcov.lloyd`` on first use: importing the package (and so the command line) stays
+    # free of numba until a command needs a kernel (see _jitcache.prepare).
+    if name == "lloyd":
+        from .geometry import lloyd
+
+        return lloyd
+    raise AttributeError(f"module 'anchorcov' has no attribute {name!r}")

@@ -44,6 +44,21 @@ def source_digest(package: Path) -> str:
     return h.hexdigest()
 
 
+_PREPARED: list[Path | None] = []
+
+
+def prepare() -> Path | None:
+    """Configure the cache for this package and start the threading layer, once per process.
+
+    Called by the subpackages that define compiled kernels (``geometry``, ``sim``) before their
+    first kernel, rather than by ``import anchorcov``: the command line then starts, and
+    installs its signal handling, before numba is imported (about half a second)."""
+    if not _PREPARED:
+        _PREPARED.append(configure(Path(__file__).parent))
+        start_parallel_runtime()
+    return _PREPARED[0]
+
+
 def configure(package: Path) -> Path | None:
     """Point numba's cache at ``<user cache>/anchorcov/numba/<digest>``; returns it, or None
     when the user chose a directory or none is writable. Call before any kernel is defined."""

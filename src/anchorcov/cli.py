@@ -22,25 +22,30 @@ exits 130.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import math
 import os
 import sys
-import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from . import __version__
+from . import __version__, _signals
+from ._terminal import (
+    EXIT_BROKEN_PIPE,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    METHODS,
+    fail,
+    print_table,
+)
+from .runtime import cli as runtime_cli
 
 if TYPE_CHECKING:
     from .experiments.config import Scenario
-
-EXIT_USAGE = 2
-EXIT_FAILED = 1
-EXIT_INTERRUPTED = 130
-_METHODS = ("cvt", "aoc", "aoc-nc")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -77,7 +82,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--json", action="store_true", help="print one JSON object per run to stdout")
 
-    _add_runtime_parsers(sub)
+    runtime_cli.add_parsers(sub)
 
     sub.add_parser("list", help="list the shipped scenarios")
     show = sub.add_parser("show", help="print a scenario's resolved configuration as JSON")
@@ -112,7 +117,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     animate = sub.add_parser("animate", help="render one run as a GIF or MP4")
     animate.add_argument("scenario")
-    animate.add_argument("--method", required=True, choices=list(_METHODS))
+    animate.add_argument("--method", required=True, choices=list(METHODS))
     animate.add_argument("--seed", type=int, default=None, help="default: the scenario's seed")
     animate.add_argument(
         "-o", "--output", required=True, metavar="FILE", help="FILE.gif or FILE.mp4"
@@ -157,252 +162,13 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
-def _fail(message: str) -> NoReturn:
-    print(f"anchorcov: error: {message}", file=sys.stderr)
-    raise SystemExit(EXIT_USAGE)
-
-
-def _add_runtime_parsers(sub: Any) -> None:
-    """``robot``, ``world`` and ``launch``: the team as separate processes over Zenoh."""
-
-    def common(p: argparse.ArgumentParser, positional: bool) -> None:
-        if positional:
-            p.add_argument("scenario", help="a shipped scenario name or a .toml file")
-        else:
-            p.add_argument("--scenario", required=True, help="a shipped scenario or a .toml file")
-        p.add_argument("--method", default="aoc", choices=list(_METHODS))
-        p.add_argument("--seed", type=int, default=None, help="trial seed (default: scenario's)")
-        p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-        p.add_argument("--team", default="team", help="team name, the key prefix's last part")
-        p.add_argument("--key-file", default=None, help="shared team key: HMAC-SHA256 tags")
-
-    def zenoh_opts(p: argparse.ArgumentParser, mode: str) -> None:
-        p.add_argument("--mode", default=mode, choices=["peer", "client", "router"])
-        p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT")
-        p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT")
-        p.add_argument("--zenoh-config", default=None, help="a Zenoh JSON5 config (e.g. TLS)")
-
-    def run_id(p: argparse.ArgumentParser) -> None:
-        p.add_argument(
-            "--run-id",
-            default=None,
-            metavar="ID",
-            help="this run's id, bound into every HMAC tag (launch makes a fresh one)",
-        )
-
-    robot = sub.add_parser("robot", help="one robot agent in this process (over Zenoh)")
-    robot.add_argument("--id", type=int, required=True, dest="robot_id")
-    common(robot, positional=False)
-    run_id(robot)
-    zenoh_opts(robot, "peer")
-    robot.add_argument(
-        "--drop",
-        type=float,
-        default=None,
-        help="drop own messages with prob. P (default: the scenario's network.drop)",
-    )
-
-    world = sub.add_parser("world", help="the simulated world for robot processes (over Zenoh)")
-    common(world, positional=False)
-    run_id(world)
-    zenoh_opts(world, "router")
-    world.add_argument("--json", action="store_true", help="print the run's summary as JSON")
-
-    launch = sub.add_parser("launch", help="a world and N robot processes on 127.0.0.1")
-    common(launch, positional=True)
-    launch.add_argument("--robots", type=int, default=None, help="team size (robots.count)")
-    launch.add_argument(
-        "--drop",
-        type=float,
-        default=None,
-        help="message loss P at each sender (default: the scenario's network.drop)",
-    )
-    launch.add_argument(
-        "--kill", action="append", default=[], metavar="ROBOT@STEP", help="SIGKILL a robot"
-    )
-    launch.add_argument(
-        "--restart", action="append", default=[], metavar="ROBOT@STEP", help="start it again"
-    )
-    launch.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit, s")
-    launch.add_argument("--log-dir", default=None, help="write each process's output here")
-    launch.add_argument("--json", action="store_true", help="print the summary as JSON")
-
-
-def _runtime_key(args: argparse.Namespace) -> bytes | None:
-    from .runtime.wire import WireError, load_key
-
-    if args.key_file is None:
-        return None
-    try:
-        return load_key(args.key_file)
-    except WireError as exc:
-        _fail(str(exc))
-
-
-def _runtime_scenario(args: argparse.Namespace) -> Any:
-    from .experiments import load_scenario
-    from .runtime.session import TeamKeys
-
-    if args.seed is not None and args.seed < 0:
-        _fail(f"--seed: must be ≥ 0; got {args.seed}")
-    try:
-        TeamKeys(args.team)
-    except ValueError as exc:
-        _fail(f"--{exc}")
-    return load_scenario(args.scenario, args.overrides)
-
-
-def _check_drop(drop: float | None) -> None:
-    """``--drop`` is a probability (None: the scenario's ``network.drop``, already checked)."""
-    if drop is not None and not 0 <= drop <= 1:  # NaN fails too
-        _fail(f"--drop: must be in [0, 1]; got {drop}")
-
-
-_LOG_LOCK = threading.Lock()
-
-
-def _log(text: str) -> None:
-    # One write per line under a lock: the runtime's nodes log from their transport threads
-    # too, and print()'s two writes (text, then newline) let another thread's line in between,
-    # which the launcher (reading "world: step K" lines) then misread.
-    with _LOG_LOCK:
-        sys.stderr.write(text + "\n")
-        sys.stderr.flush()
-
-
-def _on_sigterm(stop: Any) -> None:
-    import signal
-
-    signal.signal(signal.SIGTERM, lambda *_: stop())
-
-
-def _run_id(args: argparse.Namespace) -> str:
-    """``--run-id`` checked ("" without it: the tags then bind no run, see docs/runtime.md)."""
-    from .runtime.wire import check_run_id
-
-    if args.run_id is None:
-        return ""
-    try:
-        return check_run_id(args.run_id)
-    except ValueError as exc:
-        _fail(str(exc).replace("run id:", "--run-id:", 1))
-
-
-def _node_options(args: argparse.Namespace, scenario: Any) -> dict[str, Any]:
-    """What ``robot`` and ``world`` share: the trial, the team, its key and run id, and the
-    Zenoh session."""
-    return {
-        "scenario": scenario,
-        "method": args.method,
-        "seed": scenario.seed if args.seed is None else args.seed,
-        "team": args.team,
-        "key": _runtime_key(args),
-        "run_id": _run_id(args),
-        "mode": args.mode,
-        "listen": args.listen,
-        "connect": args.connect,
-        "zenoh_config": args.zenoh_config,
-    }
-
-
-def _start_node(node_class: Any, opts: Any) -> Any:
-    """The robot or world node, or a one-line error for what it cannot start with."""
-    try:
-        return node_class(opts, log=_log)
-    except (ValueError, RuntimeError) as exc:
-        _fail(str(exc).splitlines()[0])
-
-
-def _cmd_robot(args: argparse.Namespace) -> int:
-    from .runtime.robot import RobotNode, RobotOptions
-
-    scenario = _runtime_scenario(args)
-    _check_drop(args.drop)
-    opts = RobotOptions(robot_id=args.robot_id, drop=args.drop, **_node_options(args, scenario))
-    node = _start_node(RobotNode, opts)
-    _on_sigterm(node.stop)
-    try:
-        node.run()
-    finally:
-        print(node.summary(), flush=True)
-        node.close()
-    return 0
-
-
-def _cmd_world(args: argparse.Namespace) -> int:
-    from .runtime.world import WorldNode, WorldOptions
-
-    scenario = _runtime_scenario(args)
-    node = _start_node(WorldNode, WorldOptions(**_node_options(args, scenario)))
-    try:
-        result = node.run(progress=lambda k: _log(f"world: step {k}"))
-    finally:
-        node.close()
-    summary = result.summary()
-    if args.json:
-        print(json.dumps(summary), flush=True)
-    else:
-        _print_table(scenario.name, [summary])
-    return 0
-
-
-def _cmd_launch(args: argparse.Namespace) -> int:
-    from .runtime.launch import LaunchOptions, launch, parse_kill
-
-    scenario = _runtime_scenario(args)
-    overrides = list(args.overrides)
-    if args.robots is not None:
-        if args.robots < 1:
-            _fail(f"--robots: must be ≥ 1; got {args.robots}")
-        overrides.append(f"robots.count={args.robots}")
-        scenario = _runtime_scenario(argparse.Namespace(**{**vars(args), "overrides": overrides}))
-    _check_drop(args.drop)
-    try:
-        kills = [parse_kill(k) for k in args.kill]
-        restarts = [parse_kill(k, "--restart") for k in args.restart]
-    except ValueError as exc:
-        _fail(str(exc))
-    for flag, events in (("--kill", kills), ("--restart", restarts)):
-        for robot, _ in events:
-            if not 0 <= robot < scenario.robots.count:
-                _fail(f"{flag}: robot {robot} is not in the team of {scenario.robots.count}")
-    for robot, at in restarts:
-        if not any(v == robot and k < at for v, k in kills):
-            _fail(f"--restart: robot {robot} at step {at} needs an earlier --kill {robot}@STEP")
-    if args.key_file is not None:
-        _runtime_key(args)  # refuse a bad key here, not in every child
-    opts = LaunchOptions(
-        scenario=args.scenario,
-        overrides=overrides,
-        method=args.method,
-        seed=args.seed,
-        robots=scenario.robots.count,
-        drop=args.drop,
-        kills=kills,
-        restarts=restarts,
-        key_file=args.key_file,
-        team=args.team,
-        timeout=args.timeout,
-        log_dir=args.log_dir,
-    )
-    try:
-        summary = launch(opts, log=_log)
-    except RuntimeError as exc:
-        _fail(str(exc).splitlines()[0])
-    if args.json:
-        print(json.dumps(summary), flush=True)
-    else:
-        _print_table(scenario.name, [summary])
-    return 0
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
     from .experiments import METHODS, load_scenario, preflight, simulate
 
     if args.trials is not None and args.trials < 1:
-        _fail(f"--trials: must be ≥ 1; got {args.trials}")
+        fail(f"--trials: must be ≥ 1; got {args.trials}")
     if args.seed is not None and args.seed < 0:
-        _fail(f"--seed: must be ≥ 0; got {args.seed}")
+        fail(f"--seed: must be ≥ 0; got {args.seed}")
     scenario = load_scenario(args.scenario, args.overrides)
     methods = list(METHODS) if args.method == "all" else [args.method]
     first = scenario.seed if args.seed is None else args.seed
@@ -417,44 +183,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps(summary), flush=True)
     if not args.json:
-        _print_table(scenario.name, summaries)
+        print_table(scenario.name, summaries)
     return 0
-
-
-def _mean_std(values: Sequence[float]) -> str:
-    n = len(values)
-    mean = sum(values) / n
-    if n == 1:
-        return f"{mean:.4g}"
-    std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    return f"{mean:.4g}±{std:.2g}"
-
-
-def _print_table(name: str, summaries: list[dict[str, Any]]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    trials = len({s["seed"] for s in summaries})
-    table = Table(title=f"{name}: {trials} trial(s) per method (mean ± std)")
-    columns = [
-        ("final H", "final_cost"),
-        ("H*", "optimal_cost"),
-        ("final r", "final_regret"),
-        ("R(T)", "cumulative_regret"),
-        ("rounds", "consensus_rounds"),
-        ("r agreed", "agreed_radius"),
-        ("θ agreed°", "agreed_angle_deg"),
-    ]
-    table.add_column("method", no_wrap=True)
-    for title, _ in columns:
-        table.add_column(title, justify="right", no_wrap=True)
-    table.add_column("converged", justify="right", no_wrap=True)
-    for method in dict.fromkeys(s["method"] for s in summaries):
-        rows = [s for s in summaries if s["method"] == method]
-        steps = [s["converged_step"] for s in rows if s["converged_step"] is not None]
-        conv = f"{len(steps)}/{len(rows)}" + (f" @{_mean_std(steps)}" if steps else "")
-        table.add_row(method, *(_mean_std([float(s[k]) for s in rows]) for _, k in columns), conv)
-    Console(width=max(160, Console().width)).print(table)
 
 
 def _cmd_list(_: argparse.Namespace) -> int:
@@ -474,18 +204,18 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 def _check_sweep_args(args: argparse.Namespace) -> None:
     if args.trials is not None and args.trials < 1:
-        _fail(f"--trials: must be ≥ 1; got {args.trials}")
+        fail(f"--trials: must be ≥ 1; got {args.trials}")
     if args.jobs is not None and args.jobs < 1:
-        _fail(f"--jobs: must be ≥ 1; got {args.jobs}")
+        fail(f"--jobs: must be ≥ 1; got {args.jobs}")
     if args.dask is not None:
         from .experiments.tasks import SweepError, parse_dask_address
 
         if args.jobs is not None:
-            _fail("--jobs: not used with --dask (the cluster's workers set the parallelism)")
+            fail("--jobs: not used with --dask (the cluster's workers set the parallelism)")
         try:
             args.dask = parse_dask_address(args.dask)
         except SweepError as exc:
-            _fail(str(exc))
+            fail(str(exc))
 
 
 @contextmanager
@@ -553,20 +283,23 @@ def _sweep(args: argparse.Namespace, scenarios: Sequence[Scenario]) -> int:
                 dask=args.dask,
                 progress=count,
             )
-    except KeyboardInterrupt:
-        print(
-            f"anchorcov: interrupted; {finished[0]} task(s) finished in this run are kept in "
-            f"{args.out} (rerun the same command to resume)",
-            file=sys.stderr,
-        )
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        status = _signals.exit_status(exc)
+        word = "terminated" if status == EXIT_TERMINATED else "interrupted"
+        with contextlib.suppress(OSError):
+            print(
+                f"anchorcov: {word}; {finished[0]} task(s) finished in this run are kept in "
+                f"{args.out} (rerun the same command to resume)",
+                file=sys.stderr,
+            )
+        return status
     except TaskFailed as exc:
         if isinstance(exc.cause, ConfigError | SimulationError):
-            _fail(str(exc))
+            fail(str(exc))
         print(f"anchorcov: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except (ResultsError, SweepError) as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if not args.quiet:
         for r in reports:
             print(
@@ -599,7 +332,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     names = shipped if args.only is None else list(dict.fromkeys(args.only))
     for name in names:
         if name not in shipped:
-            _fail(f"--only: unknown scenario {name!r}; allowed: {', '.join(shipped)}")
+            fail(f"--only: unknown scenario {name!r}; allowed: {', '.join(shipped)}")
     code = _sweep(args, [load_scenario(name) for name in names])
     if code != 0:
         return code
@@ -618,7 +351,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _cmd_plot(args: argparse.Namespace) -> int:
     folder = Path(args.results_dir)
     if not (folder / "manifest.json").is_file():
-        _fail(f"{folder}: no manifest.json; allowed: a directory written by `anchorcov sweep`")
+        fail(f"{folder}: no manifest.json; allowed: a directory written by `anchorcov sweep`")
     reports = _reports()
     formats = ("png", "svg") if args.svg else ("png",)
     for path in reports.plot_results(folder, formats):
@@ -631,12 +364,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
     output = Path(args.output)
     if output.suffix.lower() not in (".gif", ".mp4"):
-        _fail(f"-o: must end in .gif or .mp4; got {args.output!r}")
+        fail(f"-o: must end in .gif or .mp4; got {args.output!r}")
     if args.seed is not None and args.seed < 0:
-        _fail(f"--seed: must be ≥ 0; got {args.seed}")
+        fail(f"--seed: must be ≥ 0; got {args.seed}")
     scenario = load_scenario(args.scenario, args.overrides)
     if args.robot is not None and not 0 <= args.robot < scenario.robots.count:
-        _fail(f"--robot: must be in 0…{scenario.robots.count - 1}; got {args.robot}")
+        fail(f"--robot: must be in 0…{scenario.robots.count - 1}; got {args.robot}")
     seed = scenario.seed if args.seed is None else args.seed
     reports = _reports()
     print(reports.animate(scenario, args.method, seed, output, robot=args.robot))
@@ -649,10 +382,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     only = args.only or []
     unknown = [c for c in only if c not in CASES]
     if unknown:
-        _fail(f"--only: unknown case {unknown[0]!r}; allowed: {', '.join(CASES)}")
+        fail(f"--only: unknown case {unknown[0]!r}; allowed: {', '.join(CASES)}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        _fail(f"--out: {out} exists and is not a directory")
+        fail(f"--out: {out} exists and is not a directory")
 
     def progress(case: str) -> None:
         if not args.json:
@@ -682,7 +415,39 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``anchorcov`` console script."""
+    """Entry point of the ``anchorcov`` console script: the command's exit status.
+
+    User errors exit 2 with one line; SIGINT and SIGTERM end any command with one line and
+    130 or 143 (:mod:`anchorcov._signals`); a closed output pipe (``anchorcov run … | head``)
+    ends it quietly with 141, as the shell reports a process that SIGPIPE ended."""
+    _signals.install()
+    try:
+        return _dispatch(argv)
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
+    except SystemError as exc:
+        # A signal caught while a compiled kernel's dispatcher was in C code (see _signals).
+        cause = _signals.interruption(exc)
+        if cause is None:
+            raise
+        return _interrupted(cause)
+    except BrokenPipeError:
+        # Nothing more can reach the reader; flushing at exit would only fail again.
+        with contextlib.suppress(OSError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    status = _signals.exit_status(exc)
+    word = "terminated" if status == _signals.EXIT_TERMINATED else "interrupted"
+    with contextlib.suppress(OSError):
+        print(f"anchorcov: {word}", file=sys.stderr, flush=True)
+    return status
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
     from .experiments.config import ConfigError
     from .sim import SimulationError
 
@@ -696,34 +461,36 @@ def main(argv: Sequence[str] | None = None) -> int:
         "plot": _cmd_plot,
         "animate": _cmd_animate,
         "bench": _cmd_bench,
-        "robot": _cmd_robot,
-        "world": _cmd_world,
-        "launch": _cmd_launch,
+        "robot": runtime_cli.robot_command,
+        "world": runtime_cli.world_command,
+        "launch": runtime_cli.launch_command,
     }
     try:
         return handlers[args.command](args)
     except (ConfigError, SimulationError) as exc:
-        _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    except BrokenPipeError:
+        raise
     except OSError as exc:
         # Files the figures, report or animation could not read or write.
         where = f"{exc.filename}: " if exc.filename else ""
-        _fail(f"{where}{exc.strerror or str(exc).splitlines()[0]}")
-    except KeyboardInterrupt:
-        print("anchorcov: interrupted", file=sys.stderr)
-        return 130
+        fail(f"{where}{exc.strerror or str(exc).splitlines()[0]}")
 
 
 def console_main() -> None:
     """The process entry point (console script and ``python -m anchorcov``): :func:`main`, then
-    exit. After Ctrl-C the exit skips the interpreter's exit handlers: the process pool's one
-    joins its manager thread without a timeout, and with the workers ended midway through a
-    task that thread can stay blocked forever (seen under load: the sweep printed its
-    interrupted line, then never exited). Everything the sweep keeps is written and flushed by
-    then; the pool's workers have been terminated."""
+    exit. After Ctrl-C or SIGTERM the exit skips the interpreter's exit handlers: the process
+    pool's one joins its manager thread without a timeout, and with the workers ended midway
+    through a task that thread can stay blocked forever (seen under load: the sweep printed its
+    interrupted line, then never exited); Zenoh's callback threads can hold it the same way.
+    Everything a command keeps is written and flushed by then; the pool's workers have been
+    terminated, a launcher's children stopped."""
     code = main()
-    if code == EXIT_INTERRUPTED:
-        sys.stdout.flush()
-        sys.stderr.flush()
+    if code in (EXIT_INTERRUPTED, EXIT_TERMINATED, EXIT_BROKEN_PIPE):
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout.flush()
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.flush()
         os._exit(code)
     raise SystemExit(code)
 

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _signals
 from .config import Scenario, SweepPoint, scenario_to_dict, sweep_points
 from .results import (
     PointInfo,
@@ -191,6 +192,10 @@ def _inline(tasks: Sequence[Task]) -> Iterator[tuple[Task, TaskOutput]]:
         try:
             output = run_task(task)
         except Exception as exc:
+            # A signal caught inside a compiled kernel arrives wrapped in a SystemError.
+            cause = _signals.interruption(exc)
+            if cause is not None:
+                raise cause from None
             raise _failed(task, exc) from exc
         yield task, output
 
@@ -265,34 +270,6 @@ _STOP_JOIN_S = 5.0
 _INTERRUPT_POLL_S = 0.1
 
 
-@contextlib.contextmanager
-def _deferred_sigint() -> Iterator[threading.Event]:
-    """Turn Ctrl-C into a flag while the block runs, so the caller raises it where it is safe.
-
-    ``concurrent.futures.wait`` takes every pending future's lock in a loop; a KeyboardInterrupt
-    raised inside that loop leaves the locks it already took held, and at exit the pool's
-    manager thread then blocks on one of them forever (seen: one sweep in ten hung after Ctrl-C
-    under Python 3.11). Outside the main thread, or when SIGINT is not Python's default
-    handler (someone else owns it), nothing changes and the flag is never set.
-    """
-    flag = threading.Event()
-    if (
-        threading.current_thread() is not threading.main_thread()
-        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
-    ):
-        yield flag
-        return
-
-    def note(signum: int, frame: object) -> None:
-        flag.set()
-
-    signal.signal(signal.SIGINT, note)
-    try:
-        yield flag
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-
-
 def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOutput]]:
     workers = min(jobs, len(tasks))
     pool = ProcessPoolExecutor(
@@ -302,16 +279,18 @@ def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOu
         initargs=((os.cpu_count() or 1) // workers,),
     )
     finished = False
-    # The stop below runs under the same guard: a second Ctrl-C must not break into the
-    # pool's own locks either.
-    with _deferred_sigint() as interrupted:
+    # Ctrl-C and SIGTERM become a flag here: ``concurrent.futures.wait`` takes every pending
+    # future's lock in a loop, and an interruption raised inside it leaves the locks it took
+    # held; at exit the pool's manager thread then blocks on one forever (seen: one sweep in
+    # ten hung after Ctrl-C under Python 3.11). The stop below runs under the same guard: a
+    # second signal must not break into the pool's own locks either.
+    with _signals.deferred() as interrupted:
         try:
             pending: dict[Future[TaskOutput], Task] = {pool.submit(run_task, t): t for t in tasks}
             while pending:
                 # Checked here only: between the pool's calls, and after the caller has written
                 # what the last yield handed it.
-                if interrupted.is_set():
-                    raise KeyboardInterrupt
+                interrupted.raise_if_set()
                 done, _ = wait(pending, timeout=_INTERRUPT_POLL_S, return_when=FIRST_COMPLETED)
                 for future in done:
                     task = pending.pop(future)

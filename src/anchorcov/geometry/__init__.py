@@ -1,6 +1,13 @@
 """Pure planar geometry on arrays: SE(2), convex regions, exact bounded Voronoi cells,
 densities and their exact cell moments, and Lloyd's algorithm. No robots, no time, no I/O."""
 
+from .. import _jitcache
+
+# Before any compiled kernel is defined: the cache is keyed by the sources, and numba's
+# threading layer must run before a cached kernel does (see _jitcache).
+_jitcache.prepare()
+
+
 from .density import Density, GaussianMixture, GridDensity, MovingGaussian, Uniform
 from .lloyd import LloydResult, lloyd, partition_cost
 from .moments import CellMoments, cell_moments, cell_moments_packed

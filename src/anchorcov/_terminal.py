@@ -1,0 +1,82 @@
+"""What every ``anchorcov`` command shares on the terminal: one-line errors, exit codes, log
+lines and the results table. :mod:`anchorcov.cli` and :mod:`anchorcov.runtime.cli` both use it."""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from ._signals import EXIT_INTERRUPTED, EXIT_TERMINATED
+
+__all__ = [
+    "EXIT_BROKEN_PIPE",
+    "EXIT_FAILED",
+    "EXIT_INTERRUPTED",
+    "EXIT_TERMINATED",
+    "EXIT_USAGE",
+    "METHODS",
+    "fail",
+    "log",
+    "print_table",
+]
+
+EXIT_USAGE = 2
+EXIT_FAILED = 1
+EXIT_BROKEN_PIPE = 128 + 13  # SIGPIPE
+METHODS = ("cvt", "aoc", "aoc-nc")
+
+
+def fail(message: str) -> NoReturn:
+    print(f"anchorcov: error: {message}", file=sys.stderr)
+    raise SystemExit(EXIT_USAGE)
+
+
+_LOG_LOCK = threading.Lock()
+
+
+def log(text: str) -> None:
+    """One line on stderr, in one write under a lock: the runtime's nodes log from their
+    transport threads too, and print()'s two writes (text, then newline) let another thread's
+    line in between, which the launcher (reading "world: step K" lines) then misread."""
+    with _LOG_LOCK:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+
+
+def mean_std(values: Sequence[float]) -> str:
+    n = len(values)
+    mean = sum(values) / n
+    if n == 1:
+        return f"{mean:.4g}"
+    std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    return f"{mean:.4g}±{std:.2g}"
+
+
+def print_table(name: str, summaries: list[dict[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    trials = len({s["seed"] for s in summaries})
+    table = Table(title=f"{name}: {trials} trial(s) per method (mean ± std)")
+    columns = [
+        ("final H", "final_cost"),
+        ("H*", "optimal_cost"),
+        ("final r", "final_regret"),
+        ("R(T)", "cumulative_regret"),
+        ("rounds", "consensus_rounds"),
+        ("r agreed", "agreed_radius"),
+        ("θ agreed°", "agreed_angle_deg"),
+    ]
+    table.add_column("method", no_wrap=True)
+    for title, _ in columns:
+        table.add_column(title, justify="right", no_wrap=True)
+    table.add_column("converged", justify="right", no_wrap=True)
+    for method in dict.fromkeys(s["method"] for s in summaries):
+        rows = [s for s in summaries if s["method"] == method]
+        steps = [s["converged_step"] for s in rows if s["converged_step"] is not None]
+        conv = f"{len(steps)}/{len(rows)}" + (f" @{mean_std(steps)}" if steps else "")
+        table.add_row(method, *(mean_std([float(s[k]) for s in rows]) for _, k in columns), conv)
+    Console(width=max(160, Console().width)).print(table)

@@ -1,0 +1,162 @@
+"""SIGINT and SIGTERM: deferred where a pool's locks are at stake, found inside the SystemError
+a compiled kernel wraps them in, and turned into one line with exit 130 or 143 by every command."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from anchorcov import _signals
+
+
+@pytest.fixture
+def handlers():
+    """Restore SIGINT and SIGTERM after a test that installs its own."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for signum, handler in saved.items():
+        signal.signal(signum, handler)
+
+
+def _wait_for(flag: _signals.Deferred) -> None:
+    for _ in range(1000):
+        if flag.is_set():
+            return
+        time.sleep(0.001)
+
+
+@pytest.mark.parametrize(
+    ("signum", "expected"),
+    [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, _signals.Terminated)],
+)
+def test_deferred_turns_either_signal_into_a_flag_then_raises_it(handlers, signum, expected):
+    """Inside the block a signal only sets the flag (a raise inside concurrent.futures.wait
+    would leave future locks held); raise_if_set then raises the matching interruption."""
+    _signals.install()
+    with _signals.deferred() as flag:
+        os.kill(os.getpid(), signum)
+        _wait_for(flag)
+        assert flag.is_set() and flag.signum == signum
+    with pytest.raises(expected) as info:
+        flag.raise_if_set()
+    assert _signals.exit_status(info.value) == 128 + signum
+    # The handlers that raise are back after the block.
+    with pytest.raises(expected):
+        os.kill(os.getpid(), signum)
+        time.sleep(1.0)
+
+
+def test_deferred_leaves_someone_elses_handler_alone(handlers):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with _signals.deferred() as flag:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        assert not flag.is_set()
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    flag.raise_if_set()  # nothing arrived: nothing raised
+
+
+def test_install_keeps_an_ignored_signal_ignored(handlers):
+    """A process started with SIGTERM ignored (nohup-like set-ups) keeps it ignored."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _signals.install()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_interruption_is_found_in_an_exception_chain():
+    """numba's dispatcher reports a signal raised in its C code as SystemError caused by it."""
+    try:
+        try:
+            raise _signals.Terminated
+        except KeyboardInterrupt as inner:
+            raise SystemError("CPUDispatcher(f) returned a result with an exception set") from inner
+    except SystemError as outer:
+        found = _signals.interruption(outer)
+    assert isinstance(found, _signals.Terminated)
+    assert _signals.interruption(ValueError("x")) is None
+    assert _signals.interruption(None) is None
+    # A cycle in the chain ends the walk.
+    a, b = ValueError("a"), ValueError("b")
+    a.__context__, b.__context__ = b, a
+    assert _signals.interruption(a) is None
+
+
+def test_the_cli_turns_a_wrapped_interruption_into_its_exit_status(monkeypatch, capsys):
+    """What main does with the SystemError a kernel wraps a signal in: one line, 143."""
+    from anchorcov import cli
+
+    def wrapped(argv):
+        try:
+            raise _signals.Terminated
+        except KeyboardInterrupt as exc:
+            raise SystemError("returned a result with an exception set") from exc
+
+    monkeypatch.setattr(cli, "_dispatch", wrapped)
+    assert cli.main(["list"]) == 143
+    assert capsys.readouterr().err == "anchorcov: terminated\n"
+    monkeypatch.setattr(cli, "_dispatch", lambda argv: (_ for _ in ()).throw(SystemError("x")))
+    with pytest.raises(SystemError):
+        cli.main(["list"])
+
+
+def _anchorcov(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "anchorcov", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+    )
+
+
+def _signal_after(proc: subprocess.Popen[str], delay: float, signum: int) -> tuple[int, str]:
+    time.sleep(delay)
+    sent = time.monotonic()
+    proc.send_signal(signum)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail(f"no exit within 60 s of signal {signum}")
+    assert time.monotonic() - sent < 60
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "word"),
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")],
+)
+@pytest.mark.parametrize("delay", [0.1, 0.3, 1.5])
+def test_show_ends_with_one_line_whenever_the_signal_comes(signum, status, word, delay):
+    """`show small` interrupted early (while modules are still importing) used to print a
+    KeyboardInterrupt traceback. Whenever it lands: one line and the signal's status, or
+    the command had already finished. (The first ~30 ms, the interpreter's own start-up before
+    any anchorcov code runs, are out of any program's reach.)"""
+    proc = _anchorcov("show", "small")
+    code, err = _signal_after(proc, delay, signum)
+    assert "Traceback" not in err
+    # -signum: the signal came before the interpreter had installed any handler (its default
+    # action ends the process silently); 0: the command had already finished.
+    if code not in (0, -signum):
+        assert code == status, err
+        assert err.strip().splitlines()[-1].startswith(f"anchorcov: {word}"), err
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("delay", [1.0, 2.5, 4.0])
+def test_a_long_run_ends_with_one_line(signum, status, delay):
+    """`run` of a long scenario: a signal while kernels compile or run ends it with one line;
+    before, 2 of 7 tries ended in `SystemError: CPUDispatcher(...) returned a result with an
+    exception set`."""
+    proc = _anchorcov("run", "small", "--method", "aoc", "--trials", "5", "--set", "steps=50000")
+    code, err = _signal_after(proc, delay, signum)
+    assert "Traceback" not in err and "SystemError" not in err, err
+    assert code == status, err
+    assert len(err.strip().splitlines()) == 1, err
