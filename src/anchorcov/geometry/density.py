@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
+from ._checks import real_array, real_scalar
 from .gaussian import mixture_moments_table, prepare_mixture
 from .path import polyline_position
 from .polygon import FloatArray, IntArray, _moments_about, clip_into, uniform_moments_packed
@@ -60,13 +61,17 @@ class Density(ABC):
 
 @dataclass(frozen=True)
 class Uniform(Density):
-    """φ ≡ ``level`` (the paper's experiments use φ = 1)."""
+    """φ ≡ ``level`` (the paper's experiments use φ = 1). ``level`` is a finite real > 0; the
+    moments are ``level`` times the polygon's, and :func:`~.moments.cell_moments` refuses them
+    where that product overflows."""
 
     level: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.level) and self.level > 0):
+        level = real_scalar(self.level, "Uniform.level")
+        if not level > 0:
             raise ValueError(f"Uniform.level: must be finite and > 0; got {self.level!r}")
+        object.__setattr__(self, "level", level)
 
     def moments_packed(
         self, flat: FloatArray, offsets: IntArray, about: FloatArray, need_cost: bool = True
@@ -96,21 +101,35 @@ def covariance_problem(sigma: ArrayLike) -> str | None:
     return None
 
 
+#: A mixture's total weight is at most this: the mass of a cell is at most the total weight, and
+#: its first moment and cost the mass times the cell's distances, which must stay finite.
+MAX_TOTAL_WEIGHT = 1e300
+
+
 def _check_mixture(means: ArrayLike, covs: ArrayLike, weights: ArrayLike) -> tuple[FloatArray, ...]:
-    mu = np.ascontiguousarray(means, dtype=np.float64).reshape(-1, 2)
+    mu = real_array(means, "GaussianMixture.means")
+    sigma = real_array(covs, "GaussianMixture.covs")
+    w = real_array(weights, "GaussianMixture.weights")
+    if mu.size % 2:
+        raise ValueError(f"GaussianMixture.means: must have shape (K, 2); got {mu.shape}")
+    mu = mu.reshape(-1, 2)
+    w = w.reshape(-1)
     k = mu.shape[0]
-    sigma = np.ascontiguousarray(covs, dtype=np.float64)
-    w = np.ascontiguousarray(weights, dtype=np.float64).reshape(-1)
     if k == 0:
         raise ValueError("GaussianMixture.means: needs at least one component")
     if sigma.shape != (k, 2, 2):
         raise ValueError(f"GaussianMixture.covs: expected shape ({k}, 2, 2); got {sigma.shape}")
     if w.shape != (k,):
         raise ValueError(f"GaussianMixture.weights: expected {k} weights; got {w.shape[0]}")
-    if not (np.isfinite(mu).all() and np.isfinite(sigma).all() and np.isfinite(w).all()):
-        raise ValueError("GaussianMixture: means, covs and weights must be finite")
-    if np.any(w < 0) or not w.sum() > 0:
+    with np.errstate(over="ignore"):  # an overflowing sum is refused just below
+        total = float(w.sum())
+    if np.any(w < 0) or not total > 0:
         raise ValueError("GaussianMixture.weights: must be ≥ 0 with a positive sum")
+    if not total <= MAX_TOTAL_WEIGHT:
+        raise ValueError(
+            f"GaussianMixture.weights: their sum must be at most {MAX_TOTAL_WEIGHT:g} (a cell's "
+            f"mass, first moment and cost would overflow float64); got {total:.3g}"
+        )
     for c in range(k):
         s = sigma[c]
         if abs(s[0, 1] - s[1, 0]) > 1e-12 * max(abs(s[0, 0]), abs(s[1, 1])):
@@ -166,9 +185,9 @@ class GaussianMixture(Density):
         (bit-identical to preparing it afresh: the whitening factors depend on Σ alone) instead
         of being refactorised and the inputs revalidated.
         """
-        d = np.asarray(offset, dtype=np.float64).reshape(2)
-        if not np.isfinite(d).all():
-            raise ValueError("GaussianMixture.shifted: offset must be finite")
+        d = real_array(offset, "GaussianMixture.shifted.offset")
+        if d.shape != (2,):
+            raise ValueError(f"GaussianMixture.shifted.offset: must be (2,); got {d.shape}")
         mu = self.means + d
         mu.setflags(write=False)
         out = object.__new__(GaussianMixture)
@@ -210,12 +229,21 @@ class MovingGaussian(Density):
     speed: float = 0.0
 
     def __post_init__(self) -> None:
-        v = np.asarray(self.velocity, dtype=np.float64).reshape(2)
-        path = np.asarray(self.path, dtype=np.float64).reshape(-1, 2)
-        if not (np.isfinite(v).all() and np.isfinite(path).all()):
-            raise ValueError("MovingGaussian: velocity and path must be finite")
-        if not (math.isfinite(self.speed) and self.speed >= 0):
+        if not isinstance(self.base, GaussianMixture):
+            raise TypeError(
+                f"MovingGaussian.base: must be a GaussianMixture; got {type(self.base).__name__}"
+            )
+        v = real_array(self.velocity, "MovingGaussian.velocity")
+        path = real_array(self.path, "MovingGaussian.path")
+        if v.shape != (2,):
+            raise ValueError(f"MovingGaussian.velocity: must have shape (2,); got {v.shape}")
+        if path.size % 2:
+            raise ValueError(f"MovingGaussian.path: must have shape (P, 2); got {path.shape}")
+        path = path.reshape(-1, 2)
+        speed = real_scalar(self.speed, "MovingGaussian.speed")
+        if not speed >= 0:
             raise ValueError(f"MovingGaussian.speed: must be finite and ≥ 0; got {self.speed!r}")
+        object.__setattr__(self, "speed", speed)
         for arr in (v, path):
             arr.setflags(write=False)
         object.__setattr__(self, "velocity", v)
@@ -323,15 +351,27 @@ class GridDensity(Density):
     pose: SE2 = field(default_factory=SE2)
 
     def __post_init__(self) -> None:
-        v = np.ascontiguousarray(self.values, dtype=np.float64)
+        v = real_array(self.values, "GridDensity.values")
         if v.ndim != 2 or v.shape[0] < 1 or v.shape[1] < 1:
             raise ValueError(f"GridDensity.values: must be a non-empty 2-D array; got {v.shape}")
-        if not np.isfinite(v).all() or np.any(v < 0):
+        if np.any(v < 0):
             raise ValueError("GridDensity.values: must be finite and ≥ 0")
-        xmin, xmax, ymin, ymax = (float(e) for e in self.extent)
+        if not isinstance(self.pose, SE2):
+            raise TypeError(f"GridDensity.pose: must be an SE2; got {type(self.pose).__name__}")
+        bounds = real_array(self.extent, "GridDensity.extent")
+        if bounds.shape != (4,):
+            raise ValueError(
+                f"GridDensity.extent: must be (xmin, xmax, ymin, ymax); got shape {bounds.shape}"
+            )
+        xmin, xmax, ymin, ymax = (float(e) for e in bounds)
         if not (xmax > xmin and ymax > ymin):
             raise ValueError(
                 f"GridDensity.extent: need xmin < xmax and ymin < ymax; got {self.extent}"
+            )
+        if not (math.isfinite(xmax - xmin) and math.isfinite(ymax - ymin)):
+            raise ValueError(
+                f"GridDensity.extent: its width and height must be finite (below 1.8e308); "
+                f"got {self.extent}"
             )
         v.setflags(write=False)
         object.__setattr__(self, "values", v)

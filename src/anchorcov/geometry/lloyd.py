@@ -9,11 +9,12 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
+from ._checks import check_finite_result, integer, real_scalar
 from .density import Density, Uniform
 from .moments import cell_moments_packed, centroids_packed
 from .polygon import FloatArray, _moments_about
 from .regions import ConvexPolygon
-from .voronoi import voronoi_cells_packed
+from .voronoi import checked_generators, voronoi_cells_packed
 
 __all__ = ["LloydResult", "lloyd", "partition_cost"]
 
@@ -30,11 +31,32 @@ class LloydResult:
     converged: bool
 
 
-def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -> float:
-    """``H_V(p_1, …, p_n)`` (eq. ``tarditionalLLoydCost``) of the Voronoi partition of points."""
-    p = np.ascontiguousarray(points, dtype=np.float64)
+def _checked_density(density: object, name: str) -> Density:
+    if not isinstance(density, Density):
+        raise TypeError(
+            f"{name}.density: must be a Density (Uniform, GaussianMixture, GridDensity, "
+            f"MovingGaussian){' or None' if name == 'lloyd' else ''}; "
+            f"got {type(density).__name__}"
+        )
+    return density
+
+
+def _cost(p: FloatArray, region: ConvexPolygon, density: Density) -> float:
     flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
     return cell_moments_packed(flat, offsets, density, p).total_cost
+
+
+def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -> float:
+    """``H_V(p_1, …, p_n)`` (eq. ``tarditionalLLoydCost``) of the Voronoi partition of points.
+
+    The checks of :func:`~.voronoi.voronoi_cells`, ``TypeError`` unless ``density`` is a
+    :class:`~.density.Density`, and ``ValueError`` where ``H_V`` overflows float64 (it grows
+    like the density's level times the region's size⁴).
+    """
+    p = checked_generators(points, region, "partition_cost")
+    cost = _cost(p, region, _checked_density(density, "partition_cost"))
+    check_finite_result("partition_cost", cost=np.array(cost))
+    return cost
 
 
 @njit(cache=True)
@@ -84,19 +106,35 @@ def lloyd(
     Each iteration cannot increase ``H_V``: moving every generator to its cell's centroid
     minimises the cost of the fixed partition, and re-partitioning minimises it for the fixed
     generators (Lloyd's monotone descent; Du, Faber & Gunzburger 1999).
+
+    ``tol`` is absolute (in the region's units): at a region of size ``L`` it should be above
+    about ``2⁻⁵²·L``, the resolution of the positions, or the iteration may run to
+    ``max_iter``. Raises the errors of :func:`~.voronoi.voronoi_cells` for ``points`` and
+    ``region``, ``TypeError`` for a ``density`` that is not a :class:`~.density.Density` (or
+    None), a ``tol`` that is not a real number, a ``max_iter`` that is not an integer or a
+    ``record_costs`` that is not a bool, and ``ValueError`` for a ``tol`` that is not finite
+    and > 0, a negative ``max_iter`` or a cost that overflows float64.
     """
     if density is None:
         density = Uniform()
-    if not tol > 0 or max_iter < 0:
-        raise ValueError("lloyd: tol must be > 0 and max_iter ≥ 0")
-    p = np.array(points, dtype=np.float64).reshape(-1, 2)
-    if p.shape[0] < 1 or not np.isfinite(p).all():
-        raise ValueError("lloyd: points must be a finite (N, 2) array with N ≥ 1")
+    density = _checked_density(density, "lloyd")
+    tol = real_scalar(tol, "lloyd.tol")
+    max_iter = integer(max_iter, "lloyd.max_iter")
+    if not isinstance(record_costs, bool | np.bool_):
+        raise TypeError(f"lloyd.record_costs: must be a bool; got {type(record_costs).__name__}")
+    if not tol > 0:
+        raise ValueError(f"lloyd.tol: must be finite and > 0; got {tol!r}")
+    if max_iter < 0:
+        raise ValueError(f"lloyd.max_iter: must be ≥ 0; got {max_iter}")
+    # A copy: the iteration below must not write into the caller's array.
+    p = checked_generators(points, region, "lloyd").copy()
     if isinstance(density, Uniform) and not record_costs:
         # The whole iteration compiled: for small teams the Python around each step cost
         # more than the geometry.
-        p, iterations, converged = _lloyd_uniform(p, region.vertices, float(tol), int(max_iter))
-        return LloydResult(p, np.array([partition_cost(p, region, density)]), iterations, converged)
+        p, iterations, converged = _lloyd_uniform(p, region.vertices, tol, max_iter)
+        final = np.array([_cost(p, region, density)])
+        check_finite_result("lloyd", cost=final)
+        return LloydResult(p, final, iterations, converged)
     index = np.arange(p.shape[0], dtype=np.int64)
     costs: list[float] = []
     converged = False
@@ -106,6 +144,8 @@ def lloyd(
         m = cell_moments_packed(flat, offsets, density, p, need_cost=record_costs)
         if record_costs:
             costs.append(m.total_cost)
+            # Fail at once rather than iterate on: an overflowed cost stays overflowed.
+            check_finite_result("lloyd", cost=np.array(costs[-1]))
         step = float(np.max(np.hypot(*(m.centroid - p).T)))
         if step <= tol:
             converged = True
@@ -115,5 +155,7 @@ def lloyd(
         p = m.centroid
         iterations += 1
     if not record_costs:
-        costs.append(partition_cost(p, region, density))
-    return LloydResult(p, np.asarray(costs), iterations, converged)
+        costs.append(_cost(p, region, density))
+    record = np.asarray(costs)
+    check_finite_result("lloyd", cost=record)
+    return LloydResult(p, record, iterations, converged)

@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
+from ._checks import check_finite_result, real_array
 from .density import Density
 from .polygon import FloatArray, IntArray, _moments_about, pack
 
@@ -61,7 +62,8 @@ def cell_moments_packed(
     need_cost: bool = True,
 ) -> CellMoments:
     """:func:`cell_moments` on packed cells (no Python per cell). ``need_cost=False``: only
-    mass and centroid are wanted (the cost may then be anything, e.g. NaN)."""
+    mass and centroid are wanted (the cost may then be anything, e.g. NaN). The hot path of
+    the simulator: inputs are trusted, not checked (:func:`cell_moments` checks them)."""
     about = np.ascontiguousarray(about, dtype=np.float64).reshape(-1, 2)
     mass, first, cost = density.moments_packed(flat, offsets, about, need_cost=need_cost)
     centroid = centroids_packed(flat, offsets, about, mass, np.ascontiguousarray(first))
@@ -73,9 +75,36 @@ def cell_moments(cells: Sequence[ArrayLike], density: Density, about: ArrayLike)
 
     Uniform: exact closed form. Gaussian mixtures: exact boundary integrals. Grid: exact for
     the piecewise-constant raster. A zero-mass cell has mass 0 and its geometric centroid.
+
+    Raises ``TypeError`` unless ``cells`` is a sequence of vertex arrays of real numbers,
+    ``density`` a :class:`~.density.Density` and ``about`` an array of real numbers;
+    ``ValueError`` for a NaN or infinity, mismatched shapes, or moments that would overflow
+    float64 (above 1.8e308: a cost grows like the density's level times the cell's size⁴).
     """
-    flat, offsets = pack(cells)
-    p = np.asarray(about, dtype=np.float64).reshape(-1, 2)
+    if not isinstance(density, Density):
+        raise TypeError(
+            "cell_moments.density: must be a Density (Uniform, GaussianMixture, GridDensity, "
+            f"MovingGaussian); got {type(density).__name__}"
+        )
+    if isinstance(cells, str | bytes) or not isinstance(cells, Sequence | np.ndarray):
+        raise TypeError(
+            "cell_moments.cells: must be a sequence of (k, 2) vertex arrays; "
+            f"got {type(cells).__name__}"
+        )
+    checked = []
+    for c, cell in enumerate(cells):
+        v = real_array(cell, f"cell_moments.cells[{c}]")
+        if v.size and (v.ndim != 2 or v.shape[1] != 2):
+            raise ValueError(f"cell_moments.cells[{c}]: must have shape (k, 2); got {v.shape}")
+        checked.append(v)
+    flat, offsets = pack(checked)
+    p = real_array(about, "cell_moments.about")
+    if p.size % 2:
+        raise ValueError(f"cell_moments.about: must have shape (N, 2); got {p.shape}")
+    p = p.reshape(-1, 2)
     if p.shape[0] != offsets.shape[0] - 1:
         raise ValueError(f"cell_moments: {offsets.shape[0] - 1} cells but {p.shape[0]} points")
-    return cell_moments_packed(flat, offsets, density, p)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported just below
+        m = cell_moments_packed(flat, offsets, density, p)
+    check_finite_result("cell_moments", mass=m.mass, centroid=m.centroid, cost=m.cost)
+    return m

@@ -20,6 +20,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import check_finite_result, real_array, real_scalar
+
+# What to change when a polygon moment overflows.
+_SMALLER = "the polygon's vertices must span less (area ≈ size², cost ≈ size⁴)"
+
 __all__ = [
     "as_polygon",
     "clip_halfplane",
@@ -37,13 +42,12 @@ IntArray = NDArray[np.int64]
 EMPTY: FloatArray = np.zeros((0, 2))
 
 
-def as_polygon(vertices: ArrayLike) -> FloatArray:
-    """Validate and return a ``(k, 2)`` float64 C-contiguous vertex array."""
-    v = np.ascontiguousarray(vertices, dtype=np.float64)
+def as_polygon(vertices: ArrayLike, name: str = "polygon") -> FloatArray:
+    """Validate and return a ``(k, 2)`` float64 C-contiguous vertex array of finite reals
+    (``name`` is the argument the messages name)."""
+    v = real_array(vertices, name)
     if v.ndim != 2 or v.shape[1] != 2:
-        raise ValueError(f"polygon: vertices must have shape (k, 2); got {v.shape}")
-    if not np.isfinite(v).all():
-        raise ValueError("polygon: vertices must be finite")
+        raise ValueError(f"{name}: vertices must have shape (k, 2); got {v.shape}")
     return v
 
 
@@ -164,16 +168,22 @@ def clip_into(src: FloatArray, k: int, nx: float, ny: float, h: float, dst: Floa
 def clip_halfplane(polygon: ArrayLike, normal: ArrayLike, offset: float) -> FloatArray:
     """The part of a convex polygon with ``normal · q ≤ offset`` (empty: shape ``(0, 2)``)."""
     v = as_polygon(polygon)
-    n = np.asarray(normal, dtype=np.float64)
+    n = real_array(normal, "clip_halfplane.normal")
+    if n.shape != (2,):
+        raise ValueError(f"clip_halfplane.normal: must have shape (2,); got {n.shape}")
+    h = real_scalar(offset, "clip_halfplane.offset")
     out = np.empty((v.shape[0] + 1, 2))
-    m = clip_into(v, v.shape[0], float(n[0]), float(n[1]), float(offset), out)
+    m = clip_into(v, v.shape[0], float(n[0]), float(n[1]), h, out)
     return out[:m].copy() if m >= 3 else EMPTY.copy()
 
 
 def polygon_area(polygon: ArrayLike) -> float:
-    """Signed area (positive for counter-clockwise vertices)."""
+    """Signed area (positive for counter-clockwise vertices); ``ValueError`` if it overflows
+    float64 (vertices spread over more than about 1e154)."""
     v = as_polygon(polygon)
-    return float(_moments_about(v, 0.0, 0.0)[0])
+    area = float(_moments_about(v, 0.0, 0.0)[0])
+    check_finite_result("polygon_area", _SMALLER, area=np.array(area))
+    return area
 
 
 def polygon_centroid(polygon: ArrayLike) -> FloatArray:
@@ -183,6 +193,9 @@ def polygon_centroid(polygon: ArrayLike) -> FloatArray:
         raise ValueError("polygon_centroid: the empty polygon has no centroid")
     c = v.mean(axis=0)
     area, fx, fy, _ = _moments_about(v, c[0], c[1])
+    check_finite_result(
+        "polygon_centroid", _SMALLER, area=np.array(area), first_moment=np.array([fx, fy])
+    )
     if area == 0.0:
         return c
     return c + np.array([fx, fy]) / area
@@ -191,8 +204,15 @@ def polygon_centroid(polygon: ArrayLike) -> FloatArray:
 def polygon_moments(
     polygon: ArrayLike, about: ArrayLike = (0.0, 0.0)
 ) -> tuple[float, FloatArray, float]:
-    """``(A, ∫(q − p) dq, ∫½‖q − p‖² dq)`` of one polygon for φ ≡ 1."""
+    """``(A, ∫(q − p) dq, ∫½‖q − p‖² dq)`` of one polygon for φ ≡ 1; ``ValueError`` if one
+    overflows float64 (the cost grows like the fourth power of the polygon's size)."""
     v = as_polygon(polygon)
-    p = np.asarray(about, dtype=np.float64)
+    p = real_array(about, "polygon_moments.about")
+    if p.shape != (2,):
+        raise ValueError(f"polygon_moments.about: must have shape (2,); got {p.shape}")
     a, fx, fy, j = _moments_about(v, float(p[0]), float(p[1]))
-    return float(a), np.array([fx, fy]), float(j)
+    first = np.array([fx, fy])
+    check_finite_result(
+        "polygon_moments", _SMALLER, area=np.array(a), first_moment=first, cost=np.array(j)
+    )
+    return float(a), first, float(j)

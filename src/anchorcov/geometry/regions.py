@@ -7,12 +7,12 @@ anchor, rotated by ``θ*`` in the common heading reference (NOTES §4).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import MAX_EXTENT, MAX_REACH, MIN_EXTENT, check_extent, real_array, real_scalar
 from .polygon import FloatArray, as_polygon, polygon_area, polygon_centroid
 from .se2 import SE2, rotation
 
@@ -23,8 +23,10 @@ __all__ = ["ConvexPolygon", "Square"]
 class ConvexPolygon:
     """A bounded convex region given by its vertices (any orientation; stored counter-clockwise).
 
-    Raises ``ValueError`` for fewer than three vertices, zero area, non-finite values or a
-    non-convex vertex chain.
+    Raises ``TypeError`` unless the vertices are real numbers, and ``ValueError`` for fewer
+    than three vertices, zero area, non-finite values, a non-convex vertex chain or an extent
+    (larger side of the bounding box) outside ``[1e-150, 1e150]``: within it the area and the
+    cells' moments are finite normal floats.
     """
 
     vertices: FloatArray
@@ -32,9 +34,10 @@ class ConvexPolygon:
     offsets: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        v = as_polygon(self.vertices)
+        v = as_polygon(self.vertices, "ConvexPolygon.vertices")
         if v.shape[0] < 3:
             raise ValueError(f"ConvexPolygon: needs at least 3 vertices; got {v.shape[0]}")
+        check_extent(v, "ConvexPolygon.vertices")
         area = polygon_area(v)
         scale = float(np.max(np.abs(v - v.mean(axis=0))))
         if not abs(area) > 1e-14 * max(scale, 1e-300) ** 2:
@@ -78,12 +81,17 @@ class ConvexPolygon:
 
     def contains(self, points: ArrayLike, tol: float = 0.0) -> NDArray[np.bool_]:
         """Whether each point ``(..., 2)`` lies in the closed region (within ``tol``)."""
-        p = np.asarray(points, dtype=np.float64)
-        return np.all(p @ self.normals.T <= self.offsets + tol, axis=-1)
+        p = real_array(points, "ConvexPolygon.contains.points")
+        if p.shape[-1:] != (2,):
+            raise ValueError(f"ConvexPolygon.contains.points: must be (..., 2); got {p.shape}")
+        margin = real_scalar(tol, "ConvexPolygon.contains.tol")
+        return np.all(p @ self.normals.T <= self.offsets + margin, axis=-1)
 
     def closest_point(self, point: ArrayLike) -> FloatArray:
         """The point of the closed region nearest to ``point`` (itself when inside)."""
-        p = np.asarray(point, dtype=np.float64).reshape(2)
+        p = real_array(point, "ConvexPolygon.closest_point.point")
+        if p.shape != (2,):
+            raise ValueError(f"ConvexPolygon.closest_point.point: must be (2,); got {p.shape}")
         if self.contains(p):
             return p.copy()
         a = self.vertices
@@ -114,22 +122,41 @@ class Square(ConvexPolygon):
     """The anchor-centred square workspace ``ⁱQ`` of eq. ``eq:square``.
 
     ``center`` is the anchor (estimate), ``half_width`` is ``r*``, ``angle`` is ``θ*`` in radians.
+    ``half_width`` must lie in ``[1e-150, 1e149]`` (the region limits of :class:`ConvexPolygon`)
+    and ``|center|`` may be at most ``1e10·half_width``: the corners are rounded to the
+    resolution of ``center``, about ``2⁻⁵²·|center|``, so a square smaller than that would be
+    distorted by more than a millionth of its size (or collapse to a point).
     """
 
     def __init__(self, center: ArrayLike = (0.0, 0.0), half_width: float = 1.0, angle: float = 0.0):
-        c = np.asarray(center, dtype=np.float64).reshape(2)
-        r = float(half_width)
-        if not (math.isfinite(r) and r > 0):
-            raise ValueError(f"Square.half_width: must be finite and > 0; got {half_width!r}")
-        if not (np.isfinite(c).all() and math.isfinite(angle)):
-            raise ValueError("Square: center and angle must be finite")
+        c = real_array(center, "Square.center")
+        if c.shape != (2,):
+            raise ValueError(f"Square.center: must have shape (2,); got {c.shape}")
+        r = real_scalar(half_width, "Square.half_width")
+        theta = real_scalar(angle, "Square.angle")
+        if not MIN_EXTENT <= r <= 0.1 * MAX_EXTENT:
+            raise ValueError(
+                f"Square.half_width: must lie in [{MIN_EXTENT:g}, {0.1 * MAX_EXTENT:g}] "
+                f"(areas and moments stay finite normal floats); got {half_width!r}"
+            )
+        if not float(np.max(np.abs(c))) <= MAX_REACH * r:
+            raise ValueError(
+                f"Square.center: |center| may be at most {MAX_REACH:g}·half_width, else the "
+                f"corners round by more than a millionth of the square; got center "
+                f"{c.tolist()} with half_width {r!r}"
+            )
+        # A full turn is exact in SE(2) but not in float: beyond 2^52 radians the angle has no
+        # fractional bits left and sin/cos of it are meaningless.
+        if abs(theta) > 2.0**52:
+            raise ValueError(f"Square.angle: must lie within ±2^52 radians; got {angle!r}")
+        angle = theta
         rot = rotation(angle)
         corners = np.array([[-r, -r], [r, -r], [r, r], [-r, r]]) @ rot.T + c
         # A square needs none of the general polygon checks: its edges' outward normals are the
         # rotated axes, in counter-clockwise edge order (bottom, right, top, left).
         normals = np.array([[0.0, -1.0], [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]) @ rot.T
         offsets = np.einsum("ij,ij->i", normals, corners)
-        for name, value in (("center", c), ("half_width", r), ("angle", float(angle))):
+        for name, value in (("center", c), ("half_width", r), ("angle", angle)):
             object.__setattr__(self, name, value)
         for name, arr in (("vertices", corners), ("normals", normals), ("offsets", offsets)):
             arr.setflags(write=False)

@@ -57,14 +57,17 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import ArrayLike
 
+from ._checks import check_reach, integer, points_array
 from .polygon import FloatArray, IntArray, clip_into, unpack
 from .regions import ConvexPolygon
 
 __all__ = [
     "GRID_POINTS_PER_CELL",
     "INDEX_MIN_POINTS",
+    "RESCALE_EXPONENT",
     "SNAP_BITS",
     "cells_with_views",
+    "checked_generators",
     "snap_points",
     "voronoi_cell",
     "voronoi_cells",
@@ -80,6 +83,11 @@ INDEX_MIN_POINTS = 12
 
 #: Target mean number of generators per grid cell of the index.
 GRID_POINTS_PER_CELL = 2.0
+
+#: :func:`voronoi_cells_packed` works in coordinates scaled by a power of two (exact, so the
+#: same bits) when the region's extent is beyond ``2^±RESCALE_EXPONENT``: squared distances of
+#: points up to 1e10 region sizes away then neither overflow nor underflow.
+RESCALE_EXPONENT = 200
 
 # The far² test for discarding a visited point keeps this relative margin: clipping can only
 # shrink the cell, but rounding may move a new vertex outwards by a few ulps per clip.
@@ -155,11 +163,19 @@ def _cell_into(
     if k < 3:
         return 0, which
     # A sliver left by points closer than floating point can separate may round to a
-    # non-positive area: it has no interior, so it is the empty cell.
+    # non-positive area: it has no interior, so it is the empty cell. The shoelace sum is
+    # taken about the cell's first vertex, not about p_i: about p_i its terms are of order
+    # ‖v − p_i‖², and for a generator far outside the region (‖v − p_i‖ ≫ the cell's size)
+    # their rounding swamps the true area and a whole cell was called empty.
     area2 = 0.0
-    for v in range(k):
-        w = v + 1 if v + 1 < k else 0
-        area2 += src[v, 0] * src[w, 1] - src[w, 0] * src[v, 1]
+    x0 = src[0, 0]
+    y0 = src[0, 1]
+    for v in range(1, k - 1):
+        e1x = src[v, 0] - x0
+        e1y = src[v, 1] - y0
+        e2x = src[v + 1, 0] - x0
+        e2y = src[v + 1, 1] - y0
+        area2 += e1x * e2y - e2x * e1y
     if not area2 > 0.0:
         return 0, which
     for v in range(k):
@@ -516,10 +532,16 @@ def _walk_queries(
                 k = m
                 w = 1 - w
         if k >= 3:
+            # About the first vertex, as in the reference (see there why not about p_i).
             area2 = 0.0
-            for v in range(k):
-                u = v + 1 if v + 1 < k else 0
-                area2 += buf[w, v, 0] * buf[w, u, 1] - buf[w, u, 0] * buf[w, v, 1]
+            x0 = buf[w, 0, 0]
+            y0 = buf[w, 0, 1]
+            for v in range(1, k - 1):
+                e1x = buf[w, v, 0] - x0
+                e1y = buf[w, v, 1] - y0
+                e2x = buf[w, v + 1, 0] - x0
+                e2y = buf[w, v + 1, 1] - y0
+                area2 += e1x * e2y - e2x * e1y
             if not area2 > 0.0:
                 k = 0
         else:
@@ -595,8 +617,26 @@ def voronoi_cells_packed(
     """Cells of ``points[indices]`` among all ``points``, packed as ``(flat, offsets)``.
 
     Small teams (fewer than :data:`INDEX_MIN_POINTS`) take the all-pairs reference, larger
-    ones the grid index; both give the same bits.
+    ones the grid index; both give the same bits. A region whose extent is beyond
+    ``2^±RESCALE_EXPONENT`` is worked on scaled by a power of two (exact), so its squared
+    distances stay normal floats. Inputs are trusted (finite, ``(N, 2)``, a convex
+    counter-clockwise region, generators within 1e10 region sizes of it): the public
+    :func:`voronoi_cells` checks them.
     """
+    span = max(region[:, 0].max() - region[:, 0].min(), region[:, 1].max() - region[:, 1].min())
+    exponent = math.frexp(span)[1]
+    if abs(exponent) <= RESCALE_EXPONENT:
+        return _cells_packed(points, region, indices)
+    down = math.ldexp(1.0, -exponent)
+    flat, offsets = _cells_packed(points * down, region * down, indices)
+    return flat * math.ldexp(1.0, exponent), offsets
+
+
+@njit(cache=True)
+def _cells_packed(
+    points: FloatArray, region: FloatArray, indices: IntArray
+) -> tuple[FloatArray, IntArray]:
+    """:func:`voronoi_cells_packed` at the given scale: snap, then the reference or the index."""
     points = _snap(points, region)
     if points.shape[0] < INDEX_MIN_POINTS:
         return _cells_all_pairs(points, region, indices)
@@ -737,14 +777,15 @@ def _walk_spans(
     return out, out_offsets
 
 
-def _validate(points: ArrayLike, region: ConvexPolygon) -> FloatArray:
-    p = np.ascontiguousarray(points, dtype=np.float64)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 1:
-        raise ValueError(f"voronoi: points must have shape (N, 2) with N ≥ 1; got {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError("voronoi: points must be finite (no NaN or inf)")
+def checked_generators(points: ArrayLike, region: ConvexPolygon, name: str) -> FloatArray:
+    """The checks of the public cell functions (``name`` is the caller): ``points`` a finite
+    real ``(N, 2)`` array within 1e10 region sizes of ``region``, a :class:`ConvexPolygon`."""
     if not isinstance(region, ConvexPolygon):
-        raise TypeError(f"voronoi: region must be a ConvexPolygon; got {type(region).__name__}")
+        raise TypeError(
+            f"{name}.region: must be a ConvexPolygon (or Square); got {type(region).__name__}"
+        )
+    p = points_array(points, f"{name}.points")
+    check_reach(p, region.vertices, f"{name}.points")
     return p
 
 
@@ -752,17 +793,27 @@ def voronoi_cells(points: ArrayLike, region: ConvexPolygon) -> list[FloatArray]:
     """The exact bounded Voronoi cell of every point, each ``(k, 2)`` counter-clockwise.
 
     The cells partition ``region``: they are convex, their interiors are disjoint and their
-    areas sum to the region's area. An empty cell has shape ``(0, 2)``.
+    areas sum to the region's area. An empty cell has shape ``(0, 2)``. Cells are computed
+    relative to their generator, so a vertex carries a rounding error of about ``2⁻⁵²·(D + L)``
+    for a generator at distance ``D`` from a region of size ``L`` (scale-free: any region
+    :class:`ConvexPolygon` accepts, ``L ∈ [1e-150, 1e150]``, gives the same relative accuracy).
+
+    Raises ``TypeError`` unless ``points`` is an array of real numbers and ``region`` a
+    :class:`ConvexPolygon`; ``ValueError`` for a shape other than ``(N, 2)``, a NaN or
+    infinity, or a point farther than 1e10 region sizes from the region (its cell would be
+    wrong by more than about 1e-6 of the region).
     """
-    p = _validate(points, region)
+    p = checked_generators(points, region, "voronoi_cells")
     flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
     return unpack(flat, offsets)
 
 
 def voronoi_cell(points: ArrayLike, index: int, region: ConvexPolygon) -> FloatArray:
     """The cell of ``points[index]`` alone (what one robot needs), identical to
-    ``voronoi_cells(points, region)[index]``."""
-    p = _validate(points, region)
+    ``voronoi_cells(points, region)[index]``, with the same checks (and ``TypeError`` for an
+    ``index`` that is not an integer)."""
+    p = checked_generators(points, region, "voronoi_cell")
+    index = integer(index, "voronoi_cell.index")
     if not -p.shape[0] <= index < p.shape[0]:
         raise IndexError(f"voronoi_cell: index {index} out of range for {p.shape[0]} points")
     flat, offsets = voronoi_cells_packed(
