@@ -18,6 +18,7 @@ __all__ = [
     "EXIT_TERMINATED",
     "EXIT_USAGE",
     "METHODS",
+    "check_int",
     "fail",
     "log",
     "print_table",
@@ -32,6 +33,12 @@ METHODS = ("cvt", "aoc", "aoc-nc")
 def fail(message: str) -> NoReturn:
     print(f"anchorcov: error: {message}", file=sys.stderr)
     raise SystemExit(EXIT_USAGE)
+
+
+def check_int(option: str, value: int | None, low: int, high: int) -> None:
+    """Refuse (one line, exit 2) an integer option outside ``low … high``; None is unset."""
+    if value is not None and not low <= value <= high:
+        fail(f"{option}: must be in {low}…{high}; got {value}")
 
 
 _LOG_LOCK = threading.Lock()

@@ -39,9 +39,11 @@ from ._terminal import (
     EXIT_TERMINATED,
     EXIT_USAGE,
     METHODS,
+    check_int,
     fail,
     print_table,
 )
+from .limits import MAX_JOBS, MAX_SEED, MAX_TRIALS
 from .runtime import cli as runtime_cli
 
 if TYPE_CHECKING:
@@ -165,10 +167,8 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .experiments import METHODS, load_scenario, preflight, simulate
 
-    if args.trials is not None and args.trials < 1:
-        fail(f"--trials: must be ≥ 1; got {args.trials}")
-    if args.seed is not None and args.seed < 0:
-        fail(f"--seed: must be ≥ 0; got {args.seed}")
+    check_int("--trials", args.trials, 1, MAX_TRIALS)
+    check_int("--seed", args.seed, 0, MAX_SEED)
     scenario = load_scenario(args.scenario, args.overrides)
     methods = list(METHODS) if args.method == "all" else [args.method]
     first = scenario.seed if args.seed is None else args.seed
@@ -203,10 +203,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def _check_sweep_args(args: argparse.Namespace) -> None:
-    if args.trials is not None and args.trials < 1:
-        fail(f"--trials: must be ≥ 1; got {args.trials}")
-    if args.jobs is not None and args.jobs < 1:
-        fail(f"--jobs: must be ≥ 1; got {args.jobs}")
+    check_int("--trials", args.trials, 1, MAX_TRIALS)
+    check_int("--jobs", args.jobs, 1, MAX_JOBS)
     if args.dask is not None:
         from .experiments.tasks import SweepError, parse_dask_address
 
@@ -365,8 +363,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     output = Path(args.output)
     if output.suffix.lower() not in (".gif", ".mp4"):
         fail(f"-o: must end in .gif or .mp4; got {args.output!r}")
-    if args.seed is not None and args.seed < 0:
-        fail(f"--seed: must be ≥ 0; got {args.seed}")
+    check_int("--seed", args.seed, 0, MAX_SEED)
     scenario = load_scenario(args.scenario, args.overrides)
     if args.robot is not None and not 0 <= args.robot < scenario.robots.count:
         fail(f"--robot: must be in 0…{scenario.robots.count - 1}; got {args.robot}")

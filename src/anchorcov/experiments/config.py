@@ -59,7 +59,9 @@ from pydantic import (
     model_validator,
 )
 
+from .._files import read_regular
 from ..geometry.density import covariance_problem
+from ..limits import MAX_RESTARTS, MAX_ROBOTS, MAX_SEED, MAX_STEPS, MAX_TRIALS
 
 __all__ = [
     "DEFAULT_METHODS",
@@ -191,7 +193,7 @@ class Robots(BaseModel):
 
     model_config = _FROZEN
 
-    count: Annotated[Int, Field(ge=1)]
+    count: Annotated[Int, Field(ge=1, le=MAX_ROBOTS)]
     positions: tuple[Point, ...] = Field(
         default=(), description="global frame, m; empty: uniform in the nominal workspace"
     )
@@ -564,7 +566,7 @@ class Metrics(BaseModel):
 
     model_config = _FROZEN
 
-    restarts: Annotated[Int, Field(ge=0)] = Field(
+    restarts: Annotated[Int, Field(ge=0, le=MAX_RESTARTS)] = Field(
         description="K random restarts of global CVT to estimate H* (NOTES §7)"
     )
     workspace: Literal["nominal", "agreed"] = Field(
@@ -651,10 +653,12 @@ class Scenario(BaseModel):
 
     name: Annotated[Str, Field(min_length=1)]
     description: Str = ""
-    steps: Annotated[Int, Field(ge=1)] = Field(description="control steps per trial")
+    steps: Annotated[Int, Field(ge=1, le=MAX_STEPS)] = Field(description="control steps per trial")
     dt: PositiveFloat = Field(description="control period, s")
-    seed: Annotated[Int, Field(ge=0)] = Field(description="root seed of every trial's streams")
-    trials: Annotated[Int, Field(ge=1)]
+    seed: Annotated[Int, Field(ge=0, le=MAX_SEED)] = Field(
+        description="root seed of every trial's streams"
+    )
+    trials: Annotated[Int, Field(ge=1, le=MAX_TRIALS)]
     methods: tuple[Method, ...] = Field(
         default=DEFAULT_METHODS, description="the methods the experiment compares, in order"
     )
@@ -1109,16 +1113,16 @@ def load_scenario(name_or_path: str, overrides: Sequence[str] = ()) -> Scenario:
         entry = shipped[text]
         source = str(entry)
         raw = entry.read_bytes()
-    elif looks_like_path or Path(text).is_file():
+    elif looks_like_path or Path(text).exists():
         source = text
         try:
-            raw = Path(text).read_bytes()
+            raw = read_regular(text)
         except OSError as exc:
             raise ConfigError(
                 source,
                 "file",
-                f"cannot be read ({exc.strerror})",
-                "a readable .toml file or a shipped scenario: " + ", ".join(shipped),
+                f"cannot be read ({exc.strerror or type(exc).__name__})",
+                "a readable regular .toml file or a shipped scenario: " + ", ".join(shipped),
             ) from None
     else:
         raise ConfigError(

@@ -16,6 +16,7 @@ shift the draws of another.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,9 +44,12 @@ __all__ = [
     "METHODS",
     "Trial",
     "TrialStart",
+    "available_memory",
     "build_density",
+    "check_memory",
     "preflight",
     "prepare",
+    "run_memory_bytes",
     "simulate",
     "trial_start",
 ]
@@ -174,13 +178,58 @@ def agent_config(s: Scenario, method: str, seed: int, robot_id: int) -> AgentCon
     return _agents(s, method, trial_start(s, seed))[robot_id].config
 
 
+# Memory of one run, measured (issue 13): every state is recorded, ~200-320 B per robot and
+# step in the simulation and its per-step table, plus ~1.2 kB per step whatever the team size,
+# and the network's dense N × N preflight; the estimate rounds these up.
+_BYTES_PER_ROBOT_STEP = 384
+_BYTES_PER_STEP = 1536
+_BYTES_PER_ROBOT_PAIR = 24
+
+
+def run_memory_bytes(s: Scenario) -> int:
+    """An upper estimate of the memory one run of ``s`` needs beyond the interpreter's own."""
+    n, states = s.robots.count, s.steps + 1
+    return states * (_BYTES_PER_STEP + _BYTES_PER_ROBOT_STEP * n) + _BYTES_PER_ROBOT_PAIR * n * n
+
+
+def available_memory() -> int | None:
+    """Bytes this machine can still give a process (Linux ``MemAvailable``), or None if unknown."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def check_memory(s: Scenario) -> None:
+    """Refuse (SimulationError) a run that would need more memory than this machine has, before
+    anything is allocated: steps × robots is the size of what a run records."""
+    need = run_memory_bytes(s)
+    have = available_memory()
+    if have is not None and need > have:
+        gib = 2.0**30
+        raise SimulationError(
+            f"steps, robots.count: a run of {s.steps} steps with {s.robots.count} robots needs "
+            f"about {need / gib:.1f} GiB, more than the {have / gib:.1f} GiB this machine has "
+            "available; allowed: fewer steps or robots (memory grows with steps × robots)"
+        )
+
+
 def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None:
-    """Refuse, before anything runs, what some run would refuse midway: an unknown method, or a
-    disconnected initial graph where boundary consensus needs a connected one."""
+    """Refuse, before anything runs, what some run would refuse midway: an unknown method, a run
+    larger than this machine's memory, or a disconnected initial graph where boundary consensus
+    needs a connected one."""
     methods = list(methods)
     for m in methods:
         if m not in METHODS:
             raise SimulationError(f"method: unknown {m!r}; allowed: {', '.join(METHODS)}")
+    check_memory(s)
     if "aoc" not in methods:
         return
     for seed in seeds:
