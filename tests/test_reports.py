@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
 from anchorcov.experiments import load_scenario, scenario_hash, scenario_to_dict, simulate
 from anchorcov.experiments.config import Scenario
+from anchorcov.experiments.results import ResultsDir
 from anchorcov.reports import (
     animate,
     draw_figures,
@@ -104,7 +104,6 @@ def _write_scenario(
             folder.mkdir(parents=True, exist_ok=True)
             for seed in seeds:
                 result = simulate(s, method, seed)
-                pq.write_table(_rows(result), folder / f"p{index}-s{seed}.parquet")
                 summary = {
                     **result.summary(),
                     "scenario": name,
@@ -114,7 +113,8 @@ def _write_scenario(
                     "task_id": f"{name}/{method}/p{index}-s{seed}",
                     "config_hash": scenario_hash(s),
                 }
-                (folder / f"p{index}-s{seed}.json").write_text(json.dumps(summary))
+                # The sweep's writer: the marker carries the checksums the reader verifies.
+                ResultsDir(out).write_task(name, method, index, seed, _rows(result), summary)
     return {
         "config": config,
         "hash": scenario_hash(base),
@@ -180,9 +180,13 @@ def build_results(out: Path) -> Path:
             plot={"frames": [0, 6, STEPS]},
         ),
     }
-    manifest = {"format": 1, "package_version": "0.1.0", "scenarios": scenarios, "runs": []}
-    (out / "manifest.json").write_text(json.dumps(manifest))
+    _write_manifest(out, {"package_version": "0.1.0", "scenarios": scenarios, "runs": []})
     return out
+
+
+def _write_manifest(out: Path, manifest: dict[str, Any]) -> None:
+    """A manifest as the sweep writes it (sealed with its checksum)."""
+    ResultsDir(out).write_manifest(manifest)
 
 
 @pytest.fixture(scope="session")
@@ -258,14 +262,13 @@ def test_pngs_are_valid_images(figures: list[Path]):
 def test_plot_results_and_write_report_on_their_own(tmp_path: Path):
     """The public entry points: PNG and SVG on request, and a report that draws its figures."""
     manifest = {
-        "format": 1,
         "package_version": "0.1.0",
         "scenarios": {
             "small": _write_scenario(tmp_path, "small", [], [[]], ("cvt", "aoc"), (0, 1))
         },
         "runs": [],
     }
-    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    _write_manifest(tmp_path, manifest)
     paths = plot_results(tmp_path, ("png", "svg"))
     assert [p.name for p in paths] == ["small_coverage.png", "small_coverage.svg"]
     assert "<svg" in paths[1].read_text(encoding="utf-8")[:2000]
@@ -277,7 +280,7 @@ def test_plot_results_and_write_report_on_their_own(tmp_path: Path):
 
 
 def test_a_missing_scenario_or_an_empty_directory_does_not_crash(tmp_path: Path):
-    (tmp_path / "manifest.json").write_text(json.dumps({"format": 1, "scenarios": {}}))
+    _write_manifest(tmp_path, {"scenarios": {}})
     assert plot_results(tmp_path) == []
     md, _ = write_report(tmp_path)
     text = md.read_text(encoding="utf-8")
@@ -287,8 +290,7 @@ def test_a_missing_scenario_or_an_empty_directory_does_not_crash(tmp_path: Path)
 def test_a_scenario_that_no_longer_validates_is_skipped_with_a_warning(tmp_path: Path):
     entry = _write_scenario(tmp_path, "orientation", [], [[]], ("aoc",), (0,))
     entry["config"]["workspace"]["radius"] = -1.0  # as if written by another version
-    manifest = {"format": 1, "scenarios": {"orientation": entry}, "runs": []}
-    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    _write_manifest(tmp_path, {"scenarios": {"orientation": entry}, "runs": []})
     with pytest.warns(UserWarning, match="orientation: figures not drawn: .*workspace.radius"):
         assert plot_results(tmp_path) == []
 

@@ -31,6 +31,11 @@ ADDED = {
     "task_id",
     "config_hash",
     "wall_s",
+    # The marker's integrity keys (results format 2).
+    "results_format",
+    "parquet_size",
+    "parquet_sha256",
+    "marker_sha256",
 }
 
 
@@ -84,6 +89,7 @@ def _files(out: Path) -> dict[str, tuple[int, int]]:
 def _summary(path: Path) -> dict[str, Any]:
     data = json.loads(path.read_text())
     data.pop("wall_s")
+    data.pop("marker_sha256")  # covers wall_s
     return data
 
 
@@ -123,8 +129,9 @@ def test_sweep_writes_the_layout(tiny, tmp_path, capsys):
     scenario = load_scenario(str(tiny))
 
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["format"] == 1
+    assert manifest["format"] == 2
     assert {"package_version", "created", "updated", "scenarios", "runs"} <= set(manifest)
+    assert list(manifest)[-1] == "manifest_sha256"
     entry = manifest["scenarios"]["tiny"]
     assert entry["hash"] == scenario_hash(scenario)
     assert entry["config"] == scenario_to_dict(scenario)

@@ -4,25 +4,41 @@ Layout (other code reads it; the names are the contract)::
 
     OUT/manifest.json
     OUT/<scenario>/tasks/<method>/p<point>-s<seed>.parquet   per-step rows of one task
-    OUT/<scenario>/tasks/<method>/p<point>-s<seed>.json      the task's summary; written LAST
-    OUT/<scenario>/summary.csv                               one row per finished task
+    OUT/<scenario>/tasks/<method>/p<point>-s<seed>.json      the task's marker; written LAST
+    OUT/<scenario>/summary.csv                               one row per verified task
 
-A task is *finished* when its ``.json`` exists (next to its ``.parquet``). Every file is written
-atomically (temporary file in the same directory, flush, fsync, ``os.replace``) and the ``.json``
-only after the ``.parquet`` is in place, so a crash or a full disk never leaves a task that looks
-finished; a ``.parquet`` without its ``.json`` is simply recomputed. Parquet files are written
-with fixed settings and no timestamps, so the same task gives byte-identical files; the summary's
-``wall_s`` is the only field that changes from run to run.
+Every file is written atomically (temporary file in the same directory, flush, fsync,
+``os.replace``) and a task's ``.json`` only after its ``.parquet`` is in place, so a crash or a
+full disk never leaves a task that looks finished; a ``.parquet`` without its ``.json`` is
+simply recomputed. Parquet files are written with fixed settings and no timestamps, so the same
+task gives byte-identical files; the summary's ``wall_s`` is the only field that changes from
+run to run.
 
-``manifest.json`` records, per scenario, the base configuration and its hash (a results directory
-never mixes configurations), the methods, the seeds run so far, the sweep points and the start
-and end of every sweep.
+Verification contract (results format 2). A task is *finished* only when its marker
+*verifies*: the marker is the task's summary plus ``results_format``, the identity of the task
+(``scenario``, ``method``, ``point``, ``seed``, ``task_id``, which must agree with where the
+file lies), ``config_hash`` (the hash of the sweep point's configuration), ``parquet_size`` and
+``parquet_sha256`` (of the parquet's bytes) and, as its last key, ``marker_sha256``: the SHA-256
+of the canonical JSON (sorted keys, no spaces, ASCII) of every other key. The manifest carries
+``manifest_sha256`` the same way. A truncated, swapped or edited file therefore no longer
+verifies; the checksums catch damage and hand edits, not forgery (anyone can recompute them).
+A sweep recomputes a task that does not verify, or whose ``config_hash`` is not its point's
+hash now, and says which and why; :mod:`anchorcov.experiments.verify` does the checking, and the
+figures and report refuse a directory with a damaged task. ``manifest.json`` records, per
+scenario, the base configuration and its hash (a results directory never mixes
+configurations), the methods, the seeds run so far, the sweep points (with their hashes) and
+the start and end of every sweep. A damaged manifest is refused with one line (delete it, and
+the next sweep rebuilds it from the task markers that verify and match its configuration; a
+marker of another configuration makes that sweep refuse the directory instead). A directory of
+results format 1 (no checksums) is still accepted by a sweep, which recomputes every task and
+upgrades it; the figures and report refuse it until then.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import os
@@ -44,25 +60,41 @@ from .config import Scenario, scenario_hash, scenario_to_dict
 
 __all__ = [
     "FORMAT",
+    "MANIFEST_CHECKSUM",
+    "MARKER_CHECKSUM",
+    "MARKER_KEYS",
     "METHOD_ORDER",
     "STEP_SCHEMA",
     "PointInfo",
     "ResultsDir",
     "ResultsError",
+    "ResultsFileError",
     "atomic_write_bytes",
+    "canonical_sha256",
+    "is_json",
     "parquet_bytes",
+    "parse_json",
     "read_steps",
+    "seal_problem",
+    "sealed",
     "step_columns",
     "steps_table",
+    "summary_csv_bytes",
     "task_id",
     "task_stem",
     "timestamp",
 ]
 
-FORMAT = 1
+FORMAT = 2
+# Formats a sweep can still read: format 1 had no checksums; its tasks are recomputed.
+_READABLE_FORMATS = (1, 2)
 # Rows of summary.csv and listings follow the paper's order of methods.
 METHOD_ORDER = ("cvt", "aoc", "aoc-nc")
 _TMP_PREFIX = ".tmp-"
+MANIFEST_CHECKSUM = "manifest_sha256"
+MARKER_CHECKSUM = "marker_sha256"
+# Keys a marker adds to the task's summary to make it verifiable; not part of summary.csv.
+MARKER_KEYS = ("results_format", "parquet_size", "parquet_sha256", MARKER_CHECKSUM)
 
 _LIST = pa.list_(pa.float64())
 STEP_SCHEMA = pa.schema(
@@ -99,12 +131,29 @@ _PARQUET_OPTIONS: dict[str, Any] = {
 _CSV_LEAD = ("task_id", "scenario", "point", "point_label", "method", "seed")
 _CSV_TAIL = ("overrides", "config_hash", "wall_s")
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+# The file name (without suffix) of a task, exactly as task_stem writes it.
+_MARKER_NAME = re.compile(r"p(?P<point>0|[1-9][0-9]*)-s(?P<seed>0|[1-9][0-9]*)")
 
 
 class ResultsError(Exception):
     """A results directory that cannot be used: unwritable, full, or made by another config.
 
     The message is one line and says what to do (usually: choose another ``--out``)."""
+
+
+class ResultsFileError(ResultsError, OSError):
+    """A file of a results directory that cannot be read or does not verify (damaged, edited,
+    of another format).
+
+    Also an :class:`OSError`, as :class:`gzip.BadGzipFile` is: whoever reports unreadable files
+    in one line reports these too. The message is one line, names the file and says what to do.
+    """
+
+    def __init__(self, message: str, path: Path | None = None, *, damaged: bool = False) -> None:
+        super().__init__(message)
+        self.path = path
+        # True when the file is there and readable but its content does not verify.
+        self.damaged = damaged
 
 
 def timestamp() -> str:
@@ -156,6 +205,132 @@ def _fsync_dir(folder: Path) -> None:
 
 def _json_bytes(data: Any) -> bytes:
     return (json.dumps(data, indent=2) + "\n").encode("utf-8")
+
+
+# --- self-verifying JSON --------------------------------------------------------------------------
+
+_NOT_JSON = object()
+
+
+def parse_json(raw: bytes) -> Any:
+    """``raw`` parsed as JSON, or a sentinel that is no JSON value when it is not JSON."""
+    try:
+        return json.loads(raw)
+    except (ValueError, RecursionError):  # bad bytes, bad text, absurd nesting or digits
+        return _NOT_JSON
+
+
+def is_json(value: Any) -> bool:
+    """False for the sentinel :func:`parse_json` returns for bytes that are not JSON."""
+    return value is not _NOT_JSON
+
+
+def canonical_sha256(data: Any) -> str:
+    """SHA-256 (hex) of ``data`` as canonical JSON: sorted keys, no spaces, ASCII.
+
+    A JSON document read back gives the same canonical text as the data it was written from
+    (floats print as their shortest round-trip form), so the digest survives any formatting.
+    """
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
+
+
+def sealed(body: Mapping[str, Any], key: str) -> dict[str, Any]:
+    """``body`` with ``key`` added last: the :func:`canonical_sha256` of ``body``."""
+    data = {k: v for k, v in body.items() if k != key}
+    return {**data, key: canonical_sha256(data)}
+
+
+def seal_problem(data: Mapping[str, Any], key: str) -> str | None:
+    """Why ``data`` does not verify against its own checksum under ``key``; None when it does."""
+    recorded = data.get(key)
+    if not isinstance(recorded, str):
+        return "no checksum"
+    try:
+        digest = canonical_sha256({k: v for k, v in data.items() if k != key})
+    except (ValueError, RecursionError):
+        return "not canonical JSON"
+    return None if recorded == digest else "checksum mismatch (edited or damaged)"
+
+
+def _is_int(value: Any) -> bool:
+    # JSON true is a Python int too; it is no index, seed or format.
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_name(value: Any) -> bool:
+    return isinstance(value, str) and _SAFE_NAME.fullmatch(value) is not None
+
+
+def _point_problem(where: str, point: Any) -> str | None:
+    if not isinstance(point, dict):
+        return f"{where}: must be a table"
+    if not _is_int(point.get("index")) or point["index"] < 0:
+        return f"{where}.index: must be an integer ≥ 0"
+    if not isinstance(point.get("label", ""), str):
+        return f"{where}.label: must be text"
+    overrides = point.get("overrides", [])
+    if not isinstance(overrides, list) or not all(
+        isinstance(o, list) and len(o) == 2 and isinstance(o[0], str) for o in overrides
+    ):
+        return f"{where}.overrides: must be a list of [key, value] pairs"
+    if not isinstance(point.get("hash"), str):
+        return f"{where}.hash: must be text"
+    return None
+
+
+def _entry_problem(name: Any, entry: Any) -> str | None:
+    if not _is_name(name):
+        return f"scenarios: {name!r} is no scenario name"
+    where = f"scenarios.{name}"
+    if not isinstance(entry, dict):
+        return f"{where}: must be a table"
+    if not isinstance(entry.get("config"), dict):
+        return f"{where}.config: must be a table"
+    if not isinstance(entry.get("hash"), str):
+        return f"{where}.hash: must be text"
+    methods = entry.get("methods")
+    if not isinstance(methods, list) or not all(_is_name(m) for m in methods):
+        return f"{where}.methods: must be a list of method names"
+    seeds = entry.get("seeds")
+    if not isinstance(seeds, list) or not all(_is_int(s) and s >= 0 for s in seeds):
+        return f"{where}.seeds: must be a list of integers ≥ 0"
+    points = entry.get("points")
+    if not isinstance(points, list) or not points:
+        return f"{where}.points: must be a non-empty list of sweep points"
+    for i, point in enumerate(points):
+        problem = _point_problem(f"{where}.points[{i}]", point)
+        if problem is not None:
+            return problem
+    if len({p["index"] for p in points}) != len(points):
+        return f"{where}.points: two points share an index"
+    return None
+
+
+def _manifest_problem(data: Any) -> str | None:
+    """Why ``data`` is no usable manifest (the field and what is wrong); None when it is."""
+    if not is_json(data):
+        return "not JSON"
+    if not isinstance(data, dict):
+        return "not a JSON object"
+    if data.get("format") == FORMAT:
+        problem = seal_problem(data, MANIFEST_CHECKSUM)
+        if problem is not None:
+            return problem
+    for key in ("package_version", "created", "updated"):
+        if not isinstance(data.get(key, ""), str):
+            return f"{key}: must be text"
+    scenarios = data.get("scenarios")
+    if not isinstance(scenarios, dict):
+        return "scenarios: must be a table of scenarios"
+    for name, entry in scenarios.items():
+        problem = _entry_problem(name, entry)
+        if problem is not None:
+            return problem
+    runs = data.get("runs", [])
+    if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs):
+        return "runs: must be a list of runs"
+    return None
 
 
 # --- per-step table -------------------------------------------------------------------------------
@@ -310,44 +485,66 @@ class ResultsDir:
         stem = self.task_dir(scenario, method) / task_stem(point, seed)
         return stem.with_suffix(".parquet"), stem.with_suffix(".json")
 
-    def is_finished(self, scenario: str, method: str, point: int, seed: int) -> bool:
-        """True when the task's summary marker and its per-step table are both in place."""
-        table, marker = self.task_paths(scenario, method, point, seed)
-        return marker.is_file() and table.is_file()
+    def marker_names(self, scenario: str) -> list[tuple[str, int, int]]:
+        """``(method, point, seed)`` of every file in ``scenario``'s task folders named like a
+        task's marker (whatever it holds), sorted."""
+        found = []
+        for marker in (self.root / scenario / "tasks").glob("*/p*-s*.json"):
+            named = _MARKER_NAME.fullmatch(marker.stem)
+            if named is not None and _is_name(marker.parent.name):
+                found.append((marker.parent.name, int(named["point"]), int(named["seed"])))
+        return sorted(found)
 
     # -- manifest ----------------------------------------------------------------------------------
 
     def read_manifest(self) -> dict[str, Any] | None:
-        """The manifest, or None when the directory has none yet."""
+        """The manifest, checked (shape, and its checksum from format 2 on), or None when the
+        directory has none yet. Raises :class:`ResultsFileError` (one line naming the file) for
+        a manifest that cannot be read, is damaged or edited, or is of an unknown format."""
+        path = self.manifest_path
         try:
-            raw = self.manifest_path.read_bytes()
+            raw = path.read_bytes()
         except FileNotFoundError:
             return None
         except NotADirectoryError:
-            raise ResultsError(
+            raise ResultsFileError(
                 f"cannot use {self.root} as a results directory: a parent is a file; "
-                "choose another --out DIR"
+                "choose another --out DIR",
+                path,
             ) from None
         except OSError as exc:
-            raise ResultsError(
-                f"cannot read {self.manifest_path}: {_os_problem(exc)}; choose another --out DIR"
+            raise ResultsFileError(
+                f"cannot read {path}: {_os_problem(exc)}; choose another --out DIR", path
             ) from None
-        try:
-            data = json.loads(raw)
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            data = None
-        if not isinstance(data, dict) or data.get("format") != FORMAT:
-            raise ResultsError(
-                f"{self.manifest_path} is not an anchorcov results manifest (format {FORMAT}); "
-                "choose another --out DIR"
+        data = parse_json(raw)
+        version = data.get("format") if isinstance(data, dict) else None
+        if _is_int(version) and version not in _READABLE_FORMATS:
+            raise ResultsFileError(
+                f"{path}: results format {version}, which this anchorcov cannot read (it reads "
+                f"formats {', '.join(map(str, _READABLE_FORMATS))}); choose another --out DIR",
+                path,
+            )
+        problem = _manifest_problem(data)
+        if problem is not None:
+            raise ResultsFileError(
+                f"{path} is damaged ({problem}); delete it and rerun the same sweep to rebuild "
+                "it from the task files, or choose another --out DIR",
+                path,
+                damaged=True,
             )
         return data
 
-    def recorded_config(self, name: str) -> dict[str, Any] | None:
-        """The base configuration recorded for scenario ``name``, if any."""
+    def recorded_entry(self, name: str) -> dict[str, Any] | None:
+        """What the manifest records of scenario ``name`` (config, hash, methods, seeds,
+        points), or None when it records nothing of it (or there is no manifest)."""
         manifest = self.read_manifest()
         entry = (manifest or {}).get("scenarios", {}).get(name)
-        return entry.get("config") if isinstance(entry, dict) else None
+        return entry if isinstance(entry, dict) else None
+
+    def recorded_config(self, name: str) -> dict[str, Any] | None:
+        """The base configuration recorded for scenario ``name``, if any."""
+        entry = self.recorded_entry(name)
+        return entry["config"] if entry is not None else None
 
     def check(self, base: Scenario) -> dict[str, Any] | None:
         """Refuse (ResultsError) a scenario this directory cannot take; return the manifest.
@@ -404,7 +601,7 @@ class ResultsDir:
         }
         manifest["package_version"] = __version__
         manifest["updated"] = now
-        self._write_manifest(manifest)
+        self.write_manifest(manifest)
 
     def record_run(
         self,
@@ -433,11 +630,13 @@ class ResultsDir:
             }
         )
         manifest["updated"] = now
-        self._write_manifest(manifest)
+        self.write_manifest(manifest)
 
-    def _write_manifest(self, manifest: Mapping[str, Any]) -> None:
+    def write_manifest(self, manifest: Mapping[str, Any]) -> None:
+        """Write ``manifest`` in this format, sealed with its checksum (its last key)."""
         self._mkdir(self.root)
-        self._write(self.manifest_path, _json_bytes(manifest))
+        body = {**manifest, "format": FORMAT}
+        self._write(self.manifest_path, _json_bytes(sealed(body, MANIFEST_CHECKSUM)))
 
     # -- tasks -------------------------------------------------------------------------------------
 
@@ -459,52 +658,28 @@ class ResultsDir:
         table: pa.Table,
         summary: Mapping[str, Any],
     ) -> None:
-        """Write a task's per-step table, then its summary (the marker that it is finished)."""
+        """Write a task's per-step table, then its marker (the sign that it is finished): the
+        summary, the parquet's size and SHA-256, sealed with the marker's own checksum."""
         table_path, marker = self.task_paths(scenario, method, point, seed)
         self._mkdir(table_path.parent)
         # A stale marker must not vouch for a table that is about to be replaced.
         self._unlink(marker)
-        self._write(table_path, parquet_bytes(table))
-        self._write(marker, _json_bytes(dict(summary)))
+        data = parquet_bytes(table)
+        body = {
+            **{k: v for k, v in summary.items() if k not in MARKER_KEYS},
+            "results_format": FORMAT,
+            "parquet_size": len(data),
+            "parquet_sha256": hashlib.sha256(data).hexdigest(),
+        }
+        self._write(table_path, data)
+        self._write(marker, _json_bytes(sealed(body, MARKER_CHECKSUM)))
 
-    def summaries(self, scenario: str) -> list[dict[str, Any]]:
-        """Summaries of every finished task of ``scenario``, in (point, method, seed) order."""
-        tasks = self.root / scenario / "tasks"
-        rows = []
-        for marker in sorted(tasks.glob("*/p*-s*.json")):
-            if not marker.with_suffix(".parquet").is_file():
-                continue
-            try:
-                rows.append(json.loads(marker.read_bytes()))
-            except OSError as exc:
-                raise ResultsError(f"cannot read {marker}: {_os_problem(exc)}") from None
-            except (UnicodeDecodeError, json.JSONDecodeError):
-                raise ResultsError(
-                    f"{marker} is not a task summary (edited by hand?); delete it to recompute"
-                ) from None
-
-        def order(row: Mapping[str, Any]) -> tuple[int, int, str, int]:
-            method = str(row.get("method", ""))
-            rank = METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER)
-            return int(row.get("point", 0)), rank, method, int(row.get("seed", 0))
-
-        return sorted(rows, key=order)
-
-    def write_summary_csv(self, scenario: str) -> Path:
-        """Rebuild ``OUT/<scenario>/summary.csv`` from the finished tasks on disk."""
-        rows = self.summaries(scenario)
-        keys: dict[str, None] = dict.fromkeys(_CSV_LEAD)
-        for row in rows:
-            keys.update(dict.fromkeys(k for k in row if k not in _CSV_TAIL))
-        keys.update(dict.fromkeys(_CSV_TAIL))
-        text = io.StringIO()
-        writer = csv.writer(text, lineterminator="\n")
-        writer.writerow(keys)
-        for row in rows:
-            writer.writerow([_csv_cell(row.get(k)) for k in keys])
+    def write_summary_csv(self, scenario: str, rows: Sequence[Mapping[str, Any]]) -> Path:
+        """Write ``OUT/<scenario>/summary.csv`` from the verified tasks' summaries ``rows``
+        (in the order of :func:`anchorcov.experiments.verify.check_recorded`)."""
         path = self.root / scenario / "summary.csv"
         self._mkdir(path.parent)
-        self._write(path, text.getvalue().encode("utf-8"))
+        self._write(path, summary_csv_bytes(rows))
         return path
 
     # -- guarded file system calls -----------------------------------------------------------------
@@ -530,6 +705,22 @@ class ResultsDir:
             path.unlink(missing_ok=True)
         except OSError as exc:
             raise ResultsError(f"cannot remove {path}: {_os_problem(exc)}") from None
+
+
+def summary_csv_bytes(rows: Sequence[Mapping[str, Any]]) -> bytes:
+    """The text of a ``summary.csv``: one row per summary, the lead columns first, then the
+    summaries' own keys in the order they are written, ``overrides``, ``config_hash`` and
+    ``wall_s`` last; a marker's integrity keys are no part of it."""
+    keys: dict[str, None] = dict.fromkeys(_CSV_LEAD)
+    for row in rows:
+        keys.update(dict.fromkeys(k for k in row if k not in _CSV_TAIL and k not in MARKER_KEYS))
+    keys.update(dict.fromkeys(_CSV_TAIL))
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(keys)
+    for row in rows:
+        writer.writerow([_csv_cell(row.get(k)) for k in keys])
+    return text.getvalue().encode("utf-8")
 
 
 def _csv_cell(value: Any) -> Any:

@@ -8,8 +8,9 @@ another machine, and one writer keeps the atomic-write and finished-marker rules
 so the files do not depend on which executor ran the task.
 
 :func:`run_sweeps` plans the tasks of one or more scenarios, refuses a results directory made
-with another configuration before anything runs, skips finished tasks, runs the rest and writes
-them as they finish (see :mod:`anchorcov.experiments.results` for the layout).
+with another configuration before anything runs, skips finished tasks (whose files verify, see
+:mod:`anchorcov.experiments.verify`), runs the rest, damaged ones included, and writes them as
+they finish (see :mod:`anchorcov.experiments.results` for the layout).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from .results import (
     timestamp,
 )
 from .runner import preflight, simulate
+from .verify import adopt_unrecorded, check_recorded, check_task
 
 __all__ = [
     "SweepError",
@@ -367,9 +369,19 @@ def _execute(
 # --- sweeps ---------------------------------------------------------------------------------------
 
 
+# More tasks than this damaged for one reason are reported in one line, not one line each.
+_DAMAGE_LINES_PER_REASON = 3
+
+
 @dataclass
 class SweepReport:
-    """What one scenario's sweep did."""
+    """What one scenario's sweep did.
+
+    ``damaged``: ``(task_id, reason)`` of every task of this sweep whose files were there but
+    did not verify (or were made with another configuration), so it was recomputed.
+    ``left_out``: the same for damaged tasks the manifest records but this sweep does not run
+    (other seeds): not recomputed, and left out of ``summary.csv``.
+    """
 
     scenario: str
     tasks_total: int
@@ -379,6 +391,31 @@ class SweepReport:
     status: str = "complete"
     started: str = ""
     plan: SweepPlan | None = field(default=None, repr=False)
+    damaged: list[tuple[str, str]] = field(default_factory=list)
+    left_out: list[tuple[str, str]] = field(default_factory=list)
+
+    def damage_lines(self) -> list[str]:
+        """One line per damaged task (``recomputing tiny/aoc/p0-s1: parquet checksum
+        mismatch``), or, for more than a few tasks with the same reason, one line for them all
+        (``recomputing 12 tasks of tiny (tiny/cvt/p0-s0, …): written without checksums``)."""
+        lines = _grouped("recomputing", self.scenario, self.damaged)
+        lines += _grouped(
+            "not in this sweep, left out of summary.csv:", self.scenario, self.left_out
+        )
+        return lines
+
+
+def _grouped(verb: str, scenario: str, tasks: Sequence[tuple[str, str]]) -> list[str]:
+    by_reason: dict[str, list[str]] = {}
+    for task, reason in tasks:
+        by_reason.setdefault(reason, []).append(task)
+    lines = []
+    for reason, ids in by_reason.items():
+        if len(ids) > _DAMAGE_LINES_PER_REASON:
+            lines.append(f"{verb} {len(ids)} tasks of {scenario} ({ids[0]}, …): {reason}")
+        else:
+            lines += [f"{verb} {task}: {reason}" for task in ids]
+    return lines
 
 
 def _adopt_recorded_trials(results: ResultsDir, base: Scenario) -> Scenario:
@@ -408,9 +445,14 @@ def run_sweeps(
 
     ``trials`` seeds per scenario (default each scenario's ``trials``); ``jobs`` local worker
     processes (default :func:`default_jobs`; 1 runs in this process) or ``dask`` the address of
-    a running Dask scheduler. Finished tasks are skipped; each finished task is written as soon
-    as it arrives, so an interruption (KeyboardInterrupt, a failure) keeps them. After the run,
-    every scenario's ``summary.csv`` is rebuilt and the run is recorded in the manifest.
+    a running Dask scheduler. Finished tasks (those whose files verify and whose configuration
+    hash is their point's) are skipped; a task whose files are there but do not verify is
+    recomputed and listed in its report's ``damaged``. Each finished task is written as soon as
+    it arrives, so an interruption (KeyboardInterrupt, a failure) keeps them. After the run,
+    every scenario's ``summary.csv`` is rebuilt from its verified tasks and the run is recorded
+    in the manifest. Without a manifest entry for a scenario (the manifest was deleted), its
+    markers that verify are adopted when they were made with this configuration (their seeds
+    are recorded again), and the directory is refused when they were not.
 
     Raises ResultsError (unusable or mixed directory), SweepError/TaskFailed, ConfigError or
     SimulationError (refused before anything runs) and lets KeyboardInterrupt through.
@@ -429,23 +471,33 @@ def run_sweeps(
         plan_sweep(_adopt_recorded_trials(results, s), s.trials if trials is None else trials)
         for s in scenarios
     ]
+    # Every refusal comes before anything is written.
+    adopted: dict[str, set[int]] = {}
     for plan in plans:
         results.check(plan.base)
+        if results.recorded_entry(plan.name) is None:
+            # No manifest entry says which configuration the scenario's files were made with:
+            # the markers that verify say it, and they must say this one.
+            hashes = {i.index: i.hash for i in plan.infos}
+            adopted[plan.name] = adopt_unrecorded(results, plan.name, hashes)
     reports: list[SweepReport] = []
     todo: list[Task] = []
     for plan in plans:
-        results.register(plan.base, plan.infos, plan.methods, plan.seeds)
+        seeds = set(plan.seeds) | adopted.get(plan.name, set())
+        results.register(plan.base, plan.infos, plan.methods, sorted(seeds))
         results.prepare(plan.name, plan.methods)
         tasks = plan.tasks()
-        left = [
-            t for t in tasks if not results.is_finished(t.scenario_name, t.method, t.point, t.seed)
-        ]
-        reports.append(
-            SweepReport(
-                plan.name, len(tasks), len(tasks) - len(left), started=timestamp(), plan=plan
-            )
-        )
-        todo.extend(left)
+        report = SweepReport(plan.name, len(tasks), 0, started=timestamp(), plan=plan)
+        for t in tasks:
+            digest = plan.info(t.point).hash
+            found = check_task(results, t.scenario_name, t.method, t.point, t.seed, digest)
+            if found.ok:
+                report.tasks_skipped += 1
+                continue
+            if found.damaged:
+                report.damaged.append((t.task_id, found.problem))
+            todo.append(t)
+        reports.append(report)
     by_name = {r.scenario: r for r in reports}
     status = "failed"
     done = 0
@@ -502,7 +554,14 @@ def _finish(results: ResultsDir, reports: Sequence[SweepReport], status: str) ->
             results.record_run(
                 report.scenario, report.started, report.tasks_run, report.tasks_skipped, status
             )
-            report.summary_csv = results.write_summary_csv(report.scenario)
+            entry = results.recorded_entry(report.scenario)
+            checks = check_recorded(results, report.scenario, entry) if entry else []
+            reported = {task for task, _ in report.damaged}
+            report.left_out = [
+                (c.task_id, c.problem) for c in checks if c.damaged and c.task_id not in reported
+            ]
+            rows = [c.summary for c in checks if c.ok and c.summary is not None]
+            report.summary_csv = results.write_summary_csv(report.scenario, rows)
         except ResultsError as exc:
             problem = problem or exc
     # A write problem here is news only if nothing else went wrong first.

@@ -21,10 +21,8 @@ the true density and the nominal workspace; r(t) = H(t) − H* and R(T) = Σ r(t
 from __future__ import annotations
 
 import copy
-import json
 import logging
 import math
-import re
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -48,7 +46,10 @@ from ..experiments.config import (
     scenario_from_dict,
     scenario_to_dict,
 )
+from ..experiments.results import FORMAT as RESULTS_FORMAT
+from ..experiments.results import ResultsDir, ResultsFileError
 from ..experiments.runner import build_density, simulate
+from ..experiments.verify import check_recorded, damaged_message
 from ..geometry import ConvexPolygon, Square, voronoi_cells
 from ..geometry.polygon import FloatArray
 from ..sim.engine import SimulationError
@@ -94,7 +95,6 @@ SCALAR_COLUMNS = (
     "anchor_y",
 )
 LIST_COLUMNS = ("x", "y", "radius", "angle")
-_TASK_NAME = re.compile(r"p(?P<point>\d+)-s(?P<seed>\d+)")
 
 
 # --- results on disk --------------------------------------------------------------------------
@@ -301,52 +301,50 @@ def _points(name: str, entry: Mapping[str, Any], config: dict[str, Any]) -> list
     return points
 
 
-def _load_tasks(root: Path, name: str) -> list[Task]:
-    tasks = []
-    for summary_path in sorted((root / name / "tasks").glob("*/p*-s*.json")):
-        match = _TASK_NAME.fullmatch(summary_path.stem)
-        if match is None:
-            continue
-        try:
-            summary = json.loads(summary_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            # A summary is written last, when the task finished; a broken one is a task that
-            # did not finish cleanly, so it is left out of every figure and table, loudly.
-            log.warning("%s: skipped (%s)", summary_path, exc)
-            continue
-        tasks.append(
-            Task(
-                scenario=name,
-                method=str(summary.get("method", summary_path.parent.name)),
-                point=int(summary.get("point", match["point"])),
-                seed=int(summary.get("seed", match["seed"])),
-                summary=summary,
-                table=summary_path.with_suffix(".parquet"),
-            )
-        )
-    return tasks
-
-
 def load_results(results_dir: Path | str) -> Results:
-    """Read ``manifest.json`` and every finished task (one whose summary JSON exists).
+    """Read ``manifest.json`` and every finished task it records, verified.
 
-    Raises ``FileNotFoundError`` when the directory has no manifest.
+    Raises ``FileNotFoundError`` when the directory has no manifest, and
+    :class:`~anchorcov.experiments.results.ResultsFileError` (one line naming the file; an
+    ``OSError`` too) when the manifest or a finished task does not verify, or the directory is
+    of results format 1 (no checksums): figures of damaged results would look right.
     """
     root = Path(results_dir)
-    manifest_path = root / "manifest.json"
-    if not manifest_path.is_file():
+    store = ResultsDir(root)
+    manifest = store.read_manifest()
+    if manifest is None:
         raise FileNotFoundError(f"{root}: no manifest.json; allowed: a sweep results directory")
-    manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    if manifest["format"] != RESULTS_FORMAT:
+        raise ResultsFileError(
+            f"{store.manifest_path}: results format {manifest['format']}, written without "
+            f"checksums; rerun the same sweep into {root} to recompute its tasks",
+            store.manifest_path,
+        )
     scenarios: dict[str, ScenarioResults] = {}
-    for name, entry in (manifest.get("scenarios") or {}).items():
-        config = dict(entry.get("config") or {})
+    for name, entry in manifest["scenarios"].items():
+        checks = check_recorded(store, name, entry)
+        damaged = [c for c in checks if c.damaged]
+        if damaged:
+            raise ResultsFileError(damaged_message(root, damaged), damaged[0].path, damaged=True)
+        config = dict(entry["config"])
         scenarios[name] = ScenarioResults(
             name=name,
             config=config,
-            methods=list(entry.get("methods") or []),
-            seeds=[int(s) for s in entry.get("seeds") or []],
+            methods=list(entry["methods"]),
+            seeds=list(entry["seeds"]),
             points=_points(name, entry, config),
-            tasks=_load_tasks(root, name),
+            tasks=[
+                Task(
+                    scenario=name,
+                    method=c.method,
+                    point=c.point,
+                    seed=c.seed,
+                    summary=c.summary or {},
+                    table=store.task_paths(name, c.method, c.point, c.seed)[0],
+                )
+                for c in checks
+                if c.ok
+            ],
         )
     return Results(root, manifest, scenarios)
 
