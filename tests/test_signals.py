@@ -160,3 +160,42 @@ def test_a_long_run_ends_with_one_line(signum, status, delay):
     assert "Traceback" not in err and "SystemError" not in err, err
     assert code == status, err
     assert len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_sweep_and_its_pool_workers_end_on_a_signal(tmp_path, signum, status):
+    """A sweep on a local pool: the signal ends the sweep and every worker it started, with one
+    line and the signal's status; finished tasks are kept (the rerun resumes)."""
+    psutil = pytest.importorskip("psutil")
+    out = tmp_path / "results"
+    proc = _anchorcov(
+        "sweep",
+        "small",
+        "--trials",
+        "6",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+        "--set",
+        "steps=20000",
+    )
+    parent = psutil.Process(proc.pid)
+    workers: list[psutil.Process] = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(workers) < 2 and proc.poll() is None:
+        workers = [c for c in parent.children(recursive=True) if c.is_running()]
+        time.sleep(0.1)
+    assert len(workers) >= 2, "the pool never started"
+    time.sleep(1.0)
+    proc.send_signal(signum)
+    sent = time.monotonic()
+    _, err = proc.communicate(timeout=60)
+    _, alive = psutil.wait_procs(workers, timeout=30)
+    gone_after = time.monotonic() - sent
+    assert not alive, f"workers still running {gone_after:.1f} s after the signal: {alive}"
+    assert proc.returncode == status, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "rerun the same command to resume" in lines[0]
