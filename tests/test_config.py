@@ -24,6 +24,7 @@ from anchorcov.experiments import (
     scenario_hash,
     scenario_to_dict,
 )
+from anchorcov.limits import MAX_SEED
 
 # "<source>: <dotted.key>: <what is wrong>; allowed: <what is allowed>"
 MESSAGE = re.compile(
@@ -697,7 +698,7 @@ def _scenario_data(draw: st.DrawFn) -> dict[str, Any]:
         ),
         "steps": steps,
         "dt": (dt := draw(_positive)),
-        "seed": draw(st.integers(0, 2**64)),
+        "seed": draw(st.integers(0, MAX_SEED)),
         "trials": trials,
         "methods": methods,
         "workspace": {"radius": radius, "angle_deg": draw(_finite)},
