@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from anchorcov.agent.messages import MAX_COORDINATE, MAX_MESSAGE_BYTES, AgentMessage
 from anchorcov.agent.observation import Command, Observation
 from anchorcov.geometry import SE2, GaussianMixture, GridDensity, MovingGaussian, Uniform
+from anchorcov.runtime import wire
 from anchorcov.runtime.wire import (
     HEADER_BYTES,
     MAGIC,
@@ -214,7 +215,11 @@ def cmd_bytes(key: bytes | TeamKey | None = None) -> bytes:
     return encode_cmd(5, 7, Command(0.1, -0.2, 0.3), 1.5, -0.4, True, 12, key)
 
 
-SAMPLES = {"state": state_bytes, "obs": obs_bytes, "cmd": cmd_bytes}
+def hello_bytes(key: bytes | TeamKey | None = None) -> bytes:
+    return wire.encode_hello(3, 0xDEADBEEF12345678, 41, key)
+
+
+SAMPLES = {"state": state_bytes, "obs": obs_bytes, "cmd": cmd_bytes, "hello": hello_bytes}
 
 
 def reason(data: bytes, key: bytes | TeamKey | None = None) -> str:
@@ -395,7 +400,7 @@ def test_wrong_magic_schema_kind_and_flags() -> None:
     assert reason(b"X") == "magic"
     assert reason(envelope(3, 5, 7, 0, payload, schema=2)) == "schema"
     assert reason(envelope(3, 5, 7, 0, payload, schema=2)[:10]) == "schema"
-    for kind in (0, 4, 255):
+    for kind in (0, 5, 255):
         assert reason(envelope(kind, 5, 7, 0, payload)) == "kind"
     for flags in (0x02, 0x80, 0xFF):
         assert reason(envelope(3, 5, 7, 0, payload, flags=flags)) == "flags"
@@ -702,6 +707,34 @@ def test_load_key(tmp_path) -> None:
         assert str(path) in str(info.value) and "\n" not in str(info.value)
     with pytest.raises(WireError, match=r"missing\.key"):
         load_key(tmp_path / "missing.key")
+    with pytest.raises(WireError, match="not a regular file"):
+        load_key(tmp_path)  # a directory (a FIFO would block the read)
+
+
+def test_hello_envelope_layout_and_checks() -> None:
+    data = wire.encode_hello(7, 5, 9, None)
+    assert data[6] == wire.KIND_HELLO and len(data) == wire.HEADER_BYTES + 16
+    assert data[wire.HEADER_BYTES :] == (5).to_bytes(8, "big") + (9).to_bytes(8, "big")
+    assert decode(data, None) == wire.HelloEnvelope(7, 5, 9)
+    assert reason(envelope(4, 7, 1, 0, data[wire.HEADER_BYTES :])) == "field"  # step must be 0
+    assert reason(envelope(4, 7, 0, 0, bytes(16))) == "field"  # incarnation and seq >= 1
+    assert reason(envelope(4, 7, 0, 0, bytes(15))) == "length"
+    assert reason(envelope(4, wire.WORLD_ID, 0, 0, data[wire.HEADER_BYTES :])) == "field"
+    assert reason(data, KEY) == "untagged"
+    with pytest.raises(WireError, match=r"hello\.seq"):
+        wire.encode_hello(7, 5, 0, None)
+
+
+def test_a_key_file_readable_by_others_is_named(tmp_path) -> None:
+    path = tmp_path / "team.key"
+    path.write_bytes(KEY)
+    path.chmod(0o600)
+    assert wire.key_file_too_open(path) is None
+    for mode in (0o644, 0o640, 0o604):
+        path.chmod(mode)
+        warning = wire.key_file_too_open(path)
+        assert warning is not None and f"permissions {mode:04o}" in warning
+        assert "too open" in warning and str(path) in warning
 
 
 # -- encoders reject what the wire cannot carry ---------------------------------------------------

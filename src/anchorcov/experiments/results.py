@@ -258,6 +258,12 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
+def _shown(value: Any) -> str:
+    """``repr(value)``, cut short: a damaged file's content must not flood a one-line error."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _is_name(value: Any) -> bool:
     return isinstance(value, str) and _SAFE_NAME.fullmatch(value) is not None
 
@@ -281,7 +287,7 @@ def _point_problem(where: str, point: Any) -> str | None:
 
 def _entry_problem(name: Any, entry: Any) -> str | None:
     if not _is_name(name):
-        return f"scenarios: {name!r} is no scenario name"
+        return f"scenarios: {_shown(name)} is no scenario name"
     where = f"scenarios.{name}"
     if not isinstance(entry, dict):
         return f"{where}: must be a table"
@@ -313,7 +319,9 @@ def _manifest_problem(data: Any) -> str | None:
         return "not JSON"
     if not isinstance(data, dict):
         return "not a JSON object"
-    if data.get("format") == FORMAT:
+    if not _is_int(data.get("format")) or data["format"] not in _READABLE_FORMATS:
+        return f"format: {_shown(data.get('format'))}; allowed: an anchorcov results format"
+    if data["format"] == FORMAT:
         problem = seal_problem(data, MANIFEST_CHECKSUM)
         if problem is not None:
             return problem
@@ -520,8 +528,9 @@ class ResultsDir:
         version = data.get("format") if isinstance(data, dict) else None
         if _is_int(version) and version not in _READABLE_FORMATS:
             raise ResultsFileError(
-                f"{path}: results format {version}, which this anchorcov cannot read (it reads "
-                f"formats {', '.join(map(str, _READABLE_FORMATS))}); choose another --out DIR",
+                f"{path}: results format {_shown(version)}, which this anchorcov cannot read "
+                f"(it reads formats {', '.join(map(str, _READABLE_FORMATS))}); "
+                "choose another --out DIR",
                 path,
             )
         problem = _manifest_problem(data)

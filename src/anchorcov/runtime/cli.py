@@ -2,22 +2,73 @@
 
 :func:`add_parsers` adds their arguments to the ``anchorcov`` parser; ``robot_command``,
 ``world_command`` and ``launch_command`` run them (see :mod:`anchorcov.cli` for the rest and
-``docs/runtime.md`` for the protocol).
+``docs/runtime.md`` for the protocol). Every numeric option is checked, with its allowed range
+in a one-line error (exit 2), before anything starts; a robot and a world end as
+:mod:`.ending` says (one line and 130 / 143 on a signal, never a hang on Zenoh's threads).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
+import sys
+import traceback
+from collections.abc import Callable
 from typing import Any
 
-from .._terminal import METHODS, fail, log, print_table
+from .._terminal import EXIT_USAGE, METHODS, fail, log, print_table
+from .ending import EXIT_BROKEN_PIPE, Ending, say
 
-__all__ = ["add_parsers", "launch_command", "robot_command", "world_command"]
+__all__ = ["MAX_TIMEOUT_S", "add_parsers", "launch_command", "robot_command", "world_command"]
+
+#: The longest ``launch --timeout``: a week.
+MAX_TIMEOUT_S = 7 * 24 * 3600.0
+
+
+def _integer(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an integer in [low, high], else a message with that range."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}]; got {text!r}")
+        return value
+
+    return parse
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1]; got {text!r}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 < value <= MAX_TIMEOUT_S:  # NaN and inf fail too
+        raise argparse.ArgumentTypeError(
+            f"must be a number of seconds in (0, {MAX_TIMEOUT_S:g}]; got {text!r}"
+        )
+    return value
 
 
 def add_parsers(sub: Any) -> None:
     """``robot``, ``world`` and ``launch``: the team as separate processes over Zenoh."""
+
+    from ..limits import MAX_ROBOTS, MAX_SEED
+    from .launch import MAX_LAUNCH_ROBOTS
 
     def common(p: argparse.ArgumentParser, positional: bool) -> None:
         if positional:
@@ -25,7 +76,8 @@ def add_parsers(sub: Any) -> None:
         else:
             p.add_argument("--scenario", required=True, help="a shipped scenario or a .toml file")
         p.add_argument("--method", default="aoc", choices=list(METHODS))
-        p.add_argument("--seed", type=int, default=None, help="trial seed (default: scenario's)")
+        seed = _integer(0, MAX_SEED)
+        p.add_argument("--seed", type=seed, default=None, help="trial seed (default: scenario's)")
         p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
         p.add_argument("--team", default="team", help="team name, the key prefix's last part")
         p.add_argument("--key-file", default=None, help="shared team key: HMAC-SHA256 tags")
@@ -45,13 +97,13 @@ def add_parsers(sub: Any) -> None:
         )
 
     robot = sub.add_parser("robot", help="one robot agent in this process (over Zenoh)")
-    robot.add_argument("--id", type=int, required=True, dest="robot_id")
+    robot.add_argument("--id", type=_integer(0, MAX_ROBOTS - 1), required=True, dest="robot_id")
     common(robot, positional=False)
     run_id(robot)
     zenoh_opts(robot, "peer")
     robot.add_argument(
         "--drop",
-        type=float,
+        type=_probability,
         default=None,
         help="drop own messages with prob. P (default: the scenario's network.drop)",
     )
@@ -64,10 +116,15 @@ def add_parsers(sub: Any) -> None:
 
     launch = sub.add_parser("launch", help="a world and N robot processes on 127.0.0.1")
     common(launch, positional=True)
-    launch.add_argument("--robots", type=int, default=None, help="team size (robots.count)")
+    launch.add_argument(
+        "--robots",
+        type=_integer(1, MAX_LAUNCH_ROBOTS),
+        default=None,
+        help=f"team size (robots.count), at most {MAX_LAUNCH_ROBOTS} processes",
+    )
     launch.add_argument(
         "--drop",
-        type=float,
+        type=_probability,
         default=None,
         help="message loss P at each sender (default: the scenario's network.drop)",
     )
@@ -77,20 +134,29 @@ def add_parsers(sub: Any) -> None:
     launch.add_argument(
         "--restart", action="append", default=[], metavar="ROBOT@STEP", help="start it again"
     )
-    launch.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit, s")
+    launch.add_argument(
+        "--timeout",
+        type=_seconds,
+        default=600.0,
+        help=f"wall-clock limit, s, in (0, {MAX_TIMEOUT_S:g}]",
+    )
     launch.add_argument("--log-dir", default=None, help="write each process's output here")
     launch.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
-def _runtime_key(args: argparse.Namespace) -> bytes | None:
-    from .wire import WireError, load_key
+def _runtime_key(args: argparse.Namespace) -> tuple[bytes | None, str | None]:
+    """The team key of ``--key-file`` (or a one-line refusal) and, if the file is readable by
+    others, the warning to log."""
+    from .wire import WireError, key_file_too_open, load_key
 
     if args.key_file is None:
-        return None
+        return None, None
     try:
-        return load_key(args.key_file)
+        key = load_key(args.key_file)
     except WireError as exc:
         fail(str(exc))
+    warning = key_file_too_open(args.key_file)
+    return key, None if warning is None else f"anchorcov: warning: {warning}"
 
 
 def _runtime_scenario(args: argparse.Namespace) -> Any:
@@ -106,18 +172,6 @@ def _runtime_scenario(args: argparse.Namespace) -> Any:
     return load_scenario(args.scenario, args.overrides)
 
 
-def _check_drop(drop: float | None) -> None:
-    """``--drop`` is a probability (None: the scenario's ``network.drop``, already checked)."""
-    if drop is not None and not 0 <= drop <= 1:  # NaN fails too
-        fail(f"--drop: must be in [0, 1]; got {drop}")
-
-
-def _on_sigterm(stop: Any) -> None:
-    import signal
-
-    signal.signal(signal.SIGTERM, lambda *_: stop())
-
-
 def _run_id(args: argparse.Namespace) -> str:
     """``--run-id`` checked ("" without it: the tags then bind no run, see docs/runtime.md)."""
     from .wire import check_run_id
@@ -130,89 +184,162 @@ def _run_id(args: argparse.Namespace) -> str:
         fail(str(exc).replace("run id:", "--run-id:", 1))
 
 
-def _node_options(args: argparse.Namespace, scenario: Any) -> dict[str, Any]:
+def _node_options(args: argparse.Namespace, scenario: Any) -> tuple[dict[str, Any], str | None]:
     """What ``robot`` and ``world`` share: the trial, the team, its key and run id, and the
-    Zenoh session."""
-    return {
+    Zenoh session; and the key file's warning, logged once the node is up (its first log line
+    is its own: whether it listens beyond this machine)."""
+    key, warning = _runtime_key(args)
+    opts = {
         "scenario": scenario,
         "method": args.method,
         "seed": scenario.seed if args.seed is None else args.seed,
         "team": args.team,
-        "key": _runtime_key(args),
+        "key": key,
         "run_id": _run_id(args),
         "mode": args.mode,
         "listen": args.listen,
         "connect": args.connect,
         "zenoh_config": args.zenoh_config,
     }
+    return opts, warning
+
+
+def _node_log(text: str) -> None:
+    """A node's log line; a closed stderr is no reason to fail (its Zenoh threads log too)."""
+    say(text)
 
 
 def _start_node(node_class: Any, opts: Any) -> Any:
     """The robot or world node, or a one-line error for what it cannot start with."""
     try:
-        return node_class(opts, log=log)
+        return node_class(opts, log=_node_log)
     except (ValueError, RuntimeError) as exc:
         fail(str(exc).splitlines()[0])
 
 
+def _crash(ending: Ending, node: Any) -> None:
+    """An unexpected error: its traceback (as far as stderr takes it), the session closed, exit 1
+    without the interpreter's exit (see :mod:`.ending`)."""
+    with contextlib.suppress(OSError, ValueError):
+        traceback.print_exc()
+    node.close()
+    ending.finish(1)
+
+
 def robot_command(args: argparse.Namespace) -> int:
+    """One robot until the world is gone, no observation comes, or a signal: its report on
+    stdout in every case, then the process ends (:mod:`.ending`)."""
     from .robot import RobotNode, RobotOptions
 
     scenario = _runtime_scenario(args)
-    _check_drop(args.drop)
-    opts = RobotOptions(robot_id=args.robot_id, drop=args.drop, **_node_options(args, scenario))
+    n = scenario.robots.count
+    if not 0 <= args.robot_id < n:
+        fail(f"--id: must be in [0, {n - 1}] (robots.count = {n}); got {args.robot_id}")
+    options, warning = _node_options(args, scenario)
+    opts = RobotOptions(robot_id=args.robot_id, drop=args.drop, **options)
     node = _start_node(RobotNode, opts)
-    _on_sigterm(node.stop)
+    ending = Ending()
+    ending.arm(node.stop)
+    if warning is not None:
+        say(warning)
     try:
         node.run()
-    finally:
-        print(node.summary(), flush=True)
-        node.close()
-    return 0
+    except BaseException as exc:
+        ending.note(exc)
+        if ending.signum is None:
+            _crash(ending, node)
+    say(node.summary(), stream=sys.stdout)
+    node.close()
+    ending.finish(0)
 
 
 def world_command(args: argparse.Namespace) -> int:
+    """The world until its last step or a signal, then its summary and the end of the process
+    (:mod:`.ending`). It logs ``world: step K`` at each step; if stderr is gone (its launcher
+    is), it stops there and exits 141."""
+    from ..sim import SimulationError
+    from .wire import WireError
     from .world import WorldNode, WorldOptions
 
     scenario = _runtime_scenario(args)
-    node = _start_node(WorldNode, WorldOptions(**_node_options(args, scenario)))
+    options, warning = _node_options(args, scenario)
+    node = _start_node(WorldNode, WorldOptions(**options))
+    ending = Ending()
+    ending.arm(raise_=True)
+    if warning is not None:
+        say(warning)
+
+    def progress(k: int) -> None:
+        if not say(f"world: step {k}"):
+            raise BrokenPipeError(f"world: stderr is closed at step {k}")
+
     try:
-        result = node.run(progress=lambda k: log(f"world: step {k}"))
-    finally:
+        result = node.run(progress=progress)
+    except BrokenPipeError:
+        ending.calm()
         node.close()
+        ending.finish(EXIT_BROKEN_PIPE)
+    except (SimulationError, WireError) as exc:
+        ending.calm()
+        node.close()
+        say(f"anchorcov: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}")
+        ending.finish(EXIT_USAGE)
+    except BaseException as exc:
+        ending.calm()
+        ending.note(exc)
+        if ending.signum is None:
+            _crash(ending, node)
+        node.close()
+        ending.finish(0)
+    ending.calm()
+    node.close()
     summary = result.summary()
-    if args.json:
-        print(json.dumps(summary), flush=True)
-    else:
-        print_table(scenario.name, [summary])
-    return 0
+    try:
+        if args.json:
+            print(json.dumps(summary), flush=True)
+        else:
+            print_table(scenario.name, [summary])
+    except (OSError, ValueError):
+        ending.finish(EXIT_BROKEN_PIPE)
+    ending.finish(0)
 
 
 def launch_command(args: argparse.Namespace) -> int:
-    from .launch import LaunchOptions, launch, parse_kill
+    """A world and its robots on 127.0.0.1 (:func:`launch.launch`), everything checked first."""
+    from .launch import MAX_LAUNCH_ROBOTS, LaunchOptions, launch, parse_kill
 
     scenario = _runtime_scenario(args)
+    # A bad key is refused here, not in every child; a key readable by others is said once.
+    _, warning = _runtime_key(args)
+    if warning is not None:
+        log(warning)
     overrides = list(args.overrides)
     if args.robots is not None:
-        if args.robots < 1:
-            fail(f"--robots: must be ≥ 1; got {args.robots}")
         overrides.append(f"robots.count={args.robots}")
         scenario = _runtime_scenario(argparse.Namespace(**{**vars(args), "overrides": overrides}))
-    _check_drop(args.drop)
+    n = scenario.robots.count
+    if n > MAX_LAUNCH_ROBOTS:
+        fail(
+            f"--robots: launch starts a process per robot, at most {MAX_LAUNCH_ROBOTS} on one "
+            f"host; got robots.count = {n}"
+        )
     try:
         kills = [parse_kill(k) for k in args.kill]
         restarts = [parse_kill(k, "--restart") for k in args.restart]
     except ValueError as exc:
         fail(str(exc))
     for flag, events in (("--kill", kills), ("--restart", restarts)):
-        for robot, _ in events:
-            if not 0 <= robot < scenario.robots.count:
-                fail(f"{flag}: robot {robot} is not in the team of {scenario.robots.count}")
+        for robot, step in events:
+            if not 0 <= robot < n:
+                fail(f"{flag}: robot {robot} is not in the team of {n}")
+            if not 0 <= step < scenario.steps:
+                fail(
+                    f"{flag}: step {step} is not in [0, {scenario.steps - 1}] (the run has "
+                    f"{scenario.steps} steps)"
+                )
     for robot, at in restarts:
         if not any(v == robot and k < at for v, k in kills):
             fail(f"--restart: robot {robot} at step {at} needs an earlier --kill {robot}@STEP")
-    if args.key_file is not None:
-        _runtime_key(args)  # refuse a bad key here, not in every child
     opts = LaunchOptions(
         scenario=args.scenario,
         overrides=overrides,

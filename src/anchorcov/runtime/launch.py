@@ -5,13 +5,17 @@ port); each robot is a Zenoh client connected to it, with multicast scouting off
 starts every process, can kill a robot at a given step (``--kill I@STEP``, SIGKILL: no
 goodbye, its liveliness token vanishes with its connection) and start it again later
 (``--restart I@STEP``: a new process with a fresh agent), waits for the world to finish, then
-stops every process it started, whatever happened.
+stops every process it started, whatever happened: after a normal end it gives the robots a
+moment to see the world gone and print their reports; on an error, Ctrl-C or SIGTERM it sends
+every child SIGTERM at once and SIGKILL to any still there ``STOP_GRACE_S`` later, with further
+signals held off until that is done (``_signals.deferred``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import secrets
@@ -25,7 +29,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["LaunchOptions", "free_port", "launch", "new_run_id", "parse_kill"]
+from .. import _signals
+
+__all__ = [
+    "MAX_LAUNCH_ROBOTS",
+    "STOP_GRACE_S",
+    "LaunchOptions",
+    "free_port",
+    "launch",
+    "new_run_id",
+    "parse_kill",
+]
+
+#: Most robot processes one launch starts on this host (each is a Python process with NumPy
+#: and its compiled kernels, ~150 MB; a ring or line is also limited to 64 by the rounds).
+MAX_LAUNCH_ROBOTS = 64
+#: Seconds a child has to end after SIGTERM before it is sent SIGKILL.
+STOP_GRACE_S = 1.5
+#: Seconds the robots have, after the world ended, to see it gone and report by themselves.
+_LINGER_S = 10.0
 
 _KILL = re.compile(r"(\d+)@(\d+)")
 
@@ -117,7 +139,9 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     """Run the team; returns the world's summary (``anchorcov run --json``'s object) with the
     robots' own reports under ``"robots"``, the kills done (robot, step, Unix time) under
     ``"killed"`` and the run id every process bound into its tags under ``"run_id"``. Raises
-    RuntimeError if a process fails."""
+    RuntimeError if a process fails, ValueError (before starting anything) for options out of
+    range."""
+    _check(opts)
     port = opts.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = new_run_id() if opts.run_id is None else opts.run_id
@@ -212,6 +236,11 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                     )
         for t in threads[:2]:
             t.join(timeout=5)
+        # The robots see the world's token go and end by themselves, reports printed.
+        linger = time.monotonic() + _LINGER_S
+        for p in procs:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=max(0.0, linger - time.monotonic()))
         if world.returncode != 0:
             raise RuntimeError(
                 f"launch: the world failed (exit {world.returncode}): "
@@ -223,9 +252,11 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         except (IndexError, json.JSONDecodeError):
             raise RuntimeError("launch: the world printed no summary") from None
     finally:
-        _stop_all(procs)
-        for t in threads:
-            t.join(timeout=2)
+        # A second Ctrl-C or SIGTERM must not cut this short: it would leave children behind.
+        with _signals.deferred() as late:
+            _stop_all(procs)
+            for t in threads:
+                t.join(timeout=0.5)
         if opts.log_dir is not None:
             out = Path(opts.log_dir)
             out.mkdir(parents=True, exist_ok=True)
@@ -240,7 +271,21 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     summary["robots"] = reports
     summary["killed"] = killed
     summary["run_id"] = run_id
+    late.raise_if_set()
     return summary
+
+
+def _check(opts: LaunchOptions) -> None:
+    """What :func:`launch` refuses before it starts anything (the CLI says the same first)."""
+    if not 1 <= opts.robots <= MAX_LAUNCH_ROBOTS:
+        raise ValueError(
+            f"launch: robots must be in [1, {MAX_LAUNCH_ROBOTS}] (a process each); got "
+            f"{opts.robots}"
+        )
+    if not 0.0 < opts.timeout < math.inf:  # NaN fails too
+        raise ValueError(f"launch: timeout must be a number of seconds > 0; got {opts.timeout!r}")
+    if opts.drop is not None and not 0.0 <= opts.drop <= 1.0:
+        raise ValueError(f"launch: drop must be a probability in [0, 1]; got {opts.drop!r}")
 
 
 def _last_line(lines: list[str]) -> str:
@@ -249,16 +294,18 @@ def _last_line(lines: list[str]) -> str:
 
 
 def _stop_all(procs: list[subprocess.Popen[str]]) -> None:
-    """SIGTERM every process group still running, then SIGKILL whatever outlives 5 s."""
+    """SIGTERM every process group still running, then SIGKILL whatever outlives
+    ``STOP_GRACE_S``."""
     for p in procs:
         if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(p.pid, signal.SIGTERM)
-    deadline = time.monotonic() + 5.0
+    deadline = time.monotonic() + STOP_GRACE_S
     for p in procs:
         try:
-            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            p.wait(timeout=max(0.01, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
+            with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(p.pid, signal.SIGKILL)
-            p.wait(timeout=5)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=5)

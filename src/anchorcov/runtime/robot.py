@@ -36,12 +36,19 @@ kept and sent only to a neighbour that asks: one still waiting in that step rese
 message, and the stopped robot answers from its main thread. A neighbour silent for a whole
 round timeout is not counted for the rest of the step; one whose liveliness token vanished is
 forgotten (:meth:`CoverageAgent.forget`).
+
+**Presence.** From its start to its close the robot publishes a hello on ``…/robot/<id>/hello``
+every ``heartbeat`` seconds (:func:`wire.encode_hello`: a random incarnation per process and a
+rising sequence number, tagged under the team key), from a thread of its own so that a long
+step does not silence it: with a key, the world counts a robot present only on these (a
+liveliness token is anyone's to declare), and declares it lost when they stop.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -54,7 +61,7 @@ from ..agent.agent import CoverageAgent
 from ..experiments.config import Scenario
 from ..experiments.runner import agent_config
 from . import ros, wire
-from .session import TeamKeys, close_session, open_session, session_config
+from .session import TeamKeys, close_session, exposed_endpoints, open_session, session_config
 
 __all__ = [
     "ROS_NODE_ID",
@@ -128,6 +135,8 @@ class RobotOptions:
     resend: float = 0.02
     #: Seconds to wait at start for the neighbours the radio reports to be alive.
     startup_timeout: float = 30.0
+    #: Seconds between two hellos (the heartbeat the world takes as this robot's presence).
+    heartbeat: float = 0.25
 
 
 @dataclass
@@ -230,6 +239,13 @@ class RobotNode:
         #: (step, round, heard, silent) of the round the main thread waits for, else None.
         self._awaiting: tuple[int, int, tuple[int, ...], set[int]] | None = None
         config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
+        exposed = exposed_endpoints(config, opts.mode)
+        if exposed:
+            log(
+                f"robot {self.id}: listening on {', '.join(exposed)}: every interface, so other "
+                "hosts can connect (--listen tcp/127.0.0.1:PORT or --mode client keeps it on "
+                "this machine)"
+            )
         self.session = open_session(config)
         import zenoh
 
@@ -250,6 +266,10 @@ class RobotNode:
             allowed_destination=zenoh.Locality.REMOTE,
         )
         self._pub_cmd = z.declare_publisher(self.keys.cmd(self.id), congestion_control=block)
+        self._pub_hello = z.declare_publisher(self.keys.hello(self.id))
+        self._incarnation = secrets.randbits(64) or 1
+        self._hellos = 0
+        self._closing = threading.Event()
         node, namespace = ros_node_name(self.id), ros_namespace(opts.team)
         topic = f"{namespace}/{node}/pose"
         self._ros_key = ros.ros_topic_key(topic)
@@ -267,8 +287,24 @@ class RobotNode:
                 ),
             )
         ]
-        # Declared last: whoever sees the token can reach this robot's subscribers.
+        # Declared last: whoever sees the token can reach this robot's subscribers. The first
+        # hello goes out just before it, the rest from the heartbeat thread.
+        self._hello()
         self._token = z.liveliness().declare_token(self.keys.alive(self.id))
+        self._heartbeat = threading.Thread(target=self._beat, name="hello", daemon=True)
+        self._heartbeat.start()
+
+    # -- presence ---------------------------------------------------------------------------
+    def _hello(self) -> None:
+        self._hellos += 1
+        self._pub_hello.put(wire.encode_hello(self.id, self._incarnation, self._hellos, self._key))
+
+    def _beat(self) -> None:
+        while not self._closing.wait(self.opts.heartbeat):
+            try:
+                self._hello()
+            except Exception:  # the session is closing under it: nothing left to tell
+                return
 
     # -- callbacks (Zenoh's threads) --------------------------------------------------------
     def _decode(self, sample: Any) -> Any:
@@ -461,6 +497,8 @@ class RobotNode:
         deadline = time.monotonic() + self.opts.startup_timeout
         with self._cv:
             while not set(heard) <= self._alive and time.monotonic() < deadline:
+                if self._stopping or (self._world_seen and not self._world_alive):
+                    return
                 self._cv.wait(0.05)
 
     def _exchange(self, k: int, heard: tuple[int, ...]) -> int:
@@ -651,8 +689,12 @@ class RobotNode:
             data, attachment=ros.rmw_attachment(self._ros_seq, time.time_ns(), self._gid)
         )
 
-    def close(self) -> None:
-        close_session(self.session, self._token, [*self._ros_tokens, *self._subs])
+    def close(self, timeout: float = 1.0) -> bool:
+        """Stop the heartbeat and close the session within about ``timeout`` seconds (see
+        :func:`close_session`); whether the close finished."""
+        self._closing.set()
+        self._heartbeat.join(min(timeout, 0.5))
+        return close_session(self.session, self._token, [*self._ros_tokens, *self._subs], timeout)
 
     def summary(self) -> str:
         return json.dumps({"robot": self.id, **self.stats.as_dict()})

@@ -9,6 +9,7 @@ key expression                              writer  what
 ``anchorcov/<team>/robot/<id>/state``       robot   one envelope per consensus round
 ``anchorcov/<team>/robot/<id>/obs``         world   that robot's sensors, once per step
 ``anchorcov/<team>/robot/<id>/cmd``         robot   its velocity command, once per step
+``anchorcov/<team>/robot/<id>/hello``       robot   its heartbeat, a few times a second
 ``anchorcov/<team>/alive/robot/<id>``       robot   liveliness token while the process lives
 ``anchorcov/<team>/alive/world``            world   liveliness token of the simulated world
 ``@ros2_lv/0/<zid>/…``                      robot   rmw_zenoh graph tokens of its ROS 2 node
@@ -17,7 +18,9 @@ key expression                              writer  what
 
 Sessions never scout by multicast: peers are found only through explicit endpoints
 (``launch`` and the tests use ``tcp/127.0.0.1:PORT`` only). Without ``--listen``, Zenoh's own
-default listeners apply (all interfaces for a router or a peer): pass ``--listen`` to choose.
+default listeners apply (all interfaces for a router or a peer): pass ``--listen`` to choose;
+:func:`exposed_endpoints` names what a node listens on beyond this machine, for its first log
+line.
 A JSON5 Zenoh configuration file (for TLS, access control, …) can be given; the explicit
 options are applied on top of it.
 """
@@ -26,11 +29,20 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MODES", "TeamKeys", "close_session", "open_session", "session_config"]
+__all__ = [
+    "MODES",
+    "TeamKeys",
+    "close_session",
+    "exposed_endpoints",
+    "listen_endpoints",
+    "open_session",
+    "session_config",
+]
 
 MODES = ("peer", "client", "router")
 # A team name is also part of each robot's ROS 2 topic name, so it follows ROS naming.
@@ -63,6 +75,9 @@ class TeamKeys:
 
     def cmd(self, robot: int | str) -> str:
         return f"{self.prefix}/robot/{robot}/cmd"
+
+    def hello(self, robot: int | str) -> str:
+        return f"{self.prefix}/robot/{robot}/hello"
 
     def alive(self, robot: int | str) -> str:
         return f"{self.prefix}/alive/robot/{robot}"
@@ -125,6 +140,32 @@ def session_config(
     return config
 
 
+def listen_endpoints(config: Any, mode: str) -> list[str]:
+    """The endpoints a session opened with ``config`` in ``mode`` listens on (Zenoh's default,
+    a list per mode, when none are set)."""
+    value = json.loads(config.get_json("listen/endpoints"))
+    if isinstance(value, dict):
+        value = value.get(mode) or []
+    return [str(e) for e in value or []]
+
+
+_WILDCARD_HOSTS = {"0.0.0.0", "[::]", "::", ""}
+
+
+def exposed_endpoints(config: Any, mode: str) -> list[str]:
+    """The listen endpoints of ``config`` that bind every interface (``0.0.0.0``, ``[::]``), so
+    that other hosts can reach the session: what a node should say in its first log line."""
+    out = []
+    for endpoint in listen_endpoints(config, mode):
+        proto, _, address = endpoint.partition("/")
+        if proto == "unixsock-stream":
+            continue
+        host = address.split("#", 1)[0].split("?", 1)[0].rpartition(":")[0]
+        if host in _WILDCARD_HOSTS:
+            out.append(endpoint)
+    return out
+
+
 def open_session(config: Any) -> Any:
     """``zenoh.open(config)`` with a one-line error for what cannot be opened."""
     import zenoh
@@ -135,12 +176,20 @@ def open_session(config: Any) -> Any:
         raise RuntimeError(f"zenoh: cannot open a session: {exc}".splitlines()[0]) from None
 
 
-def close_session(session: Any, token: Any, subscribers: list[Any]) -> None:
+def close_session(session: Any, token: Any, subscribers: list[Any], timeout: float = 1.0) -> bool:
     """Undeclare a node's liveliness token and subscribers (each may already be gone with the
-    session), then close the session."""
-    for closer in (token.undeclare, *(s.undeclare for s in subscribers)):
-        try:
-            closer()
-        except Exception:  # already gone with the session
-            pass
-    session.close()
+    session), then close the session: on a thread of its own, waited for at most ``timeout``
+    seconds (with its router gone, or a callback stuck on a full pipe, a close can hang).
+    Returns whether it finished; the caller then exits whatever the answer."""
+
+    def close() -> None:
+        for closer in (token.undeclare, *(s.undeclare for s in subscribers), session.close):
+            try:
+                closer()
+            except Exception:  # already gone with the session
+                pass
+
+    closer = threading.Thread(target=close, name="zenoh-close", daemon=True)
+    closer.start()
+    closer.join(timeout)
+    return not closer.is_alive()

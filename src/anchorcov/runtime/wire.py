@@ -1,15 +1,17 @@
 """The runtime's byte format: authenticated envelopes for the three messages on the team's keys.
 
-Every robot runs as its own process and the processes talk over pub/sub. Three kinds of message
+Every robot runs as its own process and the processes talk over pub/sub. Four kinds of message
 pass on the team's keys, each in one :func:`encode_state` / :func:`encode_obs` /
-:func:`encode_cmd` envelope:
+:func:`encode_cmd` / :func:`encode_hello` envelope:
 
 * ``state`` (robot → robots): a robot's per-round consensus/coverage :class:`AgentMessage`, with
   the ``settled`` bit mask of the robots' distributed termination detection;
 * ``obs`` (world → one robot): what that robot's sensors report at a control step, in its own
   frame (the :class:`~anchorcov.agent.observation.Observation`), and who it can hear;
 * ``cmd`` (robot → world): the robot's velocity command for the step, with its boundary estimate
-  ``(r, θ)``, whether it converged and how many consensus rounds it used (the world records them).
+  ``(r, θ)``, whether it converged and how many consensus rounds it used (the world records them);
+* ``hello`` (robot → world): the robot's heartbeat, a few times a second while it lives: with a
+  team key, the only proof of presence the world takes (a liveliness token anyone can declare).
 
 :func:`decode` validates everything and raises :class:`WireError` (a :class:`ValueError`) with a
 machine-readable :attr:`WireError.reason` and a one-line message naming the field and what is
@@ -22,17 +24,17 @@ Envelope (schema 1), big-endian, no padding::
       offset  size  type     field
            0     4  bytes    magic b"AOCR"
            4     2  uint16   schema (RUNTIME_SCHEMA = 1)
-           6     1  uint8    kind: 1 = state, 2 = obs, 3 = cmd
+           6     1  uint8    kind: 1 = state, 2 = obs, 3 = cmd, 4 = hello
            7     1  uint8    flags: bit 0 = an HMAC tag follows the payload; other bits 0
            8     4  uint32   sender: a robot 0 … 2**32 − 2, or the world WORLD_ID = 0xFFFFFFFF
           12     4  uint32   step (control step)
-          16     2  uint16   round (consensus round; 0 for obs and cmd)
+          16     2  uint16   round (consensus round; 0 for obs, cmd and hello)
           18     4  uint32   payload length L (at most MAX_PAYLOAD_BYTES)
           22     L  bytes    payload (below)
         22+L    32  bytes    HMAC-SHA256 tag (iff flags bit 0): see Authentication below
 
 A whole envelope is at most ``MAX_ENVELOPE_BYTES`` = 65536 + 22 + 32 + 4096 = 69686 bytes; longer
-input is rejected before any of it is parsed. State and cmd come from robots (``sender <
+input is rejected before any of it is parsed. State, cmd and hello come from robots (``sender <
 WORLD_ID``), obs from the world (``sender == WORLD_ID``).
 
 State payload (kind 1)::
@@ -71,6 +73,15 @@ Cmd payload (kind 3), 43 bytes::
           32     8  float64  angle θ of the boundary estimate, in [−π, π]
           40     1  uint8    converged: 0 or 1
           41     2  uint16   rounds used this step, >= 1
+
+Hello payload (kind 4, step 0), 16 bytes::
+
+      offset  size  type     field
+           0     8  uint64   incarnation: drawn at random (non-zero) when the robot process starts
+           8     8  uint64   sequence number within the incarnation, from 1, +1 per hello
+
+A receiver takes a hello as fresh only if its incarnation is new or its sequence number is above
+the last one seen: a copy (a replay) proves nothing.
 
 Every float must be finite (NaN and ±inf are rejected everywhere); angles are not wrapped here
 (wrapping is the sender's job: ``anchorcov.geometry.wrap_angle``).
@@ -111,6 +122,7 @@ import math
 import numbers
 import os
 import re
+import stat
 import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -128,6 +140,7 @@ __all__ = [
     "FLAG_TAGGED",
     "HEADER_BYTES",
     "KIND_CMD",
+    "KIND_HELLO",
     "KIND_OBS",
     "KIND_STATE",
     "MAGIC",
@@ -148,6 +161,7 @@ __all__ = [
     "CmdEnvelope",
     "DropCounter",
     "Envelope",
+    "HelloEnvelope",
     "ObsEnvelope",
     "StateEnvelope",
     "TeamKey",
@@ -156,8 +170,10 @@ __all__ = [
     "decode",
     "encode",
     "encode_cmd",
+    "encode_hello",
     "encode_obs",
     "encode_state",
+    "key_file_too_open",
     "load_key",
     "peek",
     "tag_context",
@@ -168,6 +184,7 @@ RUNTIME_SCHEMA: Final = 1
 KIND_STATE: Final = 1
 KIND_OBS: Final = 2
 KIND_CMD: Final = 3
+KIND_HELLO: Final = 4
 #: Flags bit 0: an HMAC-SHA256 tag follows the payload.
 FLAG_TAGGED: Final = 0x01
 #: The world's sender id; robots are 0 … WORLD_ID − 1.
@@ -214,7 +231,7 @@ REASONS: Final = (
     "field",
 )
 
-_KIND_NAMES: Final = {KIND_STATE: "state", KIND_OBS: "obs", KIND_CMD: "cmd"}
+_KIND_NAMES: Final = {KIND_STATE: "state", KIND_OBS: "obs", KIND_CMD: "cmd", KIND_HELLO: "hello"}
 _DENSITY_UNIFORM: Final = 0
 _DENSITY_MIXTURE: Final = 1
 
@@ -225,6 +242,7 @@ _OBS_KIND = struct.Struct(">B")
 _OBS_COUNT = struct.Struct(">H")
 _COMPONENT = struct.Struct(">6d")
 _CMD = struct.Struct(">5dBH")
+_HELLO = struct.Struct(">QQ")
 
 CMD_PAYLOAD_BYTES: Final = _CMD.size
 _OBS_FIXED_BYTES = _OBS_FIXED.size  # 78: up to and including the neighbour count
@@ -318,7 +336,17 @@ class CmdEnvelope:
     rounds: int
 
 
-Envelope = StateEnvelope | ObsEnvelope | CmdEnvelope
+@dataclass(frozen=True)
+class HelloEnvelope:
+    """A decoded hello (heartbeat) from robot ``sender``: its process's random ``incarnation``
+    and this hello's ``seq`` (from 1) within it."""
+
+    sender: int
+    incarnation: int
+    seq: int
+
+
+Envelope = StateEnvelope | ObsEnvelope | CmdEnvelope | HelloEnvelope
 
 
 # -- value checks (encode side: arbitrary Python values) ------------------------------------------
@@ -686,6 +714,17 @@ def encode_cmd(
     return _seal(KIND_CMD, robot, step, 0, payload, key)
 
 
+def encode_hello(sender: int, incarnation: int, seq: int, key: bytes | TeamKey | None) -> bytes:
+    """Robot ``sender``'s hello number ``seq`` (``>= 1``) of its process ``incarnation``
+    (``1 <= incarnation < 2**64``), tagged under ``key`` when one is given."""
+    robot = _robot_id("hello.sender", sender)
+    payload = _HELLO.pack(
+        _integer("hello.incarnation", incarnation, 1, _UINT64 - 1, "[1, 2**64)"),
+        _integer("hello.seq", seq, 1, _UINT64 - 1, "[1, 2**64)"),
+    )
+    return _seal(KIND_HELLO, robot, 0, 0, payload, key)
+
+
 def encode(envelope: Envelope, key: bytes | TeamKey | None) -> bytes:
     """Encode a record as :func:`decode` returns it, tagged under ``key`` when one is given.
 
@@ -729,8 +768,10 @@ def encode(envelope: Envelope, key: bytes | TeamKey | None) -> bytes:
             envelope.rounds,
             key,
         )
+    if isinstance(envelope, HelloEnvelope):
+        return encode_hello(envelope.sender, envelope.incarnation, envelope.seq, key)
     raise _field(
-        f"envelope must be a StateEnvelope, ObsEnvelope or CmdEnvelope; got "
+        f"envelope must be a StateEnvelope, ObsEnvelope, CmdEnvelope or HelloEnvelope; got "
         f"{type(envelope).__name__}"
     )
 
@@ -780,7 +821,9 @@ def decode(data: bytes, key: bytes | TeamKey | None) -> Envelope:
         raise WireError("truncated", f"envelope is {size} bytes; the header needs {HEADER_BYTES}")
     _, _, kind, flags, sender, step, round_, length = _HEADER.unpack_from(data)
     if kind not in _KIND_NAMES:
-        raise WireError("kind", f"envelope kind must be 1 (state), 2 (obs) or 3 (cmd); got {kind}")
+        raise WireError(
+            "kind", f"envelope kind must be 1 (state), 2 (obs), 3 (cmd) or 4 (hello); got {kind}"
+        )
     if flags & ~FLAG_TAGGED:
         raise WireError(
             "flags", f"envelope flags 0x{flags:02x} set reserved bits; only bit 0 (tag) is defined"
@@ -816,6 +859,8 @@ def decode(data: bytes, key: bytes | TeamKey | None) -> Envelope:
         if sender != WORLD_ID:
             raise _field(f"obs envelope sender must be WORLD_ID = 0xFFFFFFFF; got {sender}")
         return _decode_obs(data, step, end)
+    if kind == KIND_HELLO:
+        return _decode_hello(data, sender, step, end)
     return _decode_cmd(data, sender, step, end)
 
 
@@ -957,13 +1002,31 @@ def _decode_cmd(data: bytes, sender: int, step: int, end: int) -> CmdEnvelope:
     return CmdEnvelope(sender, step, Command(vx, vy, omega), radius, angle, converged == 1, rounds)
 
 
+def _decode_hello(data: bytes, sender: int, step: int, end: int) -> HelloEnvelope:
+    if sender == WORLD_ID:
+        raise _field("hello envelope sender must be a robot id in [0, 2**32 - 2]; got WORLD_ID")
+    if step != 0:
+        raise _field(f"hello envelope step must be 0; got {step}")
+    length = end - HEADER_BYTES
+    if length != _HELLO.size:
+        raise WireError("length", f"hello payload is {length} bytes; it must be {_HELLO.size}")
+    incarnation, seq = _HELLO.unpack_from(data, HEADER_BYTES)
+    if incarnation == 0 or seq == 0:
+        raise _field(f"hello incarnation and seq must be >= 1; got {incarnation}, {seq}")
+    return HelloEnvelope(sender, incarnation, seq)
+
+
 # -- key and drop counting ------------------------------------------------------------------------
 
 
 def load_key(path: str | os.PathLike[str]) -> bytes:
-    """The team key: the raw bytes of the file at ``path``, one trailing newline (``\\n``)
-    stripped; at least :data:`MIN_KEY_BYTES` bytes, else :class:`WireError` (reason ``"key"``)."""
+    """The team key: the raw bytes of the regular file at ``path``, one trailing newline
+    (``\\n``) stripped; at least :data:`MIN_KEY_BYTES` bytes, else :class:`WireError` (reason
+    ``"key"``). (:func:`key_file_too_open` says whether others may read it.)"""
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            # (A FIFO or a device would block the read, or never end.)
+            raise WireError("key", f"team key file {os.fspath(path)!s}: not a regular file")
         with open(path, "rb") as f:
             raw = f.read(1 << 20)
     except OSError as exc:
@@ -978,6 +1041,21 @@ def load_key(path: str | os.PathLike[str]) -> bytes:
             f"MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes (one trailing newline is not counted)",
         )
     return key
+
+
+def key_file_too_open(path: str | os.PathLike[str]) -> str | None:
+    """A one-line warning if the key file at ``path`` is readable or writable by its group or
+    by others (as ssh warns about a private key), else None."""
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return None
+    if not mode & 0o077:
+        return None
+    return (
+        f"permissions {mode:04o} for {os.fspath(path)!r} are too open: the team key must be "
+        "readable by its owner only (chmod 600)"
+    )
 
 
 class DropCounter:

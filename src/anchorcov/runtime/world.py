@@ -7,14 +7,28 @@ key, takes each robot's command, integrates the dynamics and records truth with 
 
 Per step: the communication graph from true positions (over the robots alive), every robot's
 :class:`~anchorcov.agent.observation.Observation` with the ids its radio hears, then the
-commands of every live robot. A robot whose liveliness token vanished is dropped from the team:
-it is no longer sent observations, heard by the others or moved (it stays where it stopped, and
-truth's cost H(t) still counts it, as the engine's would); the summary then adds the survivors'
-own cost and a fresh CVT of the survivors on the same workspace.
+commands of every live robot.
+
+**Who is in the team.** A robot is present once the world has a fresh hello from it (its
+heartbeat, ``wire.encode_hello``; with a team key an authenticated one), never on its liveliness
+token alone: anyone on the router can declare a token on any key, and Zenoh merges tokens on one
+key, so a phantom token also hides the real one's disappearance. A hello is fresh if its
+incarnation (one per robot process) is new or its sequence number rises: a replayed copy proves
+nothing. A robot is lost when its token vanishes (a vanishing token cannot be forged: Zenoh
+removes it only when every session holding it is gone), when no fresh hello or command came for
+``silence_timeout`` seconds, or when its command for a step did not come within ``cmd_timeout``
+(that process is then not taken back; a new one, a new incarnation, is). A token without fresh
+hellos for ``silence_timeout`` is ignored and counted as a rejected message (reason
+``"token"``). A lost robot is no longer sent observations, heard by the others or moved (it stays
+where it stopped, and truth's cost H(t) still counts it, as the engine's would); one whose
+hellos come back (a restart, or the same process after a silence) rejoins at the next step. The
+summary then adds the survivors' own cost and a fresh CVT of the survivors on the same
+workspace.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -30,7 +44,7 @@ from ..sim.engine import Recorder, RunResult, SimulationError
 from ..sim.metrics import coverage_state, optimal_cost
 from ..sim.network import adjacency, is_connected, neighbours
 from . import wire
-from .session import TeamKeys, close_session, open_session, session_config
+from .session import TeamKeys, close_session, exposed_endpoints, open_session, session_config
 
 __all__ = ["WorldNode", "WorldOptions"]
 
@@ -54,6 +68,9 @@ class WorldOptions:
     startup_timeout: float = 60.0
     #: Seconds to wait for a step's commands (step 0 may run hundreds of consensus rounds).
     cmd_timeout: float = 120.0
+    #: Seconds without a fresh hello or command after which a robot is lost (its hellos come
+    #: every 0.25 s), and a liveliness token without hellos is counted as rejected.
+    silence_timeout: float = 5.0
 
 
 class WorldNode:
@@ -69,12 +86,30 @@ class WorldNode:
         self._key = None if opts.key is None else wire.TeamKey(opts.key, opts.team, opts.run_id)
         self.rejected = wire.DropCounter()
         self._cv = threading.Condition()
+        #: The robots present (module docstring), those ever present, when each came back.
         self._alive: set[int] = set()
         self._ever: set[int] = set()
         self._rejoined: dict[int, int] = {}
+        #: Per robot: its process's incarnation and last hello number, when (monotonic) it was
+        #: last heard from (a fresh hello, or a command), the incarnations it has left behind,
+        #: and the one that missed a step's command (not taken back).
+        self._incarnation: dict[int, int] = {}
+        self._seq: dict[int, int] = {}
+        self._heard: dict[int, float] = {}
+        self._retired: dict[int, set[int]] = {}
+        self._stalled: dict[int, int] = {}
+        #: Robots whose liveliness token is present, since when; those counted as rejected.
+        self._tokens: dict[int, float] = {}
+        self._judged: set[int] = set()
         self._cmds: dict[int, wire.CmdEnvelope] = {}
         self._step = 0
         config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
+        exposed = exposed_endpoints(config, opts.mode)
+        if exposed:
+            log(
+                f"world: listening on {', '.join(exposed)}: every interface, so other hosts "
+                "can connect (--listen tcp/127.0.0.1:PORT keeps it on this machine)"
+            )
         self.session = open_session(config)
         import zenoh
 
@@ -82,6 +117,7 @@ class WorldNode:
         z = self.session
         self._subs = [
             z.declare_subscriber(self.keys.cmd("*"), self._on_cmd),
+            z.declare_subscriber(self.keys.hello("*"), self._on_hello),
             z.liveliness().declare_subscriber(self.keys.alive("*"), self._on_alive, history=True),
         ]
         self._pubs = [
@@ -105,8 +141,50 @@ class WorldNode:
             if env.step != self._step or not 0 <= env.sender < self.n:
                 self.rejected.count("stale")
                 return
+            self._heard[env.sender] = time.monotonic()
             self._cmds.setdefault(env.sender, env)
             self._cv.notify_all()
+
+    def _on_hello(self, sample: Any) -> None:
+        try:
+            env = wire.decode(sample.payload.to_bytes(), self._key)
+        except wire.WireError as exc:
+            with self._cv:
+                self.rejected.count(exc.reason)
+            return
+        with self._cv:
+            if not isinstance(env, wire.HelloEnvelope):
+                self.rejected.count("kind")
+                return
+            robot = env.sender
+            if TeamKeys.robot_of(str(sample.key_expr)) != robot:
+                self.rejected.count("sender")
+                return
+            if not 0 <= robot < self.n:
+                self.rejected.count("stale")
+                return
+            retired = self._retired.setdefault(robot, set())
+            current = self._incarnation.get(robot)
+            if env.incarnation in retired or self._stalled.get(robot) == env.incarnation:
+                self.rejected.count("stale")
+                return
+            if env.incarnation == current and env.seq <= self._seq[robot]:
+                self.rejected.count("stale")  # a copy of a hello seen: proves nothing
+                return
+            restarted = current is not None and env.incarnation != current
+            if restarted:
+                retired.add(current)  # a new process for this id: the old one is over
+            self._incarnation[robot] = env.incarnation
+            self._seq[robot] = env.seq
+            self._heard[robot] = time.monotonic()
+            self._judged.discard(robot)
+            if robot not in self._alive or restarted:
+                if robot in self._ever:
+                    self._rejoined[robot] = self._step
+                    self.log(f"world: robot {robot} is back")
+                self._alive.add(robot)
+                self._ever.add(robot)
+                self._cv.notify_all()
 
     def _on_alive(self, sample: Any) -> None:
         import zenoh
@@ -116,27 +194,56 @@ class WorldNode:
             return
         with self._cv:
             if sample.kind == zenoh.SampleKind.PUT:
-                if robot in self._ever and robot not in self._alive:
-                    self._rejoined[robot] = self._step
-                    self.log(f"world: robot {robot} is back")
-                self._alive.add(robot)
-                self._ever.add(robot)
+                # Not presence (module docstring): only a deadline for its hellos.
+                self._tokens[robot] = time.monotonic()
             else:
-                self._alive.discard(robot)
-                self.log(f"world: robot {robot} is gone")
+                self._tokens.pop(robot, None)
+                self._judged.discard(robot)
+                self._lose(robot, "gone")
             self._cv.notify_all()
+
+    # -- presence (call with the lock held) ----------------------------------------------------
+    def _lose(self, robot: int, why: str) -> None:
+        if robot in self._alive:
+            self._alive.discard(robot)
+            self.log(f"world: robot {robot} is {why}")
+
+    def _sweep(self) -> None:
+        """Lose the robots silent for ``silence_timeout``; count each liveliness token that has
+        been present that long without a fresh hello from its robot."""
+        now = time.monotonic()
+        quiet = self.opts.silence_timeout
+        for robot in sorted(self._alive):
+            if now - self._heard.get(robot, -math.inf) > quiet:
+                self._lose(robot, f"lost: no hello or command for {quiet:g} s")
+        for robot, since in sorted(self._tokens.items()):
+            if robot in self._judged:
+                continue
+            if now - max(since, self._heard.get(robot, -math.inf)) > quiet:
+                self._judged.add(robot)
+                self.rejected.count("token")
+                what = "an authenticated" if self._key is not None else "a"
+                self.log(
+                    f"world: robot {robot}'s liveliness token is ignored: no {what} hello "
+                    f"from it for {quiet:g} s"
+                )
 
     # -- the loop ----------------------------------------------------------------------------
     def _await_team(self) -> None:
         deadline = time.monotonic() + self.opts.startup_timeout
         with self._cv:
-            while len(self._alive) < self.n:
+            while True:
+                self._sweep()
+                if len(self._alive) >= self.n:
+                    return
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = sorted(set(range(self.n)) - self._alive)
+                    phantoms = sorted(set(missing) & set(self._tokens))
+                    why = f" (robots {phantoms}: a liveliness token, no hello)" if phantoms else ""
                     raise SimulationError(
                         f"world: robots {missing} did not come up within "
-                        f"{self.opts.startup_timeout:g} s"
+                        f"{self.opts.startup_timeout:g} s{why}"
                     )
                 self._cv.wait(min(left, 0.1))
 
@@ -144,11 +251,14 @@ class WorldNode:
         deadline = time.monotonic() + self.opts.cmd_timeout
         with self._cv:
             while True:
+                self._sweep()
                 waiting = (expected & self._alive) - set(self._cmds)
                 left = deadline - time.monotonic()
                 if not waiting or left <= 0:
-                    if waiting:
-                        self.log(f"world: no command from robots {sorted(waiting)}")
+                    for robot in sorted(waiting):
+                        # Alive by its hellos but not acting: that process is not taken back.
+                        self._stalled[robot] = self._incarnation.get(robot, 0)
+                        self._lose(robot, f"lost: no command for step {self._step}")
                     cmds = dict(self._cmds)
                     self._cmds.clear()
                     self._step += 1
@@ -166,6 +276,7 @@ class WorldNode:
         for step in range(spec.steps):
             progress(step)
             with self._cv:
+                self._sweep()
                 alive = set(self._alive)
             positions = world.positions
             if (
@@ -207,6 +318,8 @@ class WorldNode:
         extra: dict[str, Any] = {
             "team_path": "runtime",
             "rejected_messages": self.rejected.total,
+            # Liveliness tokens without (authenticated) hellos, among the rejected messages.
+            "rejected_tokens": self.rejected["token"],
             # The last step at which every live robot's own test ‖C_i − p_i‖ ≤ ε passed (in
             # its frame; with anchor noise re-drawn each step the test flickers near ε).
             "last_converged_step": max(
@@ -247,5 +360,6 @@ class WorldNode:
         extra.update(survivor_cost=float(cost), survivor_optimal=float(best))
         return extra
 
-    def close(self) -> None:
-        close_session(self.session, self._token, self._subs)
+    def close(self, timeout: float = 1.0) -> bool:
+        """Close the session within about ``timeout`` seconds (:func:`close_session`)."""
+        return close_session(self.session, self._token, self._subs, timeout)
