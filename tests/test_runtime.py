@@ -112,8 +112,8 @@ def test_cli_launch_prints_the_run_summary() -> None:
     [
         (["--kill", "two@5"], "--kill: 'two@5' is not ROBOT@STEP"),
         (["--kill", "9@5"], "--kill: robot 9 is not in the team of 4"),
-        (["--drop", "1.5"], "--drop: must be in [0, 1]"),
-        (["--robots", "0"], "--robots: must be ≥ 1"),
+        (["--drop", "1.5"], "--drop: must be a probability in [0, 1]"),
+        (["--robots", "0"], "--robots: must be an integer in [1, 64]"),
         (["--key-file", "/nonexistent/key"], "/nonexistent/key"),
         (["--team", "a/b"], "team: 'a/b' is not allowed"),
     ],
