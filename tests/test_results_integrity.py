@@ -25,12 +25,13 @@ from anchorcov.experiments.config import Scenario
 from anchorcov.experiments.results import (
     MARKER_KEYS,
     ResultsError,
+    ResultsFileError,
     canonical_sha256,
     sealed,
 )
 from anchorcov.experiments.tasks import SweepReport, run_sweeps
 from anchorcov.experiments.verify import verify_results
-from anchorcov.reports import load_results
+from anchorcov.reports import load_results, write_report
 
 METHODS = ("cvt", "aoc", "aoc-nc")
 SEEDS = (0, 1)
@@ -256,11 +257,15 @@ def test_a_damaged_task_is_refused_by_plot_and_recomputed_by_a_rerun(
     path = damage(out)
     # Figures of damaged results would look right: plot refuses, naming the file.
     _refused(capsys, lambda: main(["plot", str(out)]), str(path))
-    with pytest.raises(OSError, match=reason):
+    with pytest.raises(ResultsFileError, match=reason):
         load_results(out)
+    with pytest.raises(ResultsFileError, match=reason):
+        write_report(out)
+    assert not (out / "REPORT.md").exists()
     found = verify_results(out)
     assert found.exit_code == 1
     assert [(t.task_id, t.path) for t in found.damaged] == [("tiny/aoc/p0-s1", path)]
+    assert all("\n" not in line for line in found.lines())
     assert any(reason in line and "tiny/aoc/p0-s1" in line for line in found.lines())
 
     report = _sweep(scenario, out)

@@ -136,7 +136,8 @@ _MARKER_NAME = re.compile(r"p(?P<point>0|[1-9][0-9]*)-s(?P<seed>0|[1-9][0-9]*)")
 
 
 class ResultsError(Exception):
-    """A results directory that cannot be used: unwritable, full, or made by another config.
+    """A results directory that cannot be used: unwritable, full, made by another config, or
+    with a damaged manifest (see :class:`ResultsFileError`).
 
     The message is one line and says what to do (usually: choose another ``--out``)."""
 
