@@ -574,3 +574,30 @@ def test_any_damage_is_recomputed_or_refused_in_one_line(
         _assert_like_pristine(out, pristine)
         # Whatever was damaged among this sweep's tasks was named.
         assert report.tasks_run >= len(report.damaged)
+
+
+# --- the command line: verify, and the damage a rerun names -----------------------------------
+
+
+def test_verify_command_reports_damage_then_a_rerun_repairs_it(out, scenario_file, capsys):
+    """`anchorcov verify` exits 0 on a sound directory, 1 with the damaged task named, and 0
+    again after the rerun, which names on stderr what it recomputed."""
+    capsys.readouterr()
+    assert main(["verify", str(out)]) == 0
+    assert f"{len(TASKS)} task(s) verified, 0 damaged" in capsys.readouterr().out
+    parquet = _task(out, "tiny/aoc/p0-s1", ".parquet")
+    parquet.write_bytes(parquet.read_bytes()[: parquet.stat().st_size // 2])
+    assert main(["verify", str(out)]) == 1
+    assert "tiny/aoc/p0-s1" in capsys.readouterr().out
+    assert _cli_sweep(scenario_file, out) == 0  # --quiet: only the damage line is printed
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "recomputing" in err[0] and "tiny/aoc/p0-s1" in err[0], err
+    assert main(["verify", str(out)]) == 0
+
+
+def test_verify_command_refuses_what_is_not_a_results_directory(tmp_path, capsys):
+    _refused(capsys, lambda: main(["verify", str(tmp_path)]), str(tmp_path))
+    # A damaged manifest is damage to report, not a reason to refuse.
+    (tmp_path / "manifest.json").write_bytes(b"\x00garbage")
+    assert main(["verify", str(tmp_path)]) == 1
+    assert "manifest.json is damaged" in capsys.readouterr().out

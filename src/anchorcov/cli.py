@@ -9,14 +9,16 @@
 - ``anchorcov reproduce [--trials N] [--jobs J] [--out DIR] [--only NAME …] [--dask …]
   [--quiet]``: sweep every shipped scenario (or the named ones), then draw the figures and
   write the report.
+- ``anchorcov verify RESULTS_DIR``: check every task's checksums, the manifest and the
+  summaries; list what is damaged (exit 0: all verify, 1: damage found).
 - ``anchorcov plot RESULTS_DIR [--svg]``, ``anchorcov animate SCENARIO --method M [--seed S]
   -o FILE.gif|.mp4 [--robot I] [--set KEY=VALUE …]``.
 - ``anchorcov bench [--quick] [--json] [--out DIR] [--only CASE …]``: medians of the hot paths
   on this machine (:mod:`anchorcov.bench`), a table, ``DIR/bench.json`` and ``DIR/bench.png``.
 
-User errors (bad scenario, bad override, bad argument, unusable results directory) print one
-line on stderr and exit 2; Ctrl-C during a sweep keeps the finished tasks, prints one line and
-exits 130.
+User errors (bad scenario, bad override, bad argument, unusable or damaged results directory)
+print one line on stderr and exit 2. SIGINT (Ctrl-C) and SIGTERM end any command, and every
+process it started, with one line and exit 130 or 143; a sweep keeps the finished tasks.
 """
 
 from __future__ import annotations
@@ -112,6 +114,11 @@ def _build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument(
         "--only", nargs="+", default=None, metavar="NAME", help="only these shipped scenarios"
     )
+
+    verify = sub.add_parser(
+        "verify", help="check every file of a results directory; report what is damaged"
+    )
+    verify.add_argument("results_dir", help="a directory written by `sweep` or `reproduce`")
 
     plot = sub.add_parser("plot", help="draw the figures of a results directory")
     plot.add_argument("results_dir", help="a directory written by `sweep` or `reproduce`")
@@ -298,6 +305,11 @@ def _sweep(args: argparse.Namespace, scenarios: Sequence[Scenario]) -> int:
         return EXIT_FAILED
     except (ResultsError, SweepError) as exc:
         fail(str(exc))
+    # Damaged tasks that were recomputed, even when quiet: a rerun that silently replaced
+    # results would hide that something went wrong with the files.
+    for r in reports:
+        for line in r.damage_lines():
+            print(f"anchorcov: {line}", file=sys.stderr)
     if not args.quiet:
         for r in reports:
             print(
@@ -355,6 +367,17 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     for path in reports.plot_results(folder, formats):
         print(path)
     return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    """0: every task, the manifest and the summaries verify; 1: damage found (listed); 2: not a
+    results directory (one line)."""
+    from .experiments.verify import verify_results
+
+    report = verify_results(Path(args.results_dir))
+    for line in report.lines():
+        print(line)
+    return report.exit_code
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
@@ -446,6 +469,7 @@ def _interrupted(exc: KeyboardInterrupt) -> int:
 
 def _dispatch(argv: Sequence[str] | None) -> int:
     from .experiments.config import ConfigError
+    from .experiments.results import ResultsError
     from .sim import SimulationError
 
     args = _build_parser().parse_args(argv)
@@ -456,6 +480,7 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         "sweep": _cmd_sweep,
         "reproduce": _cmd_reproduce,
         "plot": _cmd_plot,
+        "verify": _cmd_verify,
         "animate": _cmd_animate,
         "bench": _cmd_bench,
         "robot": runtime_cli.robot_command,
@@ -464,7 +489,8 @@ def _dispatch(argv: Sequence[str] | None) -> int:
     }
     try:
         return handlers[args.command](args)
-    except (ConfigError, SimulationError) as exc:
+    except (ConfigError, SimulationError, ResultsError) as exc:
+        # ResultsError: a damaged or foreign results directory (plot, report, verify).
         fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     except BrokenPipeError:
         raise
