@@ -284,6 +284,36 @@ def test_a_robot_whose_world_vanished_stops_and_reports() -> None:
         _kill_all([world, robot], [])
 
 
+def test_a_phantom_world_token_does_not_keep_a_robot_waiting(tmp_path: Path) -> None:
+    """The router is this test's own session, which also holds a keyless token on the world's
+    key; the keyed world (a client of it) is killed. The robot stops once the world's
+    authenticated hellos stop (10 s), not after its 60 s observation timeout."""
+    key = tmp_path / "team.key"
+    key.write_bytes(KEY)
+    key.chmod(0o600)
+    port = free_port()
+    router = open_session(session_config("router", listen=[f"tcp/127.0.0.1:{port}"]))
+    phantom = router.liveliness().declare_token(TeamKeys("team").alive_world)
+    common = ["--scenario", "small", "--set", "steps=100000", "--set", "robots.count=1"]
+    common += ["--key-file", str(key), "--run-id", "r1", "--mode", "client"]
+    world = _spawn("world", *common, "--connect", f"tcp/127.0.0.1:{port}")
+    robot = _spawn("robot", *common, "--id", "0", "--connect", f"tcp/127.0.0.1:{port}")
+    try:
+        _Lines(world.stderr)
+        robot_err = _Lines(robot.stderr)
+        _wait_stepping(port)
+        os.kill(world.pid, signal.SIGKILL)
+        gone = _wait_gone([robot.pid], 45.0)
+        print(f"\nworld killed, its token held by a phantom: the robot ended after {gone} s")
+        assert gone is not None
+        assert robot.wait(timeout=10) == 0
+        assert "robot 0: no hello from the world for 10 s" in robot_err.done()
+    finally:
+        _kill_all([world, robot], [])
+        phantom.undeclare()
+        router.close()
+
+
 # -- group 3: presence needs (authenticated) hellos ------------------------------------------------
 
 

@@ -719,7 +719,8 @@ def test_hello_envelope_layout_and_checks() -> None:
     assert reason(envelope(4, 7, 1, 0, data[wire.HEADER_BYTES :])) == "field"  # step must be 0
     assert reason(envelope(4, 7, 0, 0, bytes(16))) == "field"  # incarnation and seq >= 1
     assert reason(envelope(4, 7, 0, 0, bytes(15))) == "length"
-    assert reason(envelope(4, wire.WORLD_ID, 0, 0, data[wire.HEADER_BYTES :])) == "field"
+    world = envelope(4, wire.WORLD_ID, 0, 0, data[wire.HEADER_BYTES :])  # the world beats too
+    assert decode(world, None) == wire.HelloEnvelope(wire.WORLD_ID, 5, 9)
     assert reason(data, KEY) == "untagged"
     with pytest.raises(WireError, match=r"hello\.seq"):
         wire.encode_hello(7, 5, 0, None)

@@ -38,17 +38,19 @@ round timeout is not counted for the rest of the step; one whose liveliness toke
 forgotten (:meth:`CoverageAgent.forget`).
 
 **Presence.** From its start to its close the robot publishes a hello on ``…/robot/<id>/hello``
-every ``heartbeat`` seconds (:func:`wire.encode_hello`: a random incarnation per process and a
-rising sequence number, tagged under the team key), from a thread of its own so that a long
-step does not silence it: with a key, the world counts a robot present only on these (a
-liveliness token is anyone's to declare), and declares it lost when they stop.
+every ``heartbeat`` seconds (:class:`~.session.Heartbeat`: a random incarnation per process and
+a rising sequence number, tagged under the team key), from a thread of its own so that a long
+step does not silence it: the world counts a robot present only on these (a liveliness token is
+anyone's to declare), and declares it lost when they stop. The world beats the same way on
+``…/world/hello``; once it has heard one, the robot stops when fresh ones stop coming for
+``world_silence`` seconds (a phantom world token does not keep it waiting), as it stops when the
+world's token vanishes.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -61,7 +63,14 @@ from ..agent.agent import CoverageAgent
 from ..experiments.config import Scenario
 from ..experiments.runner import agent_config
 from . import ros, wire
-from .session import TeamKeys, close_session, exposed_endpoints, open_session, session_config
+from .session import (
+    Heartbeat,
+    TeamKeys,
+    close_session,
+    exposed_endpoints,
+    open_session,
+    session_config,
+)
 
 __all__ = [
     "ROS_NODE_ID",
@@ -137,6 +146,8 @@ class RobotOptions:
     startup_timeout: float = 30.0
     #: Seconds between two hellos (the heartbeat the world takes as this robot's presence).
     heartbeat: float = 0.25
+    #: Seconds without a fresh hello from the world (once one came) after which it is gone.
+    world_silence: float = 10.0
 
 
 @dataclass
@@ -231,6 +242,9 @@ class RobotNode:
         self._first_step = True
         self._world_alive = False
         self._world_seen = False
+        #: The world's heartbeat: (incarnation, seq) of the last fresh hello, and when.
+        self._world_beat: tuple[int, int] | None = None
+        self._world_heard = 0.0
         self._stopping = False
         self._step = 0
         self._ros_seq = 0
@@ -254,6 +268,7 @@ class RobotNode:
         self._subs = [
             z.declare_subscriber(self.keys.state("*"), self._on_state),
             z.declare_subscriber(self.keys.obs(self.id), self._on_obs),
+            z.declare_subscriber(self.keys.world_hello, self._on_world_hello),
             z.liveliness().declare_subscriber(
                 f"{self.keys.prefix}/alive/**", self._on_alive, history=True
             ),
@@ -266,10 +281,7 @@ class RobotNode:
             allowed_destination=zenoh.Locality.REMOTE,
         )
         self._pub_cmd = z.declare_publisher(self.keys.cmd(self.id), congestion_control=block)
-        self._pub_hello = z.declare_publisher(self.keys.hello(self.id))
-        self._incarnation = secrets.randbits(64) or 1
-        self._hellos = 0
-        self._closing = threading.Event()
+        self._heartbeat = Heartbeat(z, self.keys.hello(self.id), self.id, self._key, opts.heartbeat)
         node, namespace = ros_node_name(self.id), ros_namespace(opts.team)
         topic = f"{namespace}/{node}/pose"
         self._ros_key = ros.ros_topic_key(topic)
@@ -288,23 +300,9 @@ class RobotNode:
             )
         ]
         # Declared last: whoever sees the token can reach this robot's subscribers. The first
-        # hello goes out just before it, the rest from the heartbeat thread.
-        self._hello()
-        self._token = z.liveliness().declare_token(self.keys.alive(self.id))
-        self._heartbeat = threading.Thread(target=self._beat, name="hello", daemon=True)
+        # hello goes out just before it, the rest from the heartbeat's thread.
         self._heartbeat.start()
-
-    # -- presence ---------------------------------------------------------------------------
-    def _hello(self) -> None:
-        self._hellos += 1
-        self._pub_hello.put(wire.encode_hello(self.id, self._incarnation, self._hellos, self._key))
-
-    def _beat(self) -> None:
-        while not self._closing.wait(self.opts.heartbeat):
-            try:
-                self._hello()
-            except Exception:  # the session is closing under it: nothing left to tell
-                return
+        self._token = z.liveliness().declare_token(self.keys.alive(self.id))
 
     # -- callbacks (Zenoh's threads) --------------------------------------------------------
     def _decode(self, sample: Any) -> Any:
@@ -399,6 +397,35 @@ class RobotNode:
             self._obs[env.step] = env
             self._cv.notify_all()
 
+    def _on_world_hello(self, sample: Any) -> None:
+        env = self._decode(sample)
+        if env is None:
+            return
+        with self._cv:
+            if not isinstance(env, wire.HelloEnvelope) or env.sender != wire.WORLD_ID:
+                self.stats.rejected.count(
+                    "kind" if not isinstance(env, wire.HelloEnvelope) else "sender"
+                )
+                return
+            last = self._world_beat
+            if last is not None and last[0] == env.incarnation and env.seq <= last[1]:
+                self.stats.stale += 1  # a copy proves nothing
+                return
+            self._world_beat = (env.incarnation, env.seq)
+            self._world_heard = time.monotonic()
+
+    def _world_gone(self) -> bool:
+        """Whether the world's token vanished (after it was seen) or its hellos stopped (after
+        one came); call with the lock held."""
+        if self._world_seen and not self._world_alive:
+            return True
+        silent = time.monotonic() - self._world_heard > self.opts.world_silence
+        if self._world_beat is not None and silent:
+            self.log(f"robot {self.id}: no hello from the world for {self.opts.world_silence:g} s")
+            self._world_seen, self._world_alive = True, False  # (said once)
+            return True
+        return False
+
     def _on_alive(self, sample: Any) -> None:
         import zenoh
 
@@ -448,7 +475,7 @@ class RobotNode:
                     for old in [s for s in self._obs if s < k]:
                         del self._obs[old]
                     return env
-                if self._world_seen and not self._world_alive:
+                if self._world_gone():
                     return None
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -497,7 +524,7 @@ class RobotNode:
         deadline = time.monotonic() + self.opts.startup_timeout
         with self._cv:
             while not set(heard) <= self._alive and time.monotonic() < deadline:
-                if self._stopping or (self._world_seen and not self._world_alive):
+                if self._stopping or self._world_gone():
                     return
                 self._cv.wait(0.05)
 
@@ -692,8 +719,7 @@ class RobotNode:
     def close(self, timeout: float = 1.0) -> bool:
         """Stop the heartbeat and close the session within about ``timeout`` seconds (see
         :func:`close_session`); whether the close finished."""
-        self._closing.set()
-        self._heartbeat.join(min(timeout, 0.5))
+        self._heartbeat.stop(min(timeout, 0.5))
         return close_session(self.session, self._token, [*self._ros_tokens, *self._subs], timeout)
 
     def summary(self) -> str:

@@ -12,6 +12,7 @@ key expression                              writer  what
 ``anchorcov/<team>/robot/<id>/hello``       robot   its heartbeat, a few times a second
 ``anchorcov/<team>/alive/robot/<id>``       robot   liveliness token while the process lives
 ``anchorcov/<team>/alive/world``            world   liveliness token of the simulated world
+``anchorcov/<team>/world/hello``            world   its heartbeat, a few times a second
 ``@ros2_lv/0/<zid>/…``                      robot   rmw_zenoh graph tokens of its ROS 2 node
                                                     and pose publisher (``ros.py``)
 ==========================================  ======  ==========================================
@@ -36,6 +37,7 @@ from typing import Any
 
 __all__ = [
     "MODES",
+    "Heartbeat",
     "TeamKeys",
     "close_session",
     "exposed_endpoints",
@@ -85,6 +87,10 @@ class TeamKeys:
     @property
     def alive_world(self) -> str:
         return f"{self.prefix}/alive/world"
+
+    @property
+    def world_hello(self) -> str:
+        return f"{self.prefix}/world/hello"
 
     @staticmethod
     def robot_of(key: str) -> int | None:
@@ -138,6 +144,46 @@ def session_config(
             "connect/retry", "{period_init_ms: 50, period_max_ms: 500, period_increase_factor: 2}"
         )
     return config
+
+
+class Heartbeat:
+    """A process's hellos (``wire.encode_hello``: a random incarnation, a rising sequence
+    number, tagged under the team key) on ``key``: one at once, then every ``period`` seconds
+    from a thread of its own (a long step or a compile does not silence it) until
+    :meth:`stop`."""
+
+    def __init__(self, session: Any, key: str, sender: int, team_key: Any, period: float) -> None:
+        import secrets
+
+        from . import wire
+
+        self._encode = lambda seq: wire.encode_hello(sender, self.incarnation, seq, team_key)
+        self.incarnation = secrets.randbits(64) or 1
+        self._publisher = session.declare_publisher(key)
+        self._period = period
+        self._seq = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name="hello", daemon=True)
+
+    def start(self) -> None:
+        self.beat()
+        self._thread.start()
+
+    def beat(self) -> None:
+        self._seq += 1
+        self._publisher.put(self._encode(self._seq))
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self._period):
+            try:
+                self.beat()
+            except Exception:  # the session is closing under it: nothing left to tell
+                return
+
+    def stop(self, timeout: float = 0.5) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
 
 
 def listen_endpoints(config: Any, mode: str) -> list[str]:

@@ -10,8 +10,9 @@ pass on the team's keys, each in one :func:`encode_state` / :func:`encode_obs` /
   frame (the :class:`~anchorcov.agent.observation.Observation`), and who it can hear;
 * ``cmd`` (robot → world): the robot's velocity command for the step, with its boundary estimate
   ``(r, θ)``, whether it converged and how many consensus rounds it used (the world records them);
-* ``hello`` (robot → world): the robot's heartbeat, a few times a second while it lives: with a
-  team key, the only proof of presence the world takes (a liveliness token anyone can declare).
+* ``hello`` (robot → world, world → robots): a process's heartbeat, a few times a second while it
+  lives: with a team key, the proof of presence a receiver takes (a liveliness token is anyone's
+  to declare).
 
 :func:`decode` validates everything and raises :class:`WireError` (a :class:`ValueError`) with a
 machine-readable :attr:`WireError.reason` and a one-line message naming the field and what is
@@ -34,8 +35,8 @@ Envelope (schema 1), big-endian, no padding::
         22+L    32  bytes    HMAC-SHA256 tag (iff flags bit 0): see Authentication below
 
 A whole envelope is at most ``MAX_ENVELOPE_BYTES`` = 65536 + 22 + 32 + 4096 = 69686 bytes; longer
-input is rejected before any of it is parsed. State, cmd and hello come from robots (``sender <
-WORLD_ID``), obs from the world (``sender == WORLD_ID``).
+input is rejected before any of it is parsed. State and cmd come from robots (``sender <
+WORLD_ID``), obs from the world (``sender == WORLD_ID``), hello from either.
 
 State payload (kind 1)::
 
@@ -338,8 +339,8 @@ class CmdEnvelope:
 
 @dataclass(frozen=True)
 class HelloEnvelope:
-    """A decoded hello (heartbeat) from robot ``sender``: its process's random ``incarnation``
-    and this hello's ``seq`` (from 1) within it."""
+    """A decoded hello (heartbeat) from robot ``sender`` (or the world, ``WORLD_ID``): its
+    process's random ``incarnation`` and this hello's ``seq`` (from 1) within it."""
 
     sender: int
     incarnation: int
@@ -715,9 +716,10 @@ def encode_cmd(
 
 
 def encode_hello(sender: int, incarnation: int, seq: int, key: bytes | TeamKey | None) -> bytes:
-    """Robot ``sender``'s hello number ``seq`` (``>= 1``) of its process ``incarnation``
-    (``1 <= incarnation < 2**64``), tagged under ``key`` when one is given."""
-    robot = _robot_id("hello.sender", sender)
+    """Robot ``sender``'s (or the world's, ``WORLD_ID``) hello number ``seq`` (``>= 1``) of its
+    process ``incarnation`` (``1 <= incarnation < 2**64``), tagged under ``key`` when one is
+    given."""
+    robot = _integer("hello.sender", sender, 0, WORLD_ID, "[0, 2**32) (a robot id or WORLD_ID)")
     payload = _HELLO.pack(
         _integer("hello.incarnation", incarnation, 1, _UINT64 - 1, "[1, 2**64)"),
         _integer("hello.seq", seq, 1, _UINT64 - 1, "[1, 2**64)"),
@@ -1003,8 +1005,6 @@ def _decode_cmd(data: bytes, sender: int, step: int, end: int) -> CmdEnvelope:
 
 
 def _decode_hello(data: bytes, sender: int, step: int, end: int) -> HelloEnvelope:
-    if sender == WORLD_ID:
-        raise _field("hello envelope sender must be a robot id in [0, 2**32 - 2]; got WORLD_ID")
     if step != 0:
         raise _field(f"hello envelope step must be 0; got {step}")
     length = end - HEADER_BYTES

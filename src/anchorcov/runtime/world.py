@@ -24,6 +24,9 @@ where it stopped, and truth's cost H(t) still counts it, as the engine's would);
 hellos come back (a restart, or the same process after a silence) rejoins at the next step. The
 summary then adds the survivors' own cost and a fresh CVT of the survivors on the same
 workspace.
+
+The world beats too (hellos from ``WORLD_ID`` on ``…/world/hello``), so that a robot can tell a
+live world from a phantom token on its key.
 """
 
 from __future__ import annotations
@@ -44,7 +47,14 @@ from ..sim.engine import Recorder, RunResult, SimulationError
 from ..sim.metrics import coverage_state, optimal_cost
 from ..sim.network import adjacency, is_connected, neighbours
 from . import wire
-from .session import TeamKeys, close_session, exposed_endpoints, open_session, session_config
+from .session import (
+    Heartbeat,
+    TeamKeys,
+    close_session,
+    exposed_endpoints,
+    open_session,
+    session_config,
+)
 
 __all__ = ["WorldNode", "WorldOptions"]
 
@@ -123,6 +133,9 @@ class WorldNode:
         self._pubs = [
             z.declare_publisher(self.keys.obs(i), congestion_control=block) for i in range(self.n)
         ]
+        # The world's own heartbeat (the robots stop when it stops), then its token.
+        self._heartbeat = Heartbeat(z, self.keys.world_hello, wire.WORLD_ID, self._key, 0.25)
+        self._heartbeat.start()
         self._token = z.liveliness().declare_token(self.keys.alive_world)
 
     # -- callbacks -------------------------------------------------------------------------
@@ -362,4 +375,5 @@ class WorldNode:
 
     def close(self, timeout: float = 1.0) -> bool:
         """Close the session within about ``timeout`` seconds (:func:`close_session`)."""
+        self._heartbeat.stop(min(timeout, 0.5))
         return close_session(self.session, self._token, self._subs, timeout)
