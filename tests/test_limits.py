@@ -168,3 +168,13 @@ def test_read_regular_stops_at_its_limit(tmp_path):
     assert read_regular(big, limit=1001) == b"#" * 1001
     with pytest.raises(FileNotFoundError):
         read_regular(tmp_path / "missing.toml")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_a_key_file_that_is_a_fifo_is_refused(tmp_path):
+    from anchorcov.runtime.wire import WireError, load_key
+
+    fifo = tmp_path / "team.key"
+    os.mkfifo(fifo)
+    with pytest.raises(WireError, match="a FIFO, not a regular file"):
+        load_key(fifo)

@@ -601,3 +601,20 @@ def test_verify_command_refuses_what_is_not_a_results_directory(tmp_path, capsys
     (tmp_path / "manifest.json").write_bytes(b"\x00garbage")
     assert main(["verify", str(tmp_path)]) == 1
     assert "manifest.json is damaged" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "mkfifo"), reason="needs FIFOs")
+def test_a_fifo_planted_in_a_results_directory_never_blocks(out, scenario, capsys):
+    """Reading a FIFO waits for a writer forever; results files are read only when regular.
+    A FIFO in place of a marker is damage: verify names it, a rerun replaces it."""
+    import os
+
+    marker = _task(out, "tiny/cvt/p0-s0", ".json")
+    marker.unlink()
+    os.mkfifo(marker)
+    report = verify_results(out)
+    assert report.exit_code == 1
+    assert any("tiny/cvt/p0-s0" in line and "FIFO" in line for line in report.lines())
+    rerun = _sweep(scenario, out)
+    assert rerun.tasks_run == 1
+    assert verify_results(out).ok

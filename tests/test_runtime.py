@@ -595,7 +595,7 @@ def test_a_zenoh_config_file_is_read_and_the_options_win(tmp_path: Path) -> None
     assert json.loads(config.get_json("mode")) == "peer"  # the option wins over the file
     assert json.loads(config.get_json("transport/unicast/max_links")) == 3  # the file's own
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(ValueError, match="not a regular file"):
         session_config(config_file=tmp_path / "missing.json5")
     bad = tmp_path / "bad.json5"
     bad.write_text("{ mode: ")

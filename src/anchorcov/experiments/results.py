@@ -55,6 +55,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import __version__
+from .._files import read_regular
 from ..sim.engine import RunResult
 from .config import Scenario, scenario_hash, scenario_to_dict
 
@@ -90,6 +91,9 @@ FORMAT = 2
 _READABLE_FORMATS = (1, 2)
 # Rows of summary.csv and listings follow the paper's order of methods.
 METHOD_ORDER = ("cvt", "aoc", "aoc-nc")
+# Every results file is read only when it is a regular file (a FIFO planted in a results
+# directory would block a rerun forever), and never beyond this size.
+MAX_RESULT_BYTES = 1 << 40
 _TMP_PREFIX = ".tmp-"
 MANIFEST_CHECKSUM = "manifest_sha256"
 MARKER_CHECKSUM = "marker_sha256"
@@ -512,7 +516,7 @@ class ResultsDir:
         a manifest that cannot be read, is damaged or edited, or is of an unknown format."""
         path = self.manifest_path
         try:
-            raw = path.read_bytes()
+            raw = read_regular(path, MAX_RESULT_BYTES)
         except FileNotFoundError:
             return None
         except NotADirectoryError:

@@ -19,10 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .._files import read_regular
 from .results import (
     FORMAT,
     MARKER_CHECKSUM,
     MARKER_KEYS,
+    MAX_RESULT_BYTES,
     METHOD_ORDER,
     ResultsDir,
     ResultsError,
@@ -138,7 +140,7 @@ def check_task(
     if not os.path.lexists(marker):
         return check(UNFINISHED)
     try:
-        raw = marker.read_bytes()
+        raw = read_regular(marker, MAX_RESULT_BYTES)
     except OSError as exc:
         return check(DAMAGED, f"cannot read its marker: {_os_problem(exc)}", marker)
     data = parse_json(raw)
@@ -154,7 +156,7 @@ def check_task(
             config_hash=recorded,
         )
     try:
-        blob = table.read_bytes()
+        blob = read_regular(table, MAX_RESULT_BYTES)
     except FileNotFoundError:
         return check(DAMAGED, "parquet missing", table, config_hash=recorded)
     except OSError as exc:
@@ -299,7 +301,7 @@ def _summary_problem(results: ResultsDir, name: str, checks: Sequence[TaskCheck]
     rows = [c.summary for c in checks if c.ok and c.summary is not None]
     path = results.root / name / "summary.csv"
     try:
-        found = path.read_bytes()
+        found = read_regular(path, MAX_RESULT_BYTES)
     except FileNotFoundError:
         found = None
     except OSError as exc:

@@ -124,7 +124,7 @@ def session_config(
     if config_file is not None:
         path = Path(config_file)
         if not path.is_file():
-            raise ValueError(f"zenoh config: {path} does not exist")
+            raise ValueError(f"zenoh config: {path} is not a regular file (missing?)")
         try:
             config = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own error type for a bad file

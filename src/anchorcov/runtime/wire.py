@@ -131,6 +131,7 @@ from typing import Final
 
 import numpy as np
 
+from .._files import read_regular
 from ..agent.messages import MAX_COORDINATE, MAX_MESSAGE_BYTES, AgentMessage, MessageError
 from ..agent.messages import _real as _message_real
 from ..agent.observation import Command, Observation
@@ -1024,11 +1025,7 @@ def load_key(path: str | os.PathLike[str]) -> bytes:
     (``\\n``) stripped; at least :data:`MIN_KEY_BYTES` bytes, else :class:`WireError` (reason
     ``"key"``). (:func:`key_file_too_open` says whether others may read it.)"""
     try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
-            # (A FIFO or a device would block the read, or never end.)
-            raise WireError("key", f"team key file {os.fspath(path)!s}: not a regular file")
-        with open(path, "rb") as f:
-            raw = f.read(1 << 20)
+        raw = read_regular(path, 1 << 20)
     except OSError as exc:
         raise WireError(
             "key", f"team key file {os.fspath(path)!s}: cannot read ({exc.strerror})"
