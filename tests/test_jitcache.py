@@ -40,7 +40,7 @@ def test_digest_follows_every_file_with_kernels(tmp_path: Path) -> None:
 
 
 def _cache_dir_in_child(env: dict[str, str]) -> str:
-    code = "import anchorcov, numba; print(numba.config.CACHE_DIR)"
+    code = "import anchorcov.geometry, numba; print(numba.config.CACHE_DIR)"
     out = subprocess.run(
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
     )
@@ -55,6 +55,21 @@ def test_import_keys_the_cache_by_the_sources(tmp_path: Path) -> None:
 
     digest = _jitcache.source_digest(Path(anchorcov.__file__).parent)
     assert _cache_dir_in_child(env) == str(tmp_path / "anchorcov" / "numba" / digest)
+
+
+def test_the_package_and_its_command_line_import_without_numba() -> None:
+    """`import anchorcov` (and so the command line, which installs its signal handling first)
+    loads no numba; the first kernel package imported prepares the cache and threading layer,
+    and `anchorcov.lloyd` is still there."""
+    code = (
+        "import sys, anchorcov, anchorcov.cli; assert 'numba' not in sys.modules; "
+        "from anchorcov import _jitcache; assert not _jitcache._PREPARED; "
+        "lloyd = anchorcov.lloyd; assert 'numba' in sys.modules and _jitcache._PREPARED; "
+        "print(lloyd.__module__)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "anchorcov.geometry.lloyd"
 
 
 def test_a_users_numba_cache_dir_wins(tmp_path: Path) -> None:
@@ -108,14 +123,14 @@ def test_cached_serial_callers_of_parallel_kernels_survive_any_fill_order(tmp_pa
     """numba saves a serial kernel without the hook that starts the threading layer when the
     parallel kernel it calls came from the cache; loading that entry in a fresh process then
     crashes (the SIGSEGV of tests/test_runtime.py's robots, anchorcov._jitcache). Importing
-    anchorcov first starts the layer, so the same entry runs."""
+    a package of anchorcov's kernels first starts the layer, so the same entry runs."""
     (tmp_path / "nbkernels.py").write_text(_KERNELS)
     # One process compiles only the parallel kernel; the next compiles the caller on top of the
     # cached callee, so the caller's entry is saved without the hook.
     for call in ("inner", "outer"):
         done = _kernel_child(tmp_path, call)
         assert done.returncode == 0 and done.stdout.strip() == "20.0", done.stderr
-    fixed = _kernel_child(tmp_path, "outer", first="import anchorcov; ")
+    fixed = _kernel_child(tmp_path, "outer", first="import anchorcov.sim; ")
     assert fixed.returncode == 0 and fixed.stdout.strip() == "20.0", fixed.stderr
     # The control shows the test can fail: without anchorcov the same entry crashes, as long as
     # numba has the bug. If a numba release fixes it, this skip says the guard may go.

@@ -21,6 +21,7 @@ import multiprocessing
 import os
 import re
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -272,7 +273,18 @@ _STOP_JOIN_S = 5.0
 _INTERRUPT_POLL_S = 0.1
 
 
+# The pool's semaphores are registered with multiprocessing's resource tracker, a child process
+# that shares this one's stderr. After an interruption the sweep leaves through os._exit
+# (cli.console_main), past the semaphores' finalizers; the tracker then removes them, as it
+# should, but also warns about each "leaked" one on stderr, after the interruption's one line.
+# Its command line copies sys.warnoptions, so this filter reaches it (and the workers), and
+# only that warning, whose text starts "resource_tracker:".
+_QUIET_TRACKER = "ignore:resource_tracker:UserWarning"
+
+
 def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOutput]]:
+    if _QUIET_TRACKER not in sys.warnoptions:
+        sys.warnoptions.append(_QUIET_TRACKER)
     workers = min(jobs, len(tasks))
     pool = ProcessPoolExecutor(
         max_workers=workers,
