@@ -618,3 +618,17 @@ def test_a_fifo_planted_in_a_results_directory_never_blocks(out, scenario, capsy
     rerun = _sweep(scenario, out)
     assert rerun.tasks_run == 1
     assert verify_results(out).ok
+
+
+def test_a_symlinked_folder_is_refused_not_written_through(out, scenario, tmp_path, capsys):
+    """A `tasks/` folder that links into another results directory: writing through it would
+    recompute (overwrite) the other directory's tasks. Refused in one line; the other
+    directory still verifies."""
+    other = tmp_path / "other"
+    shutil.copytree(out, other)
+    tasks = out / "tiny" / "tasks"
+    shutil.rmtree(tasks)
+    tasks.symlink_to(other / "tiny" / "tasks", target_is_directory=True)
+    with pytest.raises(ResultsError, match="symbolic link"):
+        _sweep(scenario, out)
+    assert verify_results(other).ok

@@ -519,3 +519,29 @@ def test_a_node_listening_on_every_interface_says_so() -> None:
     wide = session_config("router", listen=["tcp/0.0.0.0:7447", "tcp/127.0.0.1:7448"])
     assert exposed_endpoints(wide, "router") == ["tcp/0.0.0.0:7447"]
     assert exposed_endpoints(session_config("peer", listen=["tcp/127.0.0.1:0"]), "peer") == []
+
+
+@pytest.mark.parametrize(
+    ("node", "signum", "status"),
+    [("robot", signal.SIGTERM, 143), ("world", signal.SIGINT, 130)],
+)
+def test_a_client_with_no_router_ends_at_once_on_a_signal(node: str, signum: int, status: int):
+    """A client whose router does not answer waits in Zenoh's native connect for about 30 s,
+    where no signal handler runs; the session opens on a thread of its own, so the signal still
+    ends the node at once with one line."""
+    port = free_port()  # nothing listens there
+    args = ["--scenario", "small", "--mode", "client", "--connect", f"tcp/127.0.0.1:{port}"]
+    proc = _spawn(node, *args, *(["--id", "0"] if node == "robot" else []))
+    try:
+        time.sleep(3.0)  # well into the connect wait (the CLI itself starts in about a second)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signum)
+        gone = _wait_gone([proc.pid], GONE_S)
+        assert gone is not None, f"{node} still waiting {GONE_S} s after the signal"
+        _, err = proc.communicate(timeout=10)
+        assert proc.returncode == status, err
+        lines = err.strip().splitlines()
+        assert lines[-1] in ("anchorcov: terminated", "anchorcov: interrupted"), lines
+        assert not any("Traceback" in line for line in lines), lines
+    finally:
+        _kill_all([proc], [])

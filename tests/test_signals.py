@@ -199,3 +199,27 @@ def test_a_sweep_and_its_pool_workers_end_on_a_signal(tmp_path, signum, status):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
     assert "rerun the same command to resume" in lines[0]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["run", "small", "--method", "aoc", "--trials", "1", "--set", "steps=3"],  # rich table
+        ["run", "small", "--method", "aoc", "--trials", "1", "--set", "steps=3", "--json"],
+        ["show", "small"],
+    ],
+)
+def test_a_closed_output_pipe_ends_a_command_quietly_with_141(args):
+    """`anchorcov … | true`: the reader is gone before the output is written. The table path
+    (rich) used to exit 1; every output path now exits 141 with nothing on stderr."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "anchorcov", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+    )
+    assert proc.stdout is not None
+    proc.stdout.close()  # the reader is gone
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 141, err
+    assert err == b""

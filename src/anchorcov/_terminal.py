@@ -19,6 +19,7 @@ __all__ = [
     "EXIT_USAGE",
     "METHODS",
     "check_int",
+    "console",
     "fail",
     "log",
     "print_table",
@@ -63,7 +64,6 @@ def mean_std(values: Sequence[float]) -> str:
 
 
 def print_table(name: str, summaries: list[dict[str, Any]]) -> None:
-    from rich.console import Console
     from rich.table import Table
 
     trials = len({s["seed"] for s in summaries})
@@ -86,4 +86,19 @@ def print_table(name: str, summaries: list[dict[str, Any]]) -> None:
         steps = [s["converged_step"] for s in rows if s["converged_step"] is not None]
         conv = f"{len(steps)}/{len(rows)}" + (f" @{mean_std(steps)}" if steps else "")
         table.add_row(method, *(mean_std([float(s[k]) for s in rows]) for _, k in columns), conv)
-    Console(width=max(160, Console().width)).print(table)
+    console(min_width=160).print(table)
+
+
+def console(min_width: int = 0, stderr: bool = False) -> Any:
+    """A rich console at least ``min_width`` wide whose closed output pipe is a
+    ``BrokenPipeError`` (the command then exits 141, quietly, as ``anchorcov.cli.main`` says),
+    not rich's own ``SystemExit(1)``."""
+    from rich.console import Console
+
+    class _Console(Console):
+        def on_broken_pipe(self) -> None:
+            self.quiet = True
+            raise BrokenPipeError
+
+    width = max(min_width, Console(stderr=stderr).width) if min_width else None
+    return _Console(width=width, stderr=stderr)

@@ -45,6 +45,7 @@ from ._terminal import (
     fail,
     print_table,
 )
+from ._terminal import console as terminal_console
 from .limits import MAX_JOBS, MAX_SEED, MAX_TRIALS
 from .runtime import cli as runtime_cli
 
@@ -416,7 +417,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report))
         return 0
-    from rich.console import Console
     from rich.table import Table
 
     m = report["machine"]
@@ -428,7 +428,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         table.add_column(title, justify="left" if title in ("case", "density") else "right")
     for row in table_rows(report):
         table.add_row(*row)
-    console = Console(width=max(120, Console().width))
+    console = terminal_console(min_width=120)
     console.print(table)
     console.print("wrote " + ", ".join(str(f) for f in files))
     return 0

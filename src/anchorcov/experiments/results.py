@@ -655,9 +655,19 @@ class ResultsDir:
     # -- tasks -------------------------------------------------------------------------------------
 
     def prepare(self, scenario: str, methods: Iterable[str]) -> None:
-        """Create the task folders and remove temporary files an earlier crash left behind."""
+        """Create the task folders and remove temporary files an earlier crash left behind.
+
+        Refuses (ResultsError) a folder inside the directory that is a symbolic link: a sweep
+        would write through it into whatever it points at (another results directory's tasks,
+        say) and recompute, that is overwrite, what it finds there."""
         for method in methods:
             folder = self.task_dir(scenario, method)
+            for inside in (self.root / scenario, folder.parent, folder):
+                if inside.is_symlink():
+                    raise ResultsError(
+                        f"{inside} is a symbolic link; a sweep writes only inside its results "
+                        "directory: replace the link with a folder, or choose another --out DIR"
+                    )
             self._mkdir(folder)
             for stale in folder.glob(f"{_TMP_PREFIX}*"):
                 with contextlib.suppress(OSError):

@@ -8,6 +8,7 @@ A ``.gif`` is written with Pillow (through a matplotlib movie writer); an ``.mp4
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Callable, Sequence
 from io import BytesIO
@@ -129,7 +130,16 @@ def animate(
     update(0)
     _freeze_static(fig, [*moving, *own_moving, title])
     anim = FuncAnimation(fig, update, frames=len(snaps), blit=False, cache_frame_data=False)
-    anim.save(out, writer=writer, dpi=_DPI)
+    # Into a temporary file first, renamed only when the last frame is in: matplotlib's writers
+    # finish the file on the way out of an exception too, so an interrupted render would leave
+    # a shorter animation that looks complete. (Same folder, for an atomic rename; same suffix,
+    # from which the writers pick the format.)
+    partial = out.with_name(f".{out.stem}.partial-{os.getpid()}{out.suffix}")
+    try:
+        anim.save(partial, writer=writer, dpi=_DPI)
+        os.replace(partial, out)
+    finally:
+        partial.unlink(missing_ok=True)
     return out
 
 

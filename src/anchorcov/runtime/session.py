@@ -213,13 +213,33 @@ def exposed_endpoints(config: Any, mode: str) -> list[str]:
 
 
 def open_session(config: Any) -> Any:
-    """``zenoh.open(config)`` with a one-line error for what cannot be opened."""
+    """``zenoh.open(config)`` with a one-line error for what cannot be opened.
+
+    The call runs on a thread of its own while this one waits in short, interruptible steps:
+    in client mode with no router it blocks for the whole connect timeout (about 30 s) inside
+    Zenoh's native code, where no signal handler can run, so SIGTERM and Ctrl-C would wait
+    that long. Interrupted, the opening thread is abandoned (a daemon; the process is ending).
+    """
     import zenoh
 
-    try:
-        return zenoh.open(config)
-    except Exception as exc:  # e.g. an endpoint already in use
-        raise RuntimeError(f"zenoh: cannot open a session: {exc}".splitlines()[0]) from None
+    done = threading.Event()
+    outcome: list[Any] = []
+
+    def opener() -> None:
+        try:
+            outcome.append(("session", zenoh.open(config)))
+        except Exception as exc:  # e.g. an endpoint already in use
+            outcome.append(("error", exc))
+        finally:
+            done.set()
+
+    threading.Thread(target=opener, name="zenoh-open", daemon=True).start()
+    while not done.wait(0.05):
+        pass
+    kind, value = outcome[0]
+    if kind == "error":
+        raise RuntimeError(f"zenoh: cannot open a session: {value}".splitlines()[0]) from None
+    return value
 
 
 def close_session(session: Any, token: Any, subscribers: list[Any], timeout: float = 1.0) -> bool:
