@@ -334,3 +334,33 @@ def test_the_largest_accepted_square_still_has_finite_cells_and_area():
     masses = cell_moments(voronoi_cells(P * 1e70, Square(half_width=1e70)), Uniform(), P * 1e70)
     assert np.isfinite(masses.cost).all()
     assert math.isclose(masses.mass.sum(), 4e140, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1e-120, 1e-80])
+def test_moments_below_their_extent_limit_are_refused_not_wrong(scale):
+    """Cells are exact down to 1e-150, but a first moment (∝ L³) and a cost (∝ L⁴) underflow
+    below about 1e-77: centroids came out off by half the cell and costs 0.0. Refused, naming
+    the limit; at the limit the centroids match the unit-scale ones."""
+    rng = np.random.default_rng(5)
+    p = rng.uniform(-0.9, 0.9, (5, 2))
+    small = Square(half_width=scale)
+    cells = voronoi_cells(p * scale, small)  # cells themselves are fine
+    assert sum(polygon_area(c) for c in cells if len(c)) == pytest.approx(4 * scale**2)
+    for call in (
+        lambda: cell_moments(cells, Uniform(), p * scale),
+        lambda: lloyd(p * scale, small, Uniform(), max_iter=2, tol=1e-12 * scale),
+        lambda: partition_cost(p * scale, small, Uniform()),
+        lambda: polygon_centroid(small.vertices),
+        lambda: polygon_moments(small.vertices),
+    ):
+        with pytest.raises(ValueError, match="at least 1e-70"):
+            call()
+
+
+def test_moments_at_their_extent_limit_are_right():
+    p = np.random.default_rng(5).uniform(-0.9, 0.9, (5, 2))
+    s = 2.0**-230  # ≈ 5.8e-70, just above the limit; a power of two scales exactly
+    unit = cell_moments(voronoi_cells(p, Square()), Uniform(), p)
+    small = cell_moments(voronoi_cells(p * s, Square(half_width=s)), Uniform(), p * s)
+    np.testing.assert_allclose(small.centroid / s, unit.centroid, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(small.cost / s**4, unit.cost, rtol=1e-12)

@@ -15,7 +15,10 @@ The limits, and why (each is stated again where it applies):
   cells are computed relative to their generator, so each cell's vertices carry a rounding error
   of about ``2⁻⁵²·D`` for a generator at distance ``D``; at ``1e10·L`` that is ``≈ 1e-6·L``,
   beyond it a cell would be wrong by more than a millionth of the region;
-* moments (mass, first moment, cost) that overflow float64 are refused, not returned as inf.
+* moments (mass, first moment, cost) that overflow float64 are refused, not returned as inf;
+* moments need an extent of at least ``MIN_MOMENT_EXTENT = 1e-70``: the first moment grows like
+  ``L³`` and the cost like ``L⁴``, which below ``1e-77`` would underflow into subnormals or zero
+  (centroids off by half the cell, a cost of 0.0). Cells alone go down to ``MIN_EXTENT``.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ FloatArray = NDArray[np.float64]
 MIN_EXTENT = 1e-150
 MAX_EXTENT = 1e150
 MAX_REACH = 1e10
+MIN_MOMENT_EXTENT = 1e-70
 
 _REAL_KINDS = "iuf"  # signed and unsigned integers, floats: not bool, complex, str or object
 
@@ -101,6 +105,20 @@ def check_extent(vertices: FloatArray, name: str) -> float:
             f"its area and moments are finite normal floats; got {size:.3g}"
         )
     return size
+
+
+def check_moment_extent(vertices: FloatArray, name: str) -> None:
+    """Refuse moments of vertices spanning less than ``MIN_MOMENT_EXTENT`` (they underflow);
+    no vertices, or a single point (zero area, its own centroid), pass."""
+    if vertices.shape[0] == 0:
+        return
+    size = extent(vertices)
+    if 0.0 < size < MIN_MOMENT_EXTENT:
+        raise ValueError(
+            f"{name}: moments need an extent of at least {MIN_MOMENT_EXTENT:g} (the first "
+            f"moment grows like L³ and the cost like L⁴, which underflow below it); got "
+            f"{size:.3g}: express the problem in larger units"
+        )
 
 
 def check_reach(points: FloatArray, vertices: FloatArray, name: str) -> None:

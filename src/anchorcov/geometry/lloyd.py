@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-from ._checks import check_finite_result, integer, real_scalar
+from ._checks import check_finite_result, check_moment_extent, integer, real_scalar
 from .density import Density, Uniform
 from .moments import cell_moments_packed, centroids_packed
 from .polygon import FloatArray, _moments_about
@@ -54,6 +54,7 @@ def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -
     like the density's level times the region's size⁴).
     """
     p = checked_generators(points, region, "partition_cost")
+    check_moment_extent(region.vertices, "partition_cost.region")
     cost = _cost(p, region, _checked_density(density, "partition_cost"))
     check_finite_result("partition_cost", cost=np.array(cost))
     return cost
@@ -128,6 +129,7 @@ def lloyd(
         raise ValueError(f"lloyd.max_iter: must be ≥ 0; got {max_iter}")
     # A copy: the iteration below must not write into the caller's array.
     p = checked_generators(points, region, "lloyd").copy()
+    check_moment_extent(region.vertices, "lloyd.region")
     if isinstance(density, Uniform) and not record_costs:
         # The whole iteration compiled: for small teams the Python around each step cost
         # more than the geometry.

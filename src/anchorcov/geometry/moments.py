@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike
 
-from ._checks import check_finite_result, real_array
+from ._checks import check_finite_result, check_moment_extent, real_array
 from .density import Density
 from .polygon import FloatArray, IntArray, _moments_about, pack
 
@@ -98,6 +98,7 @@ def cell_moments(cells: Sequence[ArrayLike], density: Density, about: ArrayLike)
             raise ValueError(f"cell_moments.cells[{c}]: must have shape (k, 2); got {v.shape}")
         checked.append(v)
     flat, offsets = pack(checked)
+    check_moment_extent(flat, "cell_moments.cells")
     p = real_array(about, "cell_moments.about")
     if p.size % 2:
         raise ValueError(f"cell_moments.about: must have shape (N, 2); got {p.shape}")

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import check_finite_result, real_array, real_scalar
+from ._checks import check_finite_result, check_moment_extent, real_array, real_scalar
 
 # What to change when a polygon moment overflows.
 _SMALLER = "the polygon's vertices must span less (area ≈ size², cost ≈ size⁴)"
@@ -191,6 +191,7 @@ def polygon_centroid(polygon: ArrayLike) -> FloatArray:
     v = as_polygon(polygon)
     if v.shape[0] == 0:
         raise ValueError("polygon_centroid: the empty polygon has no centroid")
+    check_moment_extent(v, "polygon_centroid")
     c = v.mean(axis=0)
     area, fx, fy, _ = _moments_about(v, c[0], c[1])
     check_finite_result(
@@ -210,6 +211,7 @@ def polygon_moments(
     p = real_array(about, "polygon_moments.about")
     if p.shape != (2,):
         raise ValueError(f"polygon_moments.about: must have shape (2,); got {p.shape}")
+    check_moment_extent(v, "polygon_moments")
     a, fx, fy, j = _moments_about(v, float(p[0]), float(p[1]))
     first = np.array([fx, fy])
     check_finite_result(
