@@ -178,3 +178,13 @@ def test_a_key_file_that_is_a_fifo_is_refused(tmp_path):
     os.mkfifo(fifo)
     with pytest.raises(WireError, match="a FIFO, not a regular file"):
         load_key(fifo)
+
+
+def test_a_sweep_grid_larger_than_its_limit_is_refused_before_any_point_is_checked(capsys):
+    """A grid of 10⁶ points used to validate point after point, silently, for minutes."""
+    grid = "[" + ",".join(str(0.5 + i * 1e-4) for i in range(2000)) + "]"
+    err = _one_line_error(
+        capsys,
+        ["show", "small", "--set", f"sweep={{'robots.gain' = {grid}, 'seed' = [0,1,2,4,5,6]}}"],
+    )
+    assert "12000 grid points" in err and f"at most {limits.MAX_SWEEP_POINTS} points" in err

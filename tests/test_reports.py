@@ -507,3 +507,16 @@ def test_animate_refuses_bad_arguments(tmp_path: Path, kwargs: dict[str, Any], m
     s = load_scenario("small", ["steps=2", "metrics.restarts=0"])
     with pytest.raises(ValueError, match=match):
         animate(s, args.pop("method"), 0, tmp_path / args.pop("out"), **args)
+
+
+def test_plot_reports_a_skipped_scenario_in_one_line(tmp_path: Path, capsys):
+    """On the command line the warning is one line, not Python's file, line and source."""
+    from anchorcov.cli import main
+
+    entry = _write_scenario(tmp_path, "orientation", [], [[]], ("aoc",), (0,))
+    entry["config"]["workspace"]["radius"] = -1.0
+    _write_manifest(tmp_path, {"scenarios": {"orientation": entry}, "runs": []})
+    assert main(["plot", str(tmp_path)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("anchorcov: warning: orientation: figures not drawn:")

@@ -350,9 +350,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     reports = _reports()
     out = Path(args.out)
     # Draw once: the report embeds the figures just drawn instead of redrawing them.
-    figures = reports.draw_figures(out, ("png",))
-    written = [p for f in figures for p in f.paths]
-    written += reports.write_report(out, figures)
+    with _warnings_as_lines():
+        figures = reports.draw_figures(out, ("png",))
+        written = [p for f in figures for p in f.paths]
+        written += reports.write_report(out, figures)
     if not args.quiet:
         for path in written:
             print(path)
@@ -365,9 +366,28 @@ def _cmd_plot(args: argparse.Namespace) -> int:
         fail(f"{folder}: no manifest.json; allowed: a directory written by `anchorcov sweep`")
     reports = _reports()
     formats = ("png", "svg") if args.svg else ("png",)
-    for path in reports.plot_results(folder, formats):
+    with _warnings_as_lines():
+        paths = reports.plot_results(folder, formats)
+    for path in paths:
         print(path)
     return 0
+
+
+@contextmanager
+def _warnings_as_lines() -> Iterator[None]:
+    """Warnings raised in the block (a figure that cannot be drawn, say) as one line each on
+    stderr, ``anchorcov: warning: …``, not Python's two lines of file, line and source."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            yield
+        finally:
+            for w in caught:
+                text = str(w.message).splitlines()[0] if str(w.message) else w.category.__name__
+                with contextlib.suppress(OSError):
+                    print(f"anchorcov: warning: {text}", file=sys.stderr)
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:

@@ -15,6 +15,9 @@ MAX_TRIALS = 100_000
 """Seeds per scenario or sweep point (``trials``, ``--trials``)."""
 MAX_RESTARTS = 10_000
 """Random restarts of global CVT for H* (``metrics.restarts``)."""
+MAX_SWEEP_POINTS = 10_000
+"""Points of a ``[sweep]`` grid (the product of its lists' lengths); each is validated on load
+and becomes methods × trials tasks."""
 MAX_SEED = 2**63 - 1 - MAX_TRIALS
 """Largest root seed: seeds ``seed … seed + trials − 1`` stay 64-bit integers."""
 MAX_JOBS = 1024

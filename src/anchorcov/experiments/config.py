@@ -61,7 +61,14 @@ from pydantic import (
 
 from .._files import read_regular
 from ..geometry.density import covariance_problem
-from ..limits import MAX_RESTARTS, MAX_ROBOTS, MAX_SEED, MAX_STEPS, MAX_TRIALS
+from ..limits import (
+    MAX_RESTARTS,
+    MAX_ROBOTS,
+    MAX_SEED,
+    MAX_STEPS,
+    MAX_SWEEP_POINTS,
+    MAX_TRIALS,
+)
 
 __all__ = [
     "DEFAULT_METHODS",
@@ -710,6 +717,14 @@ class Scenario(BaseModel):
         out: list[tuple[str, tuple[Any, ...]]] = []
         for key, values in value.items():
             out.append((key, _check_sweep_entry(key, values)))
+        # Before any point is validated (each costs ~50 µs, and becomes tasks × trials).
+        points = math.prod(len(values) for _, values in out)
+        if points > MAX_SWEEP_POINTS:
+            raise _Problem(
+                "",
+                f"has {points} grid points (the product of its lists' lengths)",
+                f"at most {MAX_SWEEP_POINTS} points",
+            )
         return tuple(out)
 
     @field_serializer("sweep")

@@ -235,9 +235,9 @@ class WorldNode:
             if now - max(since, self._heard.get(robot, -math.inf)) > quiet:
                 self._judged.add(robot)
                 self.rejected.count("token")
-                what = "an authenticated" if self._key is not None else "a"
+                what = "authenticated " if self._key is not None else ""
                 self.log(
-                    f"world: robot {robot}'s liveliness token is ignored: no {what} hello "
+                    f"world: robot {robot}'s liveliness token is ignored: no {what}hello "
                     f"from it for {quiet:g} s"
                 )
 
