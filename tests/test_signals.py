@@ -66,7 +66,9 @@ def test_install_keeps_an_ignored_signal_ignored(handlers):
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _signals.install()
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt):  # SIGINT raises, as Python's default does
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1.0)
 
 
 def test_interruption_is_found_in_an_exception_chain():
@@ -223,3 +225,46 @@ def test_a_closed_output_pipe_ends_a_command_quietly_with_141(args):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 141, err
     assert err == b""
+
+
+_SWALLOWED = r"""
+import ctypes, sys, time
+from anchorcov import _signals
+
+_signals.install(backstop=1.0)
+
+
+@ctypes.CFUNCTYPE(None)
+def callback():
+    # As numba's compiler does through llvmlite: Python called back from C. An exception
+    # raised here cannot propagate; the interpreter reports it as unraisable and goes on.
+    print("ready", flush=True)
+    time.sleep(5.0)
+
+
+callback()
+time.sleep(30.0)  # the program would go on, the interruption lost
+print("not interrupted", flush=True)
+"""
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interruption_lost_in_a_callback_still_ends_the_process(signum, status):
+    """Seen on a fresh clone: Ctrl-C while numba compiled was raised inside a ctypes callback,
+    printed as 'Exception ignored …' with a traceback, and lost; the run went on. The backstop
+    ends the process with the one line, and the lost exception prints nothing."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SWALLOWED],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "ready"
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=20)  # the program alone would run 35 s
+    assert proc.returncode == status, err
+    assert "not interrupted" not in out
+    assert err.strip().splitlines() == [
+        "anchorcov: terminated" if signum == signal.SIGTERM else "anchorcov: interrupted"
+    ], err

@@ -5,8 +5,6 @@ its imports load, so that Ctrl-C or SIGTERM in the first fraction of a second (w
 still importing) ends the command with one line, as it does later, instead of a traceback.
 """
 
-import sys
-
 from . import _signals
 
 
@@ -18,6 +16,6 @@ def main() -> None:
     except KeyboardInterrupt as exc:
         status = _signals.exit_status(exc)
         word = "terminated" if status == _signals.EXIT_TERMINATED else "interrupted"
-        sys.stderr.write(f"anchorcov: {word}\n")
+        _signals.say_interrupted(f"anchorcov: {word}")
         raise SystemExit(status) from None
     console_main()

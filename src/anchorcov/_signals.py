@@ -13,13 +13,23 @@ interruption as its cause; :func:`interruption` finds it in such a chain, so tha
 still ends as an interruption, not as a crash.
 
 :func:`deferred` turns both signals into a flag for a block that must not be broken into
-(a process pool's bookkeeping); the caller raises :func:`raise_for` at a safe point.
+(a process pool's bookkeeping); the caller raises it at a safe point.
+
+An exception raised by a signal handler can also be lost: inside a ctypes callback (numba's
+compiler calls back into Python through llvmlite while it compiles) the interpreter prints
+"Exception ignored on calling ctypes callback function" and carries on, so Ctrl-C during a
+first, compiling run was swallowed and the run went on for minutes. With a ``backstop``
+(:func:`install`; the command line uses 2 s), a signal also starts a timer: if the command has
+not ended by then, the timer writes the one line and ends the process itself. A command that
+handles the interruption calls :func:`disarm` first.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 
@@ -29,9 +39,11 @@ __all__ = [
     "Deferred",
     "Terminated",
     "deferred",
+    "disarm",
     "exit_status",
     "install",
     "interruption",
+    "say_interrupted",
 ]
 
 EXIT_INTERRUPTED = 128 + signal.SIGINT
@@ -42,19 +54,79 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C would be, so that the same cleanup runs."""
 
 
-def _raise_terminated(signum: int, frame: object) -> None:
-    raise Terminated
+_BACKSTOP: list[float | None] = [None]
+_TIMER: list[threading.Timer] = []
+# Held while the interruption's one line is written: by the command, or by the backstop timer,
+# which then ends the process (so only one of them ever writes it).
+_ENDING = threading.Lock()
 
 
-def install() -> None:
+def _raise_interruption(signum: int, frame: object) -> None:
+    backstop = _BACKSTOP[0]
+    if backstop is not None and not _TIMER:
+        timer = threading.Timer(backstop, _expire, args=(signum,))
+        timer.daemon = True
+        _TIMER.append(timer)
+        timer.start()
+    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+
+def _expire(signum: int) -> None:
+    # The interruption was lost (or the clean-up hangs): end here, with the same one line.
+    if not _ENDING.acquire(blocking=False):
+        return  # the command is writing its own line and ends by itself
+    _write("anchorcov: terminated" if signum == signal.SIGTERM else "anchorcov: interrupted")
+    os._exit(EXIT_TERMINATED if signum == signal.SIGTERM else EXIT_INTERRUPTED)
+
+
+def _write(line: str) -> None:
+    try:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+
+
+_PREVIOUS_HOOK: list[object] = [sys.unraisablehook]
+
+
+def _unraisable(args: object) -> None:
+    # An interruption raised where it can only be printed ("Exception ignored on calling ctypes
+    # callback function" and a traceback): no output, the backstop ends the process instead.
+    if isinstance(getattr(args, "exc_value", None), KeyboardInterrupt):
+        return
+    hook = _PREVIOUS_HOOK[0]
+    if callable(hook):
+        hook(args)
+
+
+def install(backstop: float | None = None) -> None:
     """SIGINT raises ``KeyboardInterrupt`` and SIGTERM :class:`Terminated` (main thread only;
-    elsewhere, and for a signal the process ignores, nothing changes)."""
+    elsewhere, and for a signal the process ignores, nothing changes). With ``backstop``
+    seconds, a signal also arms the timer of the module docstring."""
     if threading.current_thread() is not threading.main_thread():
         return
-    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    if signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN:
-        signal.signal(signal.SIGTERM, _raise_terminated)
+    _BACKSTOP[0] = backstop
+    if sys.unraisablehook is not _unraisable:
+        _PREVIOUS_HOOK[0] = sys.unraisablehook
+        sys.unraisablehook = _unraisable
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, _raise_interruption)
+
+
+def disarm() -> None:
+    """The interruption reached the command, which ends by itself: stop the backstop timer."""
+    while _TIMER:
+        _TIMER.pop().cancel()
+
+
+def say_interrupted(line: str) -> None:
+    """Stop the backstop and write the interruption's one line to stderr (if the backstop is
+    already ending the process, this waits for that instead: one line either way)."""
+    with _ENDING:
+        disarm()
+        _write(line)
 
 
 def interruption(exc: BaseException | None) -> KeyboardInterrupt | None:
@@ -108,7 +180,7 @@ def deferred() -> Iterator[Deferred]:
     if threading.current_thread() is not threading.main_thread():
         yield flag
         return
-    raising = {signal.default_int_handler, _raise_terminated}
+    raising = {signal.default_int_handler, _raise_interruption}
     previous = {}
     for signum in (signal.SIGINT, signal.SIGTERM):
         handler = signal.getsignal(signum)

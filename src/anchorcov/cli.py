@@ -292,12 +292,10 @@ def _sweep(args: argparse.Namespace, scenarios: Sequence[Scenario]) -> int:
     except KeyboardInterrupt as exc:
         status = _signals.exit_status(exc)
         word = "terminated" if status == EXIT_TERMINATED else "interrupted"
-        with contextlib.suppress(OSError):
-            print(
-                f"anchorcov: {word}; {finished[0]} task(s) finished in this run are kept in "
-                f"{args.out} (rerun the same command to resume)",
-                file=sys.stderr,
-            )
+        _signals.say_interrupted(
+            f"anchorcov: {word}; {finished[0]} task(s) finished in this run are kept in "
+            f"{args.out} (rerun the same command to resume)"
+        )
         return status
     except TaskFailed as exc:
         if isinstance(exc.cause, ConfigError | SimulationError):
@@ -460,7 +458,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     User errors exit 2 with one line; SIGINT and SIGTERM end any command with one line and
     130 or 143 (:mod:`anchorcov._signals`); a closed output pipe (``anchorcov run … | head``)
     ends it quietly with 141, as the shell reports a process that SIGPIPE ended."""
-    _signals.install()
+    _signals.install(backstop=_BACKSTOP_S)
     try:
         return _dispatch(argv)
     except KeyboardInterrupt as exc:
@@ -479,11 +477,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
 
 
+# After a signal, the longest a command may take to end by itself (a pool's workers, a
+# launcher's children) before the backstop ends it (see anchorcov._signals).
+_BACKSTOP_S = 2.0
+
+
 def _interrupted(exc: KeyboardInterrupt) -> int:
     status = _signals.exit_status(exc)
     word = "terminated" if status == _signals.EXIT_TERMINATED else "interrupted"
-    with contextlib.suppress(OSError):
-        print(f"anchorcov: {word}", file=sys.stderr, flush=True)
+    _signals.say_interrupted(f"anchorcov: {word}")
     return status
 
 
