@@ -239,6 +239,7 @@ def robot_command(args: argparse.Namespace) -> int:
     opts = RobotOptions(robot_id=args.robot_id, drop=args.drop, **options)
     node = _start_node(RobotNode, opts)
     ending = Ending()
+    ending.report = node.summary  # the report, even if the watchdog has to end the robot
     ending.arm(node.stop)
     if warning is not None:
         say(warning)
@@ -248,6 +249,7 @@ def robot_command(args: argparse.Namespace) -> int:
         ending.note(exc)
         if ending.signum is None:
             _crash(ending, node)
+    ending.report = None  # written here; the watchdog need not write it again
     say(node.summary(), stream=sys.stdout)
     node.close()
     ending.finish(0)

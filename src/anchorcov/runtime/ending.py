@@ -55,6 +55,8 @@ class Ending:
         self._raise = False
         self._said = False
         self._once = threading.Lock()
+        #: Written to stdout if the watchdog ends the process (a robot's report).
+        self.report: Callable[[], str] | None = None
 
     def arm(self, stop: Callable[[], None] | None = None, *, raise_: bool = False) -> None:
         """From now on SIGINT and SIGTERM call ``stop()`` (if given) and, with ``raise_``, raise
@@ -109,12 +111,24 @@ class Ending:
         say(f"anchorcov: {word}")
 
     def _hard_exit(self) -> NoReturn:
-        # The line from a thread of its own: a write to a full pipe nobody drains would block
-        # the exit itself.
-        writer = threading.Thread(target=self._line, daemon=True)
+        # The report and the line from a thread of their own: a write to a full pipe nobody
+        # drains would block the exit itself.
+        writer = threading.Thread(target=self._last_words, daemon=True)
         writer.start()
         writer.join(0.2)
         os._exit(self.status(1))
+
+    def _last_words(self) -> None:
+        if self.report is not None:
+            # A robot's report is read from its counters while its main thread may still be
+            # mid-round (a first step that compiles, on a loaded machine): best effort.
+            try:
+                text = self.report()
+            except Exception:
+                text = None
+            if text is not None:
+                say(text, stream=sys.stdout)
+        self._line()
 
     def finish(self, code: int) -> NoReturn:
         """Write the interruption's line if a signal arrived, flush, and end the process with
