@@ -139,12 +139,18 @@ class WorldNode:
         self._token = z.liveliness().declare_token(self.keys.alive_world)
 
     # -- callbacks -------------------------------------------------------------------------
-    def _on_cmd(self, sample: Any) -> None:
+    def _decoded(self, sample: Any) -> Any:
+        """The sample's envelope, or None once a malformed or forged one is counted."""
         try:
-            env = wire.decode(sample.payload.to_bytes(), self._key)
+            return wire.decode(sample.payload.to_bytes(), self._key)
         except wire.WireError as exc:
             with self._cv:
                 self.rejected.count(exc.reason)
+            return None
+
+    def _on_cmd(self, sample: Any) -> None:
+        env = self._decoded(sample)
+        if env is None:
             return
         with self._cv:
             sender = TeamKeys.robot_of(str(sample.key_expr))
@@ -159,11 +165,8 @@ class WorldNode:
             self._cv.notify_all()
 
     def _on_hello(self, sample: Any) -> None:
-        try:
-            env = wire.decode(sample.payload.to_bytes(), self._key)
-        except wire.WireError as exc:
-            with self._cv:
-                self.rejected.count(exc.reason)
+        env = self._decoded(sample)
+        if env is None:
             return
         with self._cv:
             if not isinstance(env, wire.HelloEnvelope):
