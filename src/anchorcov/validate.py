@@ -19,7 +19,7 @@ import numbers
 from collections.abc import Callable
 
 __all__ = [
-    "ErrorFactory",
+    "Error",
     "bounded",
     "integer",
     "non_negative",
@@ -27,15 +27,17 @@ __all__ = [
     "real",
 ]
 
-ErrorFactory = Callable[[str], BaseException]
+Error = Callable[[str], BaseException]
 """Turns a one-line reason into the exception to raise: an exception class or a function."""
+
+_INF = math.inf
 
 
 def real(
     name: str,
     value: object,
-    error: ErrorFactory = ValueError,
-    type_error: ErrorFactory | None = None,
+    error: Error = ValueError,
+    type_error: Error | None = None,
 ) -> float:
     """``value`` as a finite float.
 
@@ -59,52 +61,46 @@ def real(
 
 
 def positive(
-    name: str,
-    value: object,
-    bound: float = math.inf,
-    bound_text: str = "",
-    error: ErrorFactory = ValueError,
+    name: str, value: object, bound: float = _INF, bound_text: str = "", error: Error = ValueError
 ) -> float:
     """:func:`real` with ``0 < value <= bound``; ``bound_text`` names the bound in the error
     (e.g. ``"MAX_WEIGHT = 1e+12"``; default: the bound itself). Without a bound the error reads
-    ``"{name} must be finite and > 0; got ..."``."""
+    ``"{name} must be finite and > 0; got ..."``, with one ``"... must be finite, > 0 and <=
+    {bound_text}; got ..."``."""
     x = real(name, value, error)
     if not 0.0 < x <= bound:
-        if bound == math.inf:
-            raise error(f"{name} must be finite and > 0; got {x!r}")
-        raise error(f"{name} must be finite, > 0 and <= {bound_text or f'{bound:g}'}; got {x!r}")
+        raise error(_out_of_range(name, "> 0", bound, bound_text, x))
     return x
 
 
 def non_negative(
-    name: str,
-    value: object,
-    bound: float = math.inf,
-    bound_text: str = "",
-    error: ErrorFactory = ValueError,
+    name: str, value: object, bound: float = _INF, bound_text: str = "", error: Error = ValueError
 ) -> float:
-    """:func:`real` with ``0 <= value <= bound`` (words as in :func:`positive`)."""
+    """:func:`real` with ``0 <= value <= bound`` (words as in :func:`positive`, ``>= 0``)."""
     x = real(name, value, error)
     if not 0.0 <= x <= bound:
-        if bound == math.inf:
-            raise error(f"{name} must be finite and >= 0; got {x!r}")
-        raise error(f"{name} must be finite, >= 0 and <= {bound_text or f'{bound:g}'}; got {x!r}")
+        raise error(_out_of_range(name, ">= 0", bound, bound_text, x))
     return x
 
 
+def _out_of_range(name: str, lower: str, bound: float, bound_text: str, x: float) -> str:
+    """The words of a range error: ``lower`` is ``"> 0"`` or ``">= 0"``, or ``""`` for ``|x|``."""
+    upper = bound_text or f"{bound:g}"
+    if not lower:
+        return f"{name} must be finite with absolute value <= {upper}; got {x!r}"
+    if bound == _INF:
+        return f"{name} must be finite and {lower}; got {x!r}"
+    return f"{name} must be finite, {lower} and <= {upper}; got {x!r}"
+
+
 def bounded(
-    name: str,
-    value: object,
-    bound: float,
-    bound_text: str = "",
-    error: ErrorFactory = ValueError,
+    name: str, value: object, bound: float, bound_text: str = "", error: Error = ValueError
 ) -> float:
-    """:func:`real` with ``|value| <= bound`` (words as in :func:`positive`)."""
+    """:func:`real` with ``|value| <= bound``: ``"{name} must be finite with absolute value <=
+    {bound_text}; got ..."``."""
     x = real(name, value, error)
     if not -bound <= x <= bound:
-        raise error(
-            f"{name} must be finite with absolute value <= {bound_text or f'{bound:g}'}; got {x!r}"
-        )
+        raise error(_out_of_range(name, "", bound, bound_text, x))
     return x
 
 
@@ -113,7 +109,7 @@ def integer(
     value: object,
     low: int,
     high: int,
-    error: ErrorFactory = ValueError,
+    error: Error = ValueError,
     range_text: str = "",
 ) -> int:
     """``value`` as an int with ``low <= value <= high``.

@@ -68,13 +68,14 @@ NaN and ±inf are rejected everywhere, flood and relay entries must already be s
 from __future__ import annotations
 
 import math
-import numbers
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import starmap
 from typing import ClassVar
+
+from ..validate import bounded, integer, non_negative, positive, real
 
 __all__ = [
     "FLOOD_ENTRY_BYTES",
@@ -148,61 +149,34 @@ class MessageError(ValueError):
     and what is allowed, on one line."""
 
 
-def _real(name: str, value: object) -> float:
-    # Exact-type checks first: the abstract-class checks below cost most of a message's time.
-    if type(value) is float:
-        x = value
-    else:
-        # bool is an Integral; a True radius is a bug, not 1 metre.
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
-            raise MessageError(f"{name} must be a real number; got {type(value).__name__}")
-        try:
-            x = float(value)
-        except OverflowError:
-            raise MessageError(f"{name} must be finite; got an integer beyond range") from None
-    if not math.isfinite(x):
-        raise MessageError(f"{name} must be finite; got {x!r}")
-    return x
+# The edge checks of anchorcov.validate, with this module's bounds and its MessageError.
 
 
-def _positive(name: str, value: object, bound: float, bound_text: str) -> float:
-    x = _real(name, value)
-    if not 0.0 < x <= bound:
-        raise MessageError(f"{name} must be finite, > 0 and <= {bound_text}; got {x!r}")
-    return x
+def _u32(name: str, value: object) -> int:
+    return integer(name, value, 0, _UINT32 - 1, MessageError, "[0, 2**32)")
 
 
-def _non_negative(name: str, value: object, bound: float, bound_text: str) -> float:
-    x = _real(name, value)
-    if not 0.0 <= x <= bound:
-        raise MessageError(f"{name} must be finite, >= 0 and <= {bound_text}; got {x!r}")
-    return x
+def _u16(name: str, value: object) -> int:
+    return integer(name, value, 0, _UINT16 - 1, MessageError, "[0, 2**16)")
 
 
-def _bounded(name: str, value: object, bound: float, bound_text: str) -> float:
-    x = _real(name, value)
-    if not -bound <= x <= bound:
-        raise MessageError(f"{name} must be finite with absolute value <= {bound_text}; got {x!r}")
-    return x
+def _coordinate(name: str, value: object) -> float:
+    return bounded(name, value, MAX_COORDINATE, _COORDINATE_TEXT, MessageError)
+
+
+def _radius(name: str, value: object) -> float:
+    return positive(name, value, MAX_COORDINATE, _COORDINATE_TEXT, MessageError)
+
+
+def _weight(name: str, value: object) -> float:
+    return positive(name, value, MAX_WEIGHT, _WEIGHT_TEXT, MessageError)
 
 
 def _angle(name: str, value: object) -> float:
-    x = _real(name, value)
+    x = real(name, value, MessageError)
     if not -math.pi <= x <= math.pi:
         raise MessageError(f"{name} must be in [-pi, pi] radians; got {x!r}")
     return x
-
-
-def _integer(name: str, value: object, limit: int, limit_text: str) -> int:
-    if type(value) is int:
-        n = value
-    elif isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise MessageError(f"{name} must be an integer; got {type(value).__name__}")
-    else:
-        n = int(value)
-    if not 0 <= n < limit:
-        raise MessageError(f"{name} must be in [0, {limit_text}); got {n}")
-    return n
 
 
 def _tuple(name: str, value: object, length: int) -> tuple[object, ...]:
@@ -286,51 +260,56 @@ class AgentMessage:
         if _is_canonical(self):
             return
         put = object.__setattr__  # the dataclass is frozen; normalise once, here
-        schema = _integer("AgentMessage.schema", self.schema, _UINT16, "2**16")
+        schema = _u16("AgentMessage.schema", self.schema)
         if schema != SCHEMA_VERSION:
             raise MessageError(
                 f"AgentMessage.schema must be {SCHEMA_VERSION} (SCHEMA_VERSION); got {schema}"
             )
         put(self, "schema", schema)
-        put(self, "robot_id", _integer("AgentMessage.robot_id", self.robot_id, _UINT32, "2**32"))
-        step = _integer("AgentMessage.step", self.step, _UINT32, "2**32")
+        put(self, "robot_id", _u32("AgentMessage.robot_id", self.robot_id))
+        step = _u32("AgentMessage.step", self.step)
         put(self, "step", step)
-        put(self, "round", _integer("AgentMessage.round", self.round, _UINT16, "2**16"))
+        put(self, "round", _u16("AgentMessage.round", self.round))
         ox, oy = _tuple("AgentMessage.anchor_offset", self.anchor_offset, 2)
         offset = (
-            _bounded("AgentMessage.anchor_offset[0]", ox, MAX_COORDINATE, _COORDINATE_TEXT),
-            _bounded("AgentMessage.anchor_offset[1]", oy, MAX_COORDINATE, _COORDINATE_TEXT),
+            _coordinate("AgentMessage.anchor_offset[0]", ox),
+            _coordinate("AgentMessage.anchor_offset[1]", oy),
         )
         put(self, "anchor_offset", offset)
         put(
             self,
             "radius",
-            _positive("AgentMessage.radius", self.radius, MAX_COORDINATE, _COORDINATE_TEXT),
+            _radius("AgentMessage.radius", self.radius),
         )
         put(self, "angle", _angle("AgentMessage.angle", self.angle))
-        put(self, "weight", _positive("AgentMessage.weight", self.weight, MAX_WEIGHT, _WEIGHT_TEXT))
-        resultant = _real("AgentMessage.resultant", self.resultant)
+        put(self, "weight", _weight("AgentMessage.weight", self.weight))
+        resultant = real("AgentMessage.resultant", self.resultant, MessageError)
         if not 0.0 <= resultant <= 1.0:
             raise MessageError(f"AgentMessage.resultant must be in [0, 1]; got {resultant!r}")
         put(self, "resultant", resultant)
-        put(self, "degree", _integer("AgentMessage.degree", self.degree, _UINT16, "2**16"))
-        weight_sum = _non_negative(
+        put(self, "degree", _u16("AgentMessage.degree", self.degree))
+        weight_sum = non_negative(
             "AgentMessage.weight_sum",
             self.weight_sum,
             MAX_WEIGHT_SUM,
             f"MAX_WEIGHT_SUM = {MAX_WEIGHT_SUM:g}",
+            MessageError,
         )
         put(self, "weight_sum", weight_sum)
         y0, y1, y2 = _tuple("AgentMessage.ratio_y", self.ratio_y, 3)
         y_text = f"MAX_RATIO_Y = {MAX_RATIO_Y:g}"
         ratio_y = (
-            _bounded("AgentMessage.ratio_y[0]", y0, MAX_RATIO_Y, y_text),
-            _bounded("AgentMessage.ratio_y[1]", y1, MAX_RATIO_Y, y_text),
-            _bounded("AgentMessage.ratio_y[2]", y2, MAX_RATIO_Y, y_text),
+            bounded("AgentMessage.ratio_y[0]", y0, MAX_RATIO_Y, y_text, MessageError),
+            bounded("AgentMessage.ratio_y[1]", y1, MAX_RATIO_Y, y_text, MessageError),
+            bounded("AgentMessage.ratio_y[2]", y2, MAX_RATIO_Y, y_text, MessageError),
         )
         put(self, "ratio_y", ratio_y)
-        ratio_z = _non_negative(
-            "AgentMessage.ratio_z", self.ratio_z, MAX_RATIO_Z, f"MAX_RATIO_Z = {MAX_RATIO_Z:g}"
+        ratio_z = non_negative(
+            "AgentMessage.ratio_z",
+            self.ratio_z,
+            MAX_RATIO_Z,
+            f"MAX_RATIO_Z = {MAX_RATIO_Z:g}",
+            MessageError,
         )
         put(self, "ratio_z", ratio_z)
         flood = _flood(self.flood)
@@ -621,10 +600,10 @@ def _flood(value: object) -> tuple[FloodEntry, ...]:
         robot_id, radius, angle, weight = _tuple(name, item, 4)
         entries.append(
             (
-                _integer(f"{name}.robot_id", robot_id, _UINT32, "2**32"),
-                _positive(f"{name}.radius", radius, MAX_COORDINATE, _COORDINATE_TEXT),
+                _u32(f"{name}.robot_id", robot_id),
+                _radius(f"{name}.radius", radius),
                 _angle(f"{name}.angle", angle),
-                _positive(f"{name}.weight", weight, MAX_WEIGHT, _WEIGHT_TEXT),
+                _weight(f"{name}.weight", weight),
             )
         )
     _check_order("flood", [entry[0] for entry in entries])
@@ -651,10 +630,10 @@ def _relay(value: object, step: int, flood_count: int) -> tuple[RelayEntry, ...]
         name = f"AgentMessage.relay[{k}]"
         robot_id, entry_step, ox, oy = _tuple(name, item, 4)
         entry = (
-            _integer(f"{name}.robot_id", robot_id, _UINT32, "2**32"),
-            _integer(f"{name}.step", entry_step, _UINT32, "2**32"),
-            _bounded(f"{name}.ox", ox, MAX_COORDINATE, _COORDINATE_TEXT),
-            _bounded(f"{name}.oy", oy, MAX_COORDINATE, _COORDINATE_TEXT),
+            _u32(f"{name}.robot_id", robot_id),
+            _u32(f"{name}.step", entry_step),
+            _coordinate(f"{name}.ox", ox),
+            _coordinate(f"{name}.oy", oy),
         )
         if entry[1] > step:
             raise MessageError(

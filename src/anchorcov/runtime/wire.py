@@ -133,9 +133,9 @@ import numpy as np
 
 from .._files import read_regular
 from ..agent.messages import MAX_COORDINATE, MAX_MESSAGE_BYTES, AgentMessage, MessageError
-from ..agent.messages import _real as _message_real
 from ..agent.observation import Command, Observation
 from ..geometry import SE2, Density, GaussianMixture, Uniform
+from ..validate import integer, real
 
 __all__ = [
     "CMD_PAYLOAD_BYTES",
@@ -360,23 +360,12 @@ def _field(message: str) -> WireError:
 
 def _real(name: str, value: object) -> float:
     """A finite float by the same rule (and words) as an AgentMessage field, as a field error."""
-    try:
-        return _message_real(name, value)
-    except MessageError as exc:
-        raise _field(str(exc)) from None
+    return real(name, value, _field)
 
 
 def _integer(name: str, value: object, low: int, high: int, range_text: str) -> int:
-    """An int in ``[low, high]``."""
-    if type(value) is int:
-        n = value
-    elif isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise _field(f"{name} must be an integer; got {type(value).__name__}")
-    else:
-        n = int(value)
-    if not low <= n <= high:
-        raise _field(f"{name} must be in {range_text}; got {n}")
-    return n
+    """An int in ``[low, high]``, as a field error."""
+    return integer(name, value, low, high, _field, range_text)
 
 
 def _robot_id(name: str, value: object) -> int:
