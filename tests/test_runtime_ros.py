@@ -227,14 +227,14 @@ def test_decode_rejects_malformed_bodies(data: bytes, reason: str) -> None:
 def test_encoder_rejects_non_finite(argument: str, value: object) -> None:
     kwargs: dict[str, object] = {"x": 1.0, "y": 2.0, "theta": 0.1, "stamp_ns": 0, "frame_id": ""}
     kwargs[argument] = value
-    with pytest.raises(ValueError, match=rf"^{argument} must be a finite real number") as err:
+    with pytest.raises(ValueError, match=rf"^{argument} must be (a real number|finite)") as err:
         pose_stamped_cdr(**kwargs)  # type: ignore[arg-type]
     assert "\n" not in str(err.value)
 
 
 @pytest.mark.parametrize("value", [-1, 2**31 * 10**9, 1.5, 10.0, True, "5", None])
 def test_encoder_rejects_bad_stamps(value: object) -> None:
-    with pytest.raises(ValueError, match=r"^stamp_ns must be an integer in \[0, ") as err:
+    with pytest.raises(ValueError, match=r"^stamp_ns must be (an integer|in \[0, )") as err:
         pose_stamped_cdr(0.0, 0.0, 0.0, value, "")  # type: ignore[arg-type]
     assert "\n" not in str(err.value)
 
@@ -279,7 +279,7 @@ def test_topic_key_rejects_bad_names(topic: object) -> None:
 
 @pytest.mark.parametrize("domain", [-1, 1.0, "0", True])
 def test_topic_key_rejects_bad_domains(domain: object) -> None:
-    with pytest.raises(ValueError, match=r"^domain_id must be an integer"):
+    with pytest.raises(ValueError, match=r"^domain_id must be (an integer|in \[0, )"):
         ros_topic_key("/a", domain)  # type: ignore[arg-type]
 
 
@@ -403,9 +403,9 @@ def test_attachment_round_trips_and_rejects() -> None:
         rmw_attachment(1, 2, GID[:-1])
     with pytest.raises(ValueError, match=r"^gid must be 16 bytes"):
         rmw_attachment(1, 2, "x" * 16)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"^sequence_number must be an integer"):
+    with pytest.raises(ValueError, match=r"^sequence_number must be in \[0, "):
         rmw_attachment(-1, 2, GID)
-    with pytest.raises(ValueError, match=r"^source_timestamp_ns must be an integer"):
+    with pytest.raises(ValueError, match=r"^source_timestamp_ns must be in \[0, "):
         rmw_attachment(1, 2**63, GID)
     with pytest.raises(ValueError):
         decode_rmw_attachment(rmw_attachment(1, 2, GID)[:-1])

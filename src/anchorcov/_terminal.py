@@ -3,10 +3,11 @@ lines and the results table. :mod:`anchorcov.cli` and :mod:`anchorcov.runtime.cl
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
 from ._signals import EXIT_INTERRUPTED, EXIT_TERMINATED
@@ -21,7 +22,9 @@ __all__ = [
     "check_int",
     "console",
     "fail",
+    "integer_option",
     "log",
+    "number_option",
     "print_table",
 ]
 
@@ -36,10 +39,50 @@ def fail(message: str) -> NoReturn:
     raise SystemExit(EXIT_USAGE)
 
 
+def _integer_words(low: int, high: int, got: object) -> str:
+    return f"must be an integer in [{low}, {high}]; got {got}"
+
+
 def check_int(option: str, value: int | None, low: int, high: int) -> None:
-    """Refuse (one line, exit 2) an integer option outside ``low … high``; None is unset."""
+    """Refuse (one line, exit 2) an integer option outside ``low … high``; None is unset.
+
+    The words are :func:`integer_option`'s: an option parsed as ``int`` and checked here reads
+    like one whose argparse type checks it."""
     if value is not None and not low <= value <= high:
-        fail(f"{option}: must be in {low}…{high}; got {value}")
+        fail(f"{option}: {_integer_words(low, high, value)}")
+
+
+def integer_option(low: int, high: int) -> Callable[[str], int]:
+    """An argparse type: an integer in ``[low, high]``, else ``"must be an integer in [low,
+    high]; got 'text'"`` (argparse prefixes the option)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or not low <= value <= high:
+            raise argparse.ArgumentTypeError(_integer_words(low, high, repr(text)))
+        return value
+
+    return parse
+
+
+def number_option(accept: Callable[[float], bool], allowed: str) -> Callable[[str], float]:
+    """An argparse type: a float that ``accept`` takes, else ``"must be {allowed}; got
+    'text'"``; text that is no number reads as NaN, so an ``accept`` written as a chained
+    comparison refuses it (and NaN) without a case of its own."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not accept(value):
+            raise argparse.ArgumentTypeError(f"must be {allowed}; got {text!r}")
+        return value
+
+    return parse
 
 
 _LOG_LOCK = threading.Lock()

@@ -12,13 +12,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import sys
 import traceback
-from collections.abc import Callable
 from typing import Any
 
-from .._terminal import EXIT_USAGE, METHODS, fail, log, print_table
+from .._terminal import EXIT_USAGE, METHODS, fail, integer_option, log, number_option, print_table
 from .ending import EXIT_BROKEN_PIPE, Ending, say
 
 __all__ = ["MAX_TIMEOUT_S", "add_parsers", "launch_command", "robot_command", "world_command"]
@@ -27,41 +25,10 @@ __all__ = ["MAX_TIMEOUT_S", "add_parsers", "launch_command", "robot_command", "w
 MAX_TIMEOUT_S = 7 * 24 * 3600.0
 
 
-def _integer(low: int, high: int) -> Callable[[str], int]:
-    """An argparse type: an integer in [low, high], else a message with that range."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}]; got {text!r}")
-        return value
-
-    return parse
-
-
-def _probability(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value <= 1.0:  # NaN fails too
-        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1]; got {text!r}")
-    return value
-
-
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 < value <= MAX_TIMEOUT_S:  # NaN and inf fail too
-        raise argparse.ArgumentTypeError(
-            f"must be a number of seconds in (0, {MAX_TIMEOUT_S:g}]; got {text!r}"
-        )
-    return value
+_probability = number_option(lambda p: 0.0 <= p <= 1.0, "a probability in [0, 1]")
+_seconds = number_option(
+    lambda t: 0.0 < t <= MAX_TIMEOUT_S, f"a number of seconds in (0, {MAX_TIMEOUT_S:g}]"
+)
 
 
 def add_parsers(sub: Any) -> None:
@@ -76,7 +43,7 @@ def add_parsers(sub: Any) -> None:
         else:
             p.add_argument("--scenario", required=True, help="a shipped scenario or a .toml file")
         p.add_argument("--method", default="aoc", choices=list(METHODS))
-        seed = _integer(0, MAX_SEED)
+        seed = integer_option(0, MAX_SEED)
         p.add_argument("--seed", type=seed, default=None, help="trial seed (default: scenario's)")
         p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
         p.add_argument("--team", default="team", help="team name, the key prefix's last part")
@@ -97,7 +64,9 @@ def add_parsers(sub: Any) -> None:
         )
 
     robot = sub.add_parser("robot", help="one robot agent in this process (over Zenoh)")
-    robot.add_argument("--id", type=_integer(0, MAX_ROBOTS - 1), required=True, dest="robot_id")
+    robot.add_argument(
+        "--id", type=integer_option(0, MAX_ROBOTS - 1), required=True, dest="robot_id"
+    )
     common(robot, positional=False)
     run_id(robot)
     zenoh_opts(robot, "peer")
@@ -118,7 +87,7 @@ def add_parsers(sub: Any) -> None:
     common(launch, positional=True)
     launch.add_argument(
         "--robots",
-        type=_integer(1, MAX_LAUNCH_ROBOTS),
+        type=integer_option(1, MAX_LAUNCH_ROBOTS),
         default=None,
         help=f"team size (robots.count), at most {MAX_LAUNCH_ROBOTS} processes",
     )

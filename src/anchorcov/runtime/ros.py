@@ -107,10 +107,10 @@ session (rmw_zenoh counts them per context). See :func:`rmw_qos_keyexpr` for ``<
 from __future__ import annotations
 
 import math
-import numbers
-import operator
 import re
 import struct
+
+from ..validate import integer, real
 
 __all__ = [
     "POSE_STAMPED_TYPE",
@@ -163,34 +163,6 @@ _LABELLED_ATTACHMENT_SIZE = _PLAIN_ATTACHMENT_SIZE + sum(1 + len(s) for s in _AT
 
 
 # --------------------------------------------------------------------------- validation helpers
-
-
-def _finite(name: str, value: object) -> float:
-    """``value`` as a finite float, or ValueError naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a finite real number, got {type(value).__name__}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ValueError(f"{name} must be a finite real number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be a finite real number, got {number!r}")
-    return number
-
-
-def _integer(name: str, value: object, low: int, high: int) -> int:
-    """``value`` as an int in ``[low, high]``, or ValueError naming ``name``."""
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got bool")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(
-            f"{name} must be an integer in [{low}, {high}], got {type(value).__name__}"
-        ) from None
-    if not low <= number <= high:
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {number}")
-    return number
 
 
 def _frame_id(value: object) -> bytes:
@@ -265,10 +237,10 @@ def pose_stamped_cdr(x: float, y: float, theta: float, stamp_ns: int, frame_id: 
     Raises:
         ValueError: An argument is out of its range; the message names it.
     """
-    px = _finite("x", x)
-    py = _finite("y", y)
-    heading = _finite("theta", theta)
-    stamp = _integer("stamp_ns", stamp_ns, 0, (_INT32_MAX + 1) * _NS_PER_S - 1)
+    px = real("x", x)
+    py = real("y", y)
+    heading = real("theta", theta)
+    stamp = integer("stamp_ns", stamp_ns, 0, (_INT32_MAX + 1) * _NS_PER_S - 1)
     name = _frame_id(frame_id) + b"\x00"
     sec, nanosec = divmod(stamp, _NS_PER_S)
     head = _HEAD.pack(sec, nanosec, len(name)) + name
@@ -367,7 +339,7 @@ def ros_topic_key(
         ValueError: An argument is malformed; the message names it.
     """
     name = _full_name("topic", topic)
-    domain = _integer("domain_id", domain_id, 0, 2**32 - 1)
+    domain = integer("domain_id", domain_id, 0, 2**32 - 1)
     dds = _pattern("type_name", type_name, _TYPE_NAME, "a DDS type name like 'pkg::msg::dds_::T_'")
     rihs = _pattern("type_hash", type_hash, _TYPE_HASH, "'RIHS01_' and 64 lowercase hex digits")
     return f"{domain}/{name[1:]}/{dds}/{rihs}"
@@ -398,7 +370,7 @@ def rmw_qos_keyexpr(
     Raises:
         ValueError: ``depth`` is not a positive integer.
     """
-    history_depth = _integer("depth", depth, 1, 2**32 - 1)
+    history_depth = integer("depth", depth, 1, 2**32 - 1)
     reliability = "" if reliable else "2"
     durability = "1" if transient_local else ""
     history = "2" if keep_all else ""
@@ -496,12 +468,12 @@ def _node_parts(
 ) -> list[str]:
     """The validated chunks of a liveliness key up to and including the node name."""
     session = _pattern("zid", zid, _ZID, "a Zenoh id in lowercase hex (1 to 32 digits)")
-    node = _integer("node_id", node_id, 0, 2**64 - 1)
-    entity = _integer("publisher_id" if kind == "MP" else "node_id", entity_id, 0, 2**64 - 1)
+    node = integer("node_id", node_id, 0, 2**64 - 1)
+    entity = integer("publisher_id" if kind == "MP" else "node_id", entity_id, 0, 2**64 - 1)
     name = _pattern("node_name", node_name, _NODE_NAME, "letters, digits and '_', no leading digit")
     ns = _namespace("namespace", namespace)
     sros = _namespace("enclave", enclave)
-    domain = _integer("domain_id", domain_id, 0, 2**32 - 1)
+    domain = integer("domain_id", domain_id, 0, 2**32 - 1)
     return [
         "@ros2_lv",
         str(domain),
@@ -555,8 +527,8 @@ def rmw_attachment(
     Raises:
         ValueError: A number is not a non-negative int64, or ``gid`` is not 16 bytes.
     """
-    seq = _INT64.pack(_integer("sequence_number", sequence_number, 0, _INT64_MAX))
-    stamp = _INT64.pack(_integer("source_timestamp_ns", source_timestamp_ns, 0, _INT64_MAX))
+    seq = _INT64.pack(integer("sequence_number", sequence_number, 0, _INT64_MAX))
+    stamp = _INT64.pack(integer("source_timestamp_ns", source_timestamp_ns, 0, _INT64_MAX))
     source = _zenoh_bytes(_gid(gid))
     if not labelled:
         return seq + stamp + source
