@@ -14,18 +14,9 @@ Per control step *k*:
    and publisher hold rmw_zenoh's ``@ros2_lv`` liveliness tokens, so ``ros2 topic list`` sees
    it).
 
-**Stopping the rounds exactly where the simulator stops them.** The engine runs rounds until
-*every* robot's consensus is settled (or ``max_rounds``); no robot can see that at once. Each
-state message therefore carries a bit mask: bit d is the AND of the settled flags of round
-r − 1 − d over every robot within d hops of the sender, as far as it knows. Merging the
-neighbours' masks widens each AND by one hop per round, so after D rounds (D ≥ the graph's
-diameter: 1 on a complete graph, N − 1 otherwise, at most 63) every robot knows, at the same
-round, whether round r − D was the first at which all robots were settled. The robot runs those D
-rounds ahead (they are cheap) and then goes back to the state it had after the stopping round:
-it decides before handing round r to the agent, so round r − 1 is where it already is, and only
-older rounds come from a snapshot (:meth:`CoverageAgent.exchange_state`, taken when D ≥ 2).
-With no loss this reproduces the engine's rounds, so ``launch`` gives ``run``'s positions to
-rounding.
+**Stopping the rounds exactly where the simulator stops them** is :mod:`.rounds`' protocol
+(settled masks, D rounds ahead, back to the stopping round); this module is its Zenoh link. With
+no loss it reproduces the engine's rounds, so ``launch`` gives ``run``'s positions to rounding.
 
 **Loss and faults.** A neighbour that has already sent a later round of the step is not waited
 for (its message was lost), and leaves the rounds it did not confirm unconfirmed. A robot that
@@ -63,6 +54,7 @@ from ..agent.agent import CoverageAgent
 from ..experiments.config import Scenario
 from ..experiments.runner import agent_config
 from . import ros, wire
+from .rounds import DONE_BIT, Gathered, diameter_bound, exchange
 from .session import (
     Heartbeat,
     TeamKeys,
@@ -82,12 +74,6 @@ __all__ = [
     "ros_node_name",
 ]
 
-#: Most rounds a settled mask can look back (its low bits).
-MAX_DIAMETER = 63
-#: The mask's top bit marks a "stopped this step at this round" notice instead of a round.
-DONE_BIT = 1 << 63
-
-
 #: The ROS 2 node's and its pose publisher's entity ids in the robot's Zenoh session (rmw_zenoh
 #: draws both from one counter per context: the node first).
 ROS_NODE_ID = 0
@@ -103,18 +89,6 @@ def ros_node_name(robot: int) -> str:
     """The ROS 2 node name of robot ``robot``, ``robot_<id>``; its pose topic is
     ``<namespace>/robot_<id>/pose``."""
     return f"robot_{robot}"
-
-
-def diameter_bound(graph: str, n: int) -> int:
-    """D, an upper bound of the communication graph's diameter that every robot knows."""
-    if graph == "complete":
-        return 1
-    if graph in ("ring", "line") and n - 1 > MAX_DIAMETER:
-        raise ValueError(
-            f"runtime: a {graph} of {n} robots may have a diameter above {MAX_DIAMETER}, the "
-            "most the round protocol supports; allowed: at most 64 robots on a ring or line"
-        )
-    return max(1, min(n - 1, MAX_DIAMETER))
 
 
 @dataclass
@@ -529,80 +503,23 @@ class RobotNode:
                 self._cv.wait(0.05)
 
     def _exchange(self, k: int, heard: tuple[int, ...]) -> int:
-        """This step's rounds (module docstring); returns the rounds the team used.
+        """This step's rounds (:func:`.rounds.exchange` over Zenoh); the rounds the team used."""
+        return exchange(self.agent, _StepLink(self, k, heard), self.depth, self.max_rounds)
 
-        The stop decision needs only the masks, so it is taken before round r's messages are
-        handed to the agent: a robot that stops at an earlier round never runs round r's
-        update (it would be thrown away), and one that stops at round r − 1 is already in
-        that round's state. Only rounds further back are restored from a snapshot, so
-        snapshots are taken only when D ≥ 2 (never on a complete graph).
-        """
-        agent = self.agent
-        depth = self.depth
-        settled: dict[int, bool] = {}
-        saved: dict[int, object] = {}
-        silent: set[int] = set()  # live but timed out this step: finished, or cut off
-        r = 0
-        while True:
-            mask = 0
-            for d in range(depth):
-                if settled.get(r - 1 - d, False):
-                    mask |= 1 << d
-            packet = wire.encode_state(agent.message(r), mask, self._key)
-            self._send(packet)
-            got, live, done = self._await_round(k, r, heard, silent, packet)
-            for d in range(depth):
-                rp = r - 1 - d
-                if rp < 0:
-                    break
-                if not settled.get(rp, False):
-                    continue
-                # A neighbour that is gone or silent no longer counts; a live one whose
-                # message was lost leaves the round unconfirmed.
-                for j in live:
-                    if j not in got or not (got[j].settled >> d) & 1:
-                        settled[rp] = False
-                        break
-            self.stats.rounds += 1
-            stop = None
-            rp = r - depth
-            if self._stopping:
-                stop = r
-            elif done is not None and done <= r:
-                # A neighbour has stopped this step at round `done`: stop there too (where this
-                # robot still has that round's state), so the team acts on one decision.
-                stop = done if done >= r - 1 or done in saved else r
-            elif 0 <= rp <= self.max_rounds - 2 and settled.get(rp, False):
-                stop = rp
-            elif rp >= self.max_rounds - 2:
-                stop = self.max_rounds - 1
-            if stop is None or stop == r:
-                agent.receive([got[j].message for j in sorted(got)])
-                settled[r] = agent.consensus_converged
-                if stop is None and depth >= 2:
-                    # Rounds r − D + 1 … r: with the current one and the next, the D + 1
-                    # rounds a later stop may go back to.
-                    saved[r] = agent.exchange_state()
-                    saved.pop(r - depth, None)
-            elif stop < r - 1:
-                agent.restore_exchange_state(saved[stop])
-            if stop is not None:
-                # Tell the neighbours (never dropped: a control message) so that one who
-                # missed a message does not wait for rounds that will not come. With D = 1
-                # every robot that got this round's messages decides the same from them, so
-                # the notice is kept and sent only to a neighbour still asking (it resends its
-                # round message while it waits): nine fewer deliveries per robot and step.
-                notice = wire.encode_state(agent.message(stop), DONE_BIT, self._key)
-                if self._on_demand and not self._stopping:
-                    with self._cv:
-                        self._kept[k] = notice
-                        for old in [step for step in self._kept if step < k - 1]:
-                            del self._kept[old]
-                        self._answered = {x for x in self._answered if x[0] >= k - 1}
-                else:
-                    self._pub_state.put(notice)
-                return stop + 1
-            r += 1
+    def _announce(self, k: int, notice: bytes) -> None:
+        """Tell the neighbours this robot stopped step k (never dropped: a control message) so
+        that one who missed a message does not wait for rounds that will not come. With D = 1
+        every robot that got the last round's messages decides the same from them, so the
+        notice is kept and sent only to a neighbour still asking (it resends its round message
+        while it waits): nine fewer deliveries per robot and step."""
+        if self._on_demand and not self._stopping:
+            with self._cv:
+                self._kept[k] = notice
+                for old in [step for step in self._kept if step < k - 1]:
+                    del self._kept[old]
+                self._answered = {x for x in self._answered if x[0] >= k - 1}
+        else:
+            self._pub_state.put(notice)
 
     def _answer_asks(self) -> None:
         """Send the kept notices that late neighbours asked for (call with the lock held; it
@@ -724,3 +641,36 @@ class RobotNode:
 
     def summary(self) -> str:
         return json.dumps({"robot": self.id, **self.stats.as_dict()})
+
+
+class _StepLink:
+    """One step's :class:`.rounds.RoundLink` over the robot's Zenoh session: round messages are
+    state envelopes (dropped at the sender with probability ``drop``, resent while waiting),
+    a stop is a state envelope with :data:`.rounds.DONE_BIT` set."""
+
+    def __init__(self, node: RobotNode, step: int, heard: tuple[int, ...]) -> None:
+        self._node = node
+        self._step = step
+        self._heard = heard
+        #: Live but timed out this step: finished, or cut off.
+        self._silent: set[int] = set()
+        self._packet = b""
+
+    @property
+    def stopping(self) -> bool:
+        return self._node._stopping
+
+    def send(self, round_index: int, message: Any, mask: int) -> None:
+        self._packet = wire.encode_state(message, mask, self._node._key)
+        self._node._send(self._packet)
+
+    def gather(self, round_index: int) -> Gathered:
+        node = self._node
+        got, live, done = node._await_round(
+            self._step, round_index, self._heard, self._silent, self._packet
+        )
+        node.stats.rounds += 1
+        return Gathered(got, live, done)
+
+    def announce(self, stop: int, message: Any) -> None:
+        self._node._announce(self._step, wire.encode_state(message, DONE_BIT, self._node._key))
