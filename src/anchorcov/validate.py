@@ -4,7 +4,7 @@ Every layer validates what enters it (a message field, a wire field, a ROS argum
 line option, a geometry argument) by the same rules and in the same words; each check takes the
 exception to raise, so each layer keeps its own error type (``MessageError``, a ``WireError``
 factory, ``ValueError``, ``TypeError``). ``error`` is anything that turns the one-line text into
-an exception: an exception class, or a function such as ``wire._field``. This module imports
+an exception: an exception class, or a function such as ``runtime.fields._field``. It imports
 only the standard library, so every layer of ``anchorcov`` may import it.
 
 The rules: a bool is never a number (a ``True`` radius is a bug, not 1 metre); an integer too

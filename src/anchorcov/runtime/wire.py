@@ -32,110 +32,81 @@ Envelope (schema 1), big-endian, no padding::
           16     2  uint16   round (consensus round; 0 for obs, cmd and hello)
           18     4  uint32   payload length L (at most MAX_PAYLOAD_BYTES)
           22     L  bytes    payload (below)
-        22+L    32  bytes    HMAC-SHA256 tag (iff flags bit 0): see Authentication below
+        22+L    32  bytes    HMAC-SHA256 tag (iff flags bit 0): see :mod:`.auth`
 
 A whole envelope is at most ``MAX_ENVELOPE_BYTES`` = 65536 + 22 + 32 + 4096 = 69686 bytes; longer
 input is rejected before any of it is parsed. State and cmd come from robots (``sender <
 WORLD_ID``), obs from the world (``sender == WORLD_ID``), hello from either.
 
-State payload (kind 1)::
-
-      offset  size  type     field
-           0     8  uint64   settled: termination-detection bit mask (opaque here, any value)
-           8   L−8  bytes    AgentMessage.to_bytes() (at most MAX_MESSAGE_BYTES = 65536 bytes);
-                             its robot_id, step, round must equal the envelope's sender, step, round
-
-Obs payload (kind 2), in the recipient robot's own (odometry) frame::
-
-      offset  size  type     field
-           0     4  uint32   robot_id: the recipient, 0 … 2**32 − 2
-           4     8  float64  time t, seconds, >= 0
-          12    24  3×f64    odometry pose x, y (|·| <= MAX_COORDINATE), θ in [−π, π]
-          36    16  2×f64    anchor estimate x, y (|·| <= MAX_COORDINATE)
-          52     8  float64  anchor_sigma, metres, in [0, MAX_SIGMA]
-          60     8  float64  heading in the common heading reference, in [−π, π]
-          68     8  float64  heading_sigma, radians, in [0, MAX_SIGMA]
-          76     2  uint16   neighbour count n
-          78   4·n  n×uint32 neighbour robot ids, strictly increasing, < WORLD_ID, not robot_id
-       78+4n     1  uint8    density kind: 0 = Uniform() (level 1), 1 = Gaussian mixture
-                             -- kind 1 only:
-       79+4n     2  uint16   component count K, 1 <= K <= MAX_COMPONENTS = 64
-       81+4n  48·K  K×entry  component: float64 mean x, mean y, cov xx, cov xy, cov yy, weight
-
-    Means |·| <= MAX_COORDINATE; covariances positive definite (xx > 0, yy > 0,
-    xx·yy − xy² > 0, xx and yy <= MAX_VARIANCE = MAX_COORDINATE²; symmetric by construction);
-    weights 0 < w <= MAX_MIXTURE_WEIGHT. The payload ends exactly after the density.
-
-Cmd payload (kind 3), 43 bytes::
-
-      offset  size  type     field
-           0    24  3×f64    vx, vy (m/s), ω (rad/s), each |·| <= MAX_SPEED = 1e3
-          24     8  float64  radius r of the robot's boundary estimate, 0 < r <= MAX_COORDINATE
-          32     8  float64  angle θ of the boundary estimate, in [−π, π]
-          40     1  uint8    converged: 0 or 1
-          41     2  uint16   rounds used this step, >= 1
-
-Hello payload (kind 4, step 0), 16 bytes::
-
-      offset  size  type     field
-           0     8  uint64   incarnation: drawn at random (non-zero) when the robot process starts
-           8     8  uint64   sequence number within the incarnation, from 1, +1 per hello
-
-A receiver takes a hello as fresh only if its incarnation is new or its sequence number is above
-the last one seen: a copy (a replay) proves nothing.
+The payloads (``docs/runtime.md`` §4 has their tables): a state carries the uint64 ``settled``
+mask and ``AgentMessage.to_bytes()`` (whose robot_id, step, round must equal the envelope's); an
+obs carries the recipient's id, the time, its odometry pose, anchor estimate and heading with their
+sigmas (each ``<= MAX_SIGMA``), the ids it hears (strictly increasing, not its own) and its
+density (``Uniform()`` or up to ``MAX_COMPONENTS`` Gaussian components, each positive definite
+with variances ``<= MAX_VARIANCE`` and weights in ``(0, MAX_MIXTURE_WEIGHT]``); a cmd carries
+``vx, vy, ω`` (``|·| <= MAX_SPEED``), the boundary estimate ``(r, θ)``, ``converged`` and the
+rounds used (``>= 1``); a hello, at step 0, a non-zero random incarnation and a sequence number
+from 1. A receiver takes a hello as fresh only if its incarnation is new or its sequence number
+is above the last one seen: a copy (a replay) proves nothing.
 
 Every float must be finite (NaN and ±inf are rejected everywhere); angles are not wrapped here
 (wrapping is the sender's job: ``anchorcov.geometry.wrap_angle``).
 
-Authentication. With a team key (:func:`load_key`; at least ``MIN_KEY_BYTES`` = 16 bytes) the
-encoders append the tag and :func:`decode` rejects an untagged envelope (``"untagged"``) and a
-wrong tag (``"bad-tag"``, compared in constant time) before it looks at the payload. Without a
-key the encoders send no tag and :func:`decode` accepts one only if it is present in full (its
-value is not checked). The header is validated before the tag: a damaged header is reported as
-what it is.
-
-The tag binds the envelope to a context, the team name and the run id (:class:`TeamKey`), so
-that a message recorded under another team, or in an earlier run with the same key (whose steps
-restart at 0), fails as ``"bad-tag"``::
-
-    tag = HMAC-SHA256(secret, b"AOCR-ctx" || uint16 len(T) || T || uint16 len(R) || R
-                              || envelope bytes [0, 22+L))
-
-with ``T`` the team name and ``R`` the run id as UTF-8 (both ASCII in practice), lengths
-big-endian byte counts. A plain ``bytes`` key is the secret with an empty team and run id
-(``T = R = b""``). Without a run id (``R`` empty) a recording of an earlier run of the same team
-and key is still accepted.
-
-Reasons (:attr:`WireError.reason`, :data:`REASONS`): ``"type"`` (not bytes), ``"oversize"``
-(input, declared payload or carried AgentMessage over its cap), ``"magic"``, ``"schema"``,
-``"truncated"`` (fewer bytes than the header or length field needs), ``"kind"``, ``"flags"``,
-``"length"`` (more bytes than the length field declares, or a payload whose own counts disagree
-with its length), ``"untagged"``, ``"bad-tag"``, ``"key"`` (an unusable key),
-``"message"`` (the carried AgentMessage is invalid), ``"mismatch"`` (its robot_id/step/round
-disagree with the envelope) and ``"field"`` (any other value out of range). A robot tallies its
-drops by reason with :class:`DropCounter`.
+With a team key every envelope is tagged, and an untagged or wrongly tagged one is refused
+before its payload is read (:mod:`.auth`: the keys and the tag). What a field may hold, the
+reasons of a refusal and their tally are :mod:`.fields`'; every name of both is importable from
+here too.
 """
 
 from __future__ import annotations
 
 import hmac
-import math
 import numbers
-import os
-import re
-import stat
 import struct
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
 
-from .._files import read_regular
-from ..agent.messages import MAX_COORDINATE, MAX_MESSAGE_BYTES, AgentMessage, MessageError
+from ..agent.messages import MAX_MESSAGE_BYTES, AgentMessage, MessageError
 from ..agent.observation import Command, Observation
 from ..geometry import SE2, Density, GaussianMixture, Uniform
-from ..validate import integer, real
+from .auth import (
+    MIN_KEY_BYTES,
+    RUN_ID_CHARS,
+    TAG_BYTES,
+    TAG_CONTEXT_MAGIC,
+    TeamKey,
+    check_run_id,
+    key_file_too_open,
+    load_key,
+    tag_context,
+    team_key,
+)
+from .envelopes import CmdEnvelope, Envelope, HelloEnvelope, ObsEnvelope, StateEnvelope
+from .fields import (
+    MAX_COMPONENTS,
+    MAX_MIXTURE_WEIGHT,
+    MAX_SIGMA,
+    MAX_SPEED,
+    MAX_VARIANCE,
+    REASONS,
+    WORLD_ID,
+    DropCounter,
+    WireError,
+    _angle,
+    _component,
+    _coordinate,
+    _field,
+    _integer,
+    _neighbours,
+    _radius,
+    _real,
+    _robot_id,
+    _sigma,
+    _speed,
+    _time,
+)
 
 __all__ = [
     "CMD_PAYLOAD_BYTES",
@@ -189,49 +160,12 @@ KIND_CMD: Final = 3
 KIND_HELLO: Final = 4
 #: Flags bit 0: an HMAC-SHA256 tag follows the payload.
 FLAG_TAGGED: Final = 0x01
-#: The world's sender id; robots are 0 … WORLD_ID − 1.
-WORLD_ID: Final = 0xFFFFFFFF
 
 HEADER_BYTES: Final = 22
-TAG_BYTES: Final = 32
 #: The largest envelope accepted: a full AgentMessage plus header, tag and 4096 bytes of room.
 MAX_ENVELOPE_BYTES: Final = MAX_MESSAGE_BYTES + HEADER_BYTES + TAG_BYTES + 4096
 #: The largest payload length field accepted.
 MAX_PAYLOAD_BYTES: Final = MAX_ENVELOPE_BYTES - HEADER_BYTES - TAG_BYTES
-MIN_KEY_BYTES: Final = 16
-#: What the HMAC input starts with, before the team and the run id (module docstring).
-TAG_CONTEXT_MAGIC: Final = b"AOCR-ctx"
-#: What a run id may be made of, for messages: 1 to 64 of these.
-RUN_ID_CHARS: Final = "letters, digits, '_' or '-'"
-_RUN_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
-
-#: Largest |v| of a velocity component (m/s) and |ω| (rad/s) in a command.
-MAX_SPEED: Final = 1e3
-#: Largest anchor_sigma (m) and heading_sigma (rad) in an observation.
-MAX_SIGMA: Final = 1e6
-#: Largest variance (cov xx, cov yy) of a mixture component: a squared coordinate.
-MAX_VARIANCE: Final = MAX_COORDINATE * MAX_COORDINATE
-#: Largest weight of a mixture component (so a sum of MAX_COMPONENTS weights stays finite).
-MAX_MIXTURE_WEIGHT: Final = 1e12
-#: Most components in a Gaussian-mixture density.
-MAX_COMPONENTS: Final = 64
-
-REASONS: Final = (
-    "type",
-    "oversize",
-    "magic",
-    "schema",
-    "truncated",
-    "kind",
-    "flags",
-    "length",
-    "untagged",
-    "bad-tag",
-    "key",
-    "message",
-    "mismatch",
-    "field",
-)
 
 _KIND_NAMES: Final = {KIND_STATE: "state", KIND_OBS: "obs", KIND_CMD: "cmd", KIND_HELLO: "hello"}
 _DENSITY_UNIFORM: Final = 0
@@ -251,273 +185,13 @@ _OBS_FIXED_BYTES = _OBS_FIXED.size  # 78: up to and including the neighbour coun
 _UINT16 = 2**16
 _UINT32 = 2**32
 _UINT64 = 2**64
-_PI = math.pi
-
-_COORD_TEXT = f"MAX_COORDINATE = {MAX_COORDINATE:g}"
-_SIGMA_TEXT = f"MAX_SIGMA = {MAX_SIGMA:g}"
-_SPEED_TEXT = f"MAX_SPEED = {MAX_SPEED:g}"
-_VARIANCE_TEXT = f"MAX_VARIANCE = {MAX_VARIANCE:g}"
-_MIX_WEIGHT_TEXT = f"MAX_MIXTURE_WEIGHT = {MAX_MIXTURE_WEIGHT:g}"
-
-
-class WireError(ValueError):
-    """A malformed envelope, or a value the wire format cannot carry.
-
-    ``reason`` is a short machine-readable word from :data:`REASONS` (for drop counters);
-    ``str(error)`` is a one-line message naming the field and what is allowed.
-    """
-
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
-        self.reason = reason
-
-
-# -- records --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class StateEnvelope:
-    """A decoded state envelope: robot ``sender``'s consensus message for ``(step, round)``.
-
-    ``message.robot_id``, ``.step`` and ``.round`` equal ``sender``, ``step`` and ``round``.
-    """
-
-    sender: int
-    step: int
-    round: int
-    settled: int
-    message: AgentMessage
-
-
-@dataclass(frozen=True, eq=False)
-class ObsEnvelope:
-    """A decoded observation for robot ``robot_id`` at ``step`` (sent by the world).
-
-    Everything is in the robot's own frame; ``neighbours`` are the robots it can hear this step
-    (strictly increasing ids). Compared by identity (the density is).
-    """
-
-    robot_id: int
-    step: int
-    time: float
-    pose: tuple[float, float, float]
-    anchor: tuple[float, float]
-    anchor_sigma: float
-    heading: float
-    heading_sigma: float
-    neighbours: tuple[int, ...]
-    density: Density
-
-    def observation(self) -> Observation:
-        """The agent's :class:`Observation` (pose as an :class:`SE2`, which wraps a pose angle
-        of exactly π to −π; anchor as a float64 array; the decoded density)."""
-        return Observation(
-            self.step,
-            self.time,
-            SE2(*self.pose),
-            np.array(self.anchor, dtype=np.float64),
-            self.anchor_sigma,
-            self.heading,
-            self.heading_sigma,
-            self.density,
-        )
-
-
-@dataclass(frozen=True)
-class CmdEnvelope:
-    """A decoded command from robot ``sender`` for ``step``: its velocity ``command``, its
-    boundary estimate ``(radius, angle)``, whether it ``converged`` and the consensus ``rounds``
-    it used."""
-
-    sender: int
-    step: int
-    command: Command
-    radius: float
-    angle: float
-    converged: bool
-    rounds: int
-
-
-@dataclass(frozen=True)
-class HelloEnvelope:
-    """A decoded hello (heartbeat) from robot ``sender`` (or the world, ``WORLD_ID``): its
-    process's random ``incarnation`` and this hello's ``seq`` (from 1) within it."""
-
-    sender: int
-    incarnation: int
-    seq: int
-
-
-Envelope = StateEnvelope | ObsEnvelope | CmdEnvelope | HelloEnvelope
-
-
-# -- value checks (encode side: arbitrary Python values) ------------------------------------------
-
-
-def _field(message: str) -> WireError:
-    return WireError("field", message)
-
-
-def _real(name: str, value: object) -> float:
-    """A finite float by the same rule (and words) as an AgentMessage field, as a field error."""
-    return real(name, value, _field)
-
-
-def _integer(name: str, value: object, low: int, high: int, range_text: str) -> int:
-    """An int in ``[low, high]``, as a field error."""
-    return integer(name, value, low, high, _field, range_text)
-
-
-def _robot_id(name: str, value: object) -> int:
-    return _integer(name, value, 0, WORLD_ID - 1, "[0, 2**32 - 2] (a robot id, not WORLD_ID)")
-
-
-# -- value checks (both sides: floats) -------------------------------------------------------------
-# Each takes a float (decode: straight from struct; encode: through _real) and raises or returns.
-# NaN fails every comparison and ±inf every bound, so no isfinite is needed on the fast path.
-
-
-def _coordinate(name: str, x: float) -> float:
-    if not -MAX_COORDINATE <= x <= MAX_COORDINATE:
-        raise _field(f"{name} must be finite with absolute value <= {_COORD_TEXT}; got {x!r}")
-    return x
-
-
-def _angle(name: str, x: float) -> float:
-    if not -_PI <= x <= _PI:
-        raise _field(f"{name} must be finite and in [-pi, pi] radians (wrapped); got {x!r}")
-    return x
-
-
-def _sigma(name: str, x: float) -> float:
-    if not 0.0 <= x <= MAX_SIGMA:
-        raise _field(f"{name} must be finite, >= 0 and <= {_SIGMA_TEXT}; got {x!r}")
-    return x
-
-
-def _speed(name: str, x: float) -> float:
-    if not -MAX_SPEED <= x <= MAX_SPEED:
-        raise _field(f"{name} must be finite with absolute value <= {_SPEED_TEXT}; got {x!r}")
-    return x
-
-
-def _radius(name: str, x: float) -> float:
-    if not 0.0 < x <= MAX_COORDINATE:
-        raise _field(f"{name} must be finite, > 0 and <= {_COORD_TEXT}; got {x!r}")
-    return x
-
-
-def _time(name: str, x: float) -> float:
-    if not 0.0 <= x < math.inf:
-        raise _field(f"{name} must be finite and >= 0 seconds; got {x!r}")
-    return x
-
-
-def _component(k: int, mx: float, my: float, xx: float, xy: float, yy: float, w: float) -> None:
-    name = f"obs.density.component[{k}]"
-    _coordinate(f"{name}.mean.x", mx)
-    _coordinate(f"{name}.mean.y", my)
-    if not 0.0 < xx <= MAX_VARIANCE:
-        raise _field(f"{name}.cov.xx must be finite, > 0 and <= {_VARIANCE_TEXT}; got {xx!r}")
-    if not 0.0 < yy <= MAX_VARIANCE:
-        raise _field(f"{name}.cov.yy must be finite, > 0 and <= {_VARIANCE_TEXT}; got {yy!r}")
-    if not xx * yy - xy * xy > 0.0:  # NaN or inf xy fails here too
-        raise _field(
-            f"{name}.cov must be positive definite (xx*yy - xy**2 > 0, xy finite); got "
-            f"xx={xx!r}, xy={xy!r}, yy={yy!r}"
-        )
-    if not 0.0 < w <= MAX_MIXTURE_WEIGHT:
-        raise _field(f"{name}.weight must be finite, > 0 and <= {_MIX_WEIGHT_TEXT}; got {w!r}")
-
-
-def _neighbours(values: Iterable[int], robot_id: int) -> None:
-    """Strictly increasing robot ids, none of them the recipient."""
-    previous = -1
-    for k, j in enumerate(values):
-        if not 0 <= j < WORLD_ID:
-            raise _field(f"obs.neighbours[{k}] must be a robot id in [0, 2**32 - 2]; got {j}")
-        if j == previous:
-            raise _field(f"obs.neighbours must not repeat a robot id; id {j} appears twice")
-        if j < previous:
-            raise _field(
-                f"obs.neighbours must be strictly increasing (sorted, no duplicates); id {j} at "
-                f"entry {k} follows id {previous}"
-            )
-        if j == robot_id:
-            raise _field(f"obs.neighbours must not contain the recipient robot {robot_id}")
-        previous = j
 
 
 # -- envelope -------------------------------------------------------------------------------------
 
 
-def check_run_id(run_id: object) -> str:
-    """``run_id`` if it is 1 to 64 ASCII letters, digits, ``_`` or ``-``; else ValueError with
-    a one-line message saying what is allowed (the CLI's ``--run-id``)."""
-    if not isinstance(run_id, str) or not _RUN_ID.fullmatch(run_id):
-        raise ValueError(f"run id: {run_id!r} is not allowed; use 1 to 64 {RUN_ID_CHARS}")
-    return run_id
-
-
-def tag_context(team: str, run_id: str) -> bytes:
-    """The bytes the HMAC input starts with (module docstring): ``TAG_CONTEXT_MAGIC``, then the
-    team and the run id, each as a big-endian uint16 byte count and its UTF-8 bytes."""
-    parts = [TAG_CONTEXT_MAGIC]
-    for name, text in (("team", team), ("run id", run_id)):
-        if not isinstance(text, str):
-            raise WireError("key", f"tag context: {name} must be a str; got {type(text).__name__}")
-        raw = text.encode("utf-8")
-        if len(raw) >= _UINT16:
-            raise WireError("key", f"tag context: {name} is {len(raw)} bytes; at most 65535")
-        parts += [len(raw).to_bytes(2, "big"), raw]
-    return b"".join(parts)
-
-
-class TeamKey:
-    """The team's shared secret bound to a context: the team name and the run id.
-
-    Every tag made or checked with it covers :func:`tag_context` ``(team, run_id)`` before the
-    envelope, so a message tagged for another team or another run fails as ``"bad-tag"`` (a
-    replay of an earlier run's recording among them). ``run_id = ""`` binds no run. The secret
-    is never shown by ``repr``.
-    """
-
-    __slots__ = ("_prefix", "_secret", "run_id", "team")
-
-    def __init__(self, secret: bytes, team: str = "", run_id: str = "") -> None:
-        if not isinstance(secret, bytes | bytearray | memoryview):
-            raise WireError(
-                "key", f"team key must be bytes, a TeamKey or None; got {type(secret).__name__}"
-            )
-        raw = bytes(secret)
-        if len(raw) < MIN_KEY_BYTES:
-            raise WireError(
-                "key",
-                f"team key must be at least MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes; got {len(raw)}",
-            )
-        if run_id != "":
-            check_run_id(run_id)
-        self._prefix = tag_context(team, run_id)
-        self._secret = raw
-        self.team = team
-        self.run_id = run_id
-
-    def tag(self, body: bytes) -> bytes:
-        """The 32-byte HMAC-SHA256 tag of the envelope bytes ``body`` in this context."""
-        return hmac.digest(self._secret, self._prefix + body, "sha256")
-
-    def __repr__(self) -> str:
-        return f"TeamKey(team={self.team!r}, run_id={self.run_id!r})"
-
-
-def _check_key(key: object) -> TeamKey | None:
-    if key is None or isinstance(key, TeamKey):
-        return key
-    return TeamKey(key)  # type: ignore[arg-type]
-
-
 def _seal(kind: int, sender: int, step: int, round_: int, payload: bytes, key: object) -> bytes:
-    key = _check_key(key)
+    key = team_key(key)
     size = len(payload)
     if size > MAX_PAYLOAD_BYTES:
         raise WireError(
@@ -797,7 +471,7 @@ def decode(data: bytes, key: bytes | TeamKey | None) -> Envelope:
             "oversize",
             f"envelope is {size} bytes; at most MAX_ENVELOPE_BYTES = {MAX_ENVELOPE_BYTES} allowed",
         )
-    key = _check_key(key)
+    key = team_key(key)
     data = bytes(data)
     if data[:4] != MAGIC[:size]:
         raise WireError("magic", f"envelope has wrong magic {data[:4]!r}; expected {MAGIC!r}")
@@ -1007,74 +681,3 @@ def _decode_hello(data: bytes, sender: int, step: int, end: int) -> HelloEnvelop
 
 
 # -- key and drop counting ------------------------------------------------------------------------
-
-
-def load_key(path: str | os.PathLike[str]) -> bytes:
-    """The team key: the raw bytes of the regular file at ``path``, one trailing newline
-    (``\\n``) stripped; at least :data:`MIN_KEY_BYTES` bytes, else :class:`WireError` (reason
-    ``"key"``). (:func:`key_file_too_open` says whether others may read it.)"""
-    try:
-        raw = read_regular(path, 1 << 20)
-    except OSError as exc:
-        raise WireError(
-            "key", f"team key file {os.fspath(path)!s}: cannot read ({exc.strerror})"
-        ) from None
-    key = raw[:-1] if raw.endswith(b"\n") else raw
-    if len(key) < MIN_KEY_BYTES:
-        raise WireError(
-            "key",
-            f"team key file {os.fspath(path)!s} holds {len(key)} bytes; a key must be at least "
-            f"MIN_KEY_BYTES = {MIN_KEY_BYTES} bytes (one trailing newline is not counted)",
-        )
-    return key
-
-
-def key_file_too_open(path: str | os.PathLike[str]) -> str | None:
-    """A one-line warning if the key file at ``path`` is readable or writable by its group or
-    by others (as ssh warns about a private key), else None."""
-    try:
-        mode = stat.S_IMODE(os.stat(path).st_mode)
-    except OSError:
-        return None
-    if not mode & 0o077:
-        return None
-    return (
-        f"permissions {mode:04o} for {os.fspath(path)!r} are too open: the team key must be "
-        "readable by its owner only (chmod 600)"
-    )
-
-
-class DropCounter:
-    """Counts rejected messages by :attr:`WireError.reason`, for a robot's log and summary.
-
-    ``count(error_or_reason)`` records one drop and returns how many of that reason have been
-    counted so far (1 on the first: log it); ``counter[reason]`` reads a count (0 if none),
-    ``total`` is the number of drops and ``as_dict()`` the counts by reason, sorted by reason.
-    """
-
-    def __init__(self) -> None:
-        self._counts: dict[str, int] = {}
-        self._total = 0
-
-    def count(self, reason: str | WireError) -> int:
-        """Record one dropped message; return the running count for its reason."""
-        word = reason.reason if isinstance(reason, WireError) else str(reason)
-        n = self._counts.get(word, 0) + 1
-        self._counts[word] = n
-        self._total += 1
-        return n
-
-    def __getitem__(self, reason: str) -> int:
-        return self._counts.get(reason, 0)
-
-    @property
-    def total(self) -> int:
-        """How many messages were dropped, all reasons together."""
-        return self._total
-
-    def as_dict(self) -> dict[str, int]:
-        """A copy of the counts by reason, sorted by reason."""
-        return dict(sorted(self._counts.items()))
-
-    def __repr__(self) -> str:
-        return f"DropCounter(total={self._total}, {self.as_dict()})"
