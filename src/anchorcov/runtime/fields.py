@@ -19,7 +19,7 @@ drops by reason with :class:`DropCounter`.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Final
 
 from ..agent.messages import MAX_COORDINATE
@@ -152,28 +152,22 @@ def _robot_id(name: str, value: object) -> int:
 # NaN fails every comparison and ±inf every bound, so no isfinite is needed on the fast path.
 
 
-def _coordinate(name: str, x: float) -> float:
-    if not -MAX_COORDINATE <= x <= MAX_COORDINATE:
-        raise _field(f"{name} must be finite with absolute value <= {_COORD_TEXT}; got {x!r}")
-    return x
+def _closed(low: float, high: float, allowed: str) -> Callable[[str, float], float]:
+    """The check ``low <= x <= high`` of a float named by its caller; its error reads ``"{name}
+    must be finite{allowed}; got {x!r}"``."""
+
+    def check(name: str, x: float) -> float:
+        if not low <= x <= high:
+            raise _field(f"{name} must be finite{allowed}; got {x!r}")
+        return x
+
+    return check
 
 
-def _angle(name: str, x: float) -> float:
-    if not -_PI <= x <= _PI:
-        raise _field(f"{name} must be finite and in [-pi, pi] radians (wrapped); got {x!r}")
-    return x
-
-
-def _sigma(name: str, x: float) -> float:
-    if not 0.0 <= x <= MAX_SIGMA:
-        raise _field(f"{name} must be finite, >= 0 and <= {_SIGMA_TEXT}; got {x!r}")
-    return x
-
-
-def _speed(name: str, x: float) -> float:
-    if not -MAX_SPEED <= x <= MAX_SPEED:
-        raise _field(f"{name} must be finite with absolute value <= {_SPEED_TEXT}; got {x!r}")
-    return x
+_coordinate = _closed(-MAX_COORDINATE, MAX_COORDINATE, f" with absolute value <= {_COORD_TEXT}")
+_angle = _closed(-_PI, _PI, " and in [-pi, pi] radians (wrapped)")
+_sigma = _closed(0.0, MAX_SIGMA, f", >= 0 and <= {_SIGMA_TEXT}")
+_speed = _closed(-MAX_SPEED, MAX_SPEED, f" with absolute value <= {_SPEED_TEXT}")
 
 
 def _radius(name: str, x: float) -> float:

@@ -51,18 +51,10 @@ from typing import Any
 import numpy as np
 
 from ..agent.agent import CoverageAgent
-from ..experiments.config import Scenario
 from ..experiments.runner import agent_config
 from . import ros, wire
 from .rounds import DONE_BIT, Gathered, diameter_bound, exchange
-from .session import (
-    Heartbeat,
-    TeamKeys,
-    close_session,
-    exposed_endpoints,
-    open_session,
-    session_config,
-)
+from .session import Heartbeat, NodeOptions, TeamKeys, close_session, open_node_session
 
 __all__ = [
     "ROS_NODE_ID",
@@ -91,25 +83,15 @@ def ros_node_name(robot: int) -> str:
     return f"robot_{robot}"
 
 
-@dataclass
-class RobotOptions:
-    """How one robot process runs (from ``anchorcov robot``)."""
+@dataclass(kw_only=True)
+class RobotOptions(NodeOptions):
+    """How one robot process runs (from ``anchorcov robot``): :class:`.session.NodeOptions` and
+    these (keywords only)."""
 
     robot_id: int
-    scenario: Scenario
-    method: str = "aoc"
-    seed: int = 0
-    team: str = "team"
-    key: bytes | None = None
-    #: This run's id, bound into every HMAC tag with the team name ("" binds no run).
-    run_id: str = ""
     #: Probability of losing each of its own round messages at the sender; None: the scenario's
     #: ``network.drop``.
     drop: float | None = None
-    mode: str = "peer"
-    listen: list[str] | None = None
-    connect: list[str] | None = None
-    zenoh_config: str | None = None
     #: Seconds to wait for the next observation before giving up (the world may be gone).
     obs_timeout: float = 60.0
     #: Seconds to wait for a round's messages from live neighbours.
@@ -226,15 +208,8 @@ class RobotNode:
         self._usual_wait = 0.0
         #: (step, round, heard, silent) of the round the main thread waits for, else None.
         self._awaiting: tuple[int, int, tuple[int, ...], set[int]] | None = None
-        config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
-        exposed = exposed_endpoints(config, opts.mode)
-        if exposed:
-            log(
-                f"robot {self.id}: listening on {', '.join(exposed)}: every interface, so other "
-                "hosts can connect (--listen tcp/127.0.0.1:PORT or --mode client keeps it on "
-                "this machine)"
-            )
-        self.session = open_session(config)
+        keep_local = "--listen tcp/127.0.0.1:PORT or --mode client"
+        self.session = open_node_session(opts, log, f"robot {self.id}", keep_local)
         import zenoh
 
         block = zenoh.CongestionControl.BLOCK

@@ -31,17 +31,23 @@ from __future__ import annotations
 import json
 import re
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from ..experiments.config import Scenario
 
 __all__ = [
     "MODES",
     "Heartbeat",
+    "NodeOptions",
     "TeamKeys",
     "close_session",
     "exposed_endpoints",
     "listen_endpoints",
+    "open_node_session",
     "open_session",
     "session_config",
 ]
@@ -50,6 +56,24 @@ MODES = ("peer", "client", "router")
 # A team name is also part of each robot's ROS 2 topic name, so it follows ROS naming.
 _TEAM = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 _ENDPOINT = re.compile(r"(tcp|udp|tls|quic|ws|unixsock-stream)/\S+")
+
+
+@dataclass(kw_only=True)
+class NodeOptions:
+    """What a robot and the world process both take: the trial, the team and its key, and the
+    Zenoh session (``mode``, ``listen``, ``connect``, ``zenoh_config``: :func:`session_config`)."""
+
+    scenario: Scenario
+    method: str = "aoc"
+    seed: int = 0
+    team: str = "team"
+    key: bytes | None = None
+    #: This run's id, bound into every HMAC tag with the team name ("" binds no run).
+    run_id: str = ""
+    mode: str = "peer"
+    listen: list[str] | None = None
+    connect: list[str] | None = None
+    zenoh_config: str | None = None
 
 
 @dataclass(frozen=True)
@@ -210,6 +234,22 @@ def exposed_endpoints(config: Any, mode: str) -> list[str]:
         if host in _WILDCARD_HOSTS:
             out.append(endpoint)
     return out
+
+
+def open_node_session(
+    opts: NodeOptions, log: Callable[[str], None], who: str, keep_local: str
+) -> Any:
+    """The Zenoh session of a node from its options (``mode``, ``listen``, ``connect``,
+    ``zenoh_config``), first saying in one line if it listens on every interface: ``who`` names
+    the node, ``keep_local`` the options that would keep it on this machine."""
+    config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
+    exposed = exposed_endpoints(config, opts.mode)
+    if exposed:
+        log(
+            f"{who}: listening on {', '.join(exposed)}: every interface, so other hosts can "
+            f"connect ({keep_local} keeps it on this machine)"
+        )
+    return open_session(config)
 
 
 def open_session(config: Any) -> Any:

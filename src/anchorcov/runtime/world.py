@@ -41,39 +41,22 @@ from typing import Any
 import numpy as np
 
 from ..agent.observation import Command
-from ..experiments.config import Scenario
 from ..experiments.runner import prepare
 from ..sim.engine import Recorder, RunResult, SimulationError
 from ..sim.metrics import coverage_state, optimal_cost
 from ..sim.network import adjacency, is_connected, neighbours
 from . import wire
-from .session import (
-    Heartbeat,
-    TeamKeys,
-    close_session,
-    exposed_endpoints,
-    open_session,
-    session_config,
-)
+from .session import Heartbeat, NodeOptions, TeamKeys, close_session, open_node_session
 
 __all__ = ["WorldNode", "WorldOptions"]
 
 
-@dataclass
-class WorldOptions:
-    """How the world process runs (from ``anchorcov world``)."""
+@dataclass(kw_only=True)
+class WorldOptions(NodeOptions):
+    """How the world process runs (from ``anchorcov world``): :class:`.session.NodeOptions`
+    (in router mode by default) and these (keywords only)."""
 
-    scenario: Scenario
-    method: str = "aoc"
-    seed: int = 0
-    team: str = "team"
-    key: bytes | None = None
-    #: This run's id, bound into every HMAC tag with the team name ("" binds no run).
-    run_id: str = ""
     mode: str = "router"
-    listen: list[str] | None = None
-    connect: list[str] | None = None
-    zenoh_config: str | None = None
     #: Seconds to wait for every robot to be alive before step 0.
     startup_timeout: float = 60.0
     #: Seconds to wait for a step's commands (step 0 may run hundreds of consensus rounds).
@@ -113,14 +96,7 @@ class WorldNode:
         self._judged: set[int] = set()
         self._cmds: dict[int, wire.CmdEnvelope] = {}
         self._step = 0
-        config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
-        exposed = exposed_endpoints(config, opts.mode)
-        if exposed:
-            log(
-                f"world: listening on {', '.join(exposed)}: every interface, so other hosts "
-                "can connect (--listen tcp/127.0.0.1:PORT keeps it on this machine)"
-            )
-        self.session = open_session(config)
+        self.session = open_node_session(opts, log, "world", "--listen tcp/127.0.0.1:PORT")
         import zenoh
 
         block = zenoh.CongestionControl.BLOCK
