@@ -33,14 +33,8 @@ from scipy.spatial import ConvexHull
 from scipy.special import erfc
 
 from anchorcov.geometry.gaussian import (
-    _GK15_WG,
-    _GK15_WK,
-    _GK15_X,
     MODE_ACCURATE,
     MODE_AUTO,
-    _small_component,
-    _tail_moments,
-    _whiten_nearest,
     gaussian_mixture_moments,
     gaussian_polygon_moments,
     mixture_centroid_moments_into,
@@ -49,6 +43,9 @@ from anchorcov.geometry.gaussian import (
     owens_t,
     prepare_mixture,
 )
+from anchorcov.geometry.gaussian.accurate import _GK15_WG, _GK15_WK, _GK15_X, _tail_moments
+from anchorcov.geometry.gaussian.cubature import _small_component
+from anchorcov.geometry.gaussian.whiten import _whiten_nearest
 
 RTOL = 1e-10  # general polygons (the contract is 1e-9)
 RTOL_EXACT = 1e-12  # well-conditioned closed-form cases
@@ -983,7 +980,7 @@ def test_owens_t_against_mpmath(h: float) -> None:
 def test_edge_owens_t_against_mpmath(h: float) -> None:
     """The fast path's per-edge T(h, x/h), with Q(|x|), Q(h) and Φ(h) − ½ shared across an
     edge's two ends: within the bound the fast path assumes for it (16 + 2(h² + x²) ulp)."""
-    from anchorcov.geometry.gaussian import _edge_t
+    from anchorcov.geometry.gaussian.owen import _edge_t
 
     qh = float(mp.ncdf(-h))
     nh = float(mp.ncdf(h) - mp.mpf(0.5))

@@ -598,15 +598,9 @@ def _cells_indexed(
     no_view = np.zeros((m, 1), dtype=np.int64)  # every point is visible: never read
     rlo = np.zeros(m, dtype=np.int64)
     rhi = np.full(m, region.shape[0], dtype=np.int64)
-    nspan = min(max(m // _SPAN_MIN, 1), _MAX_SPANS)
-    if nspan == 1:
-        return _walk_queries(
-            points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
-            region, rlo, rhi,
-        )  # fmt: skip
     return _walk_spans(
         points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
-        region, rlo, rhi, nspan,
+        region, rlo, rhi,
     )  # fmt: skip
 
 
@@ -705,15 +699,9 @@ def cells_with_views(
         site_key[c] = key[sites[c]]
     rlo = region_offsets[:-1]
     rhi = region_offsets[1:]
-    nspan = min(max(nq // _SPAN_MIN, 1), _MAX_SPANS)
-    if nspan == 1:
-        return _walk_queries(
-            points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
-            regions_flat, rlo, rhi,
-        )  # fmt: skip
     return _walk_spans(
         points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
-        regions_flat, rlo, rhi, nspan,
+        regions_flat, rlo, rhi,
     )  # fmt: skip
 
 
@@ -735,9 +723,9 @@ def _walk_spans(
     regions_flat: FloatArray,
     rlo: IntArray,
     rhi: IntArray,
-    nspan: int,
 ) -> tuple[FloatArray, IntArray]:
-    """:func:`_walk_queries` over ``nspan`` contiguous spans of the queries in parallel.
+    """:func:`_walk_queries` over contiguous spans of the queries in parallel (at most
+    _MAX_SPANS, each of at least _SPAN_MIN queries; fewer queries are walked serially).
 
     A query's walk reads only shared inputs and its own scratch, so each cell is the same
     bits whichever span or thread computes it (tested against the serial walk). Spans hand
@@ -745,6 +733,12 @@ def _walk_spans(
     again alone, then everything is packed in query order.
     """
     nq = sites.shape[0]
+    nspan = min(max(nq // _SPAN_MIN, 1), _MAX_SPANS)
+    if nspan == 1:
+        return _walk_queries(
+            points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites, site_tie, view,
+            all_visible, regions_flat, rlo, rhi,
+        )  # fmt: skip
     count = np.zeros(nq, dtype=np.int64)
     slots = np.empty((nq, _SLOT, 2))
     for k in prange(nspan):
