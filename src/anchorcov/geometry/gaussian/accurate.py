@@ -105,6 +105,14 @@ def _tail_moments(x: float, xm: float) -> tuple[float, float, float]:
 
 
 @njit(cache=True, error_model="numpy")
+def _tail_chord(x: float, xm: float, y: float, ym: float) -> tuple[float, float, float]:
+    """:func:`_tail_moments` at x minus at y (x < y; xm, ym their offsets)."""
+    p0, p1, p2 = _tail_moments(x, xm)
+    q0, q1, q2 = _tail_moments(y, ym)
+    return p0 - q0, p1 - q1, p2 - q2
+
+
+@njit(cache=True, error_model="numpy")
 def _chord_moments(alpha: float, w: float, d: float) -> tuple[float, float, float]:
     """∫ (u − d)^i φ(u) du, i = 0, 1, 2, over u ∈ [d + alpha, d + alpha + w]."""
     a = d + alpha
@@ -127,14 +135,11 @@ def _chord_moments(alpha: float, w: float, d: float) -> tuple[float, float, floa
     if a >= _TAIL:
         # Tail chord (every chord of a cell beyond 3σ): a difference of positive tails in
         # which the far one is at most about half the near one, the chord not being short.
-        p0, p1, p2 = _tail_moments(a, alpha)
-        q0, q1, q2 = _tail_moments(b, alpha + w)
-        return p0 - q0, p1 - q1, p2 - q2
+        return _tail_chord(a, alpha, b, alpha + w)
     if b <= -_TAIL:
-        # Mirror image of the above (u → −u, offset −d).
-        p0, p1, p2 = _tail_moments(-b, -(alpha + w))
-        q0, q1, q2 = _tail_moments(-a, -alpha)
-        return p0 - q0, q1 - p1, p2 - q2
+        # Mirror image of the above (u → −u, offset −d): the odd moment changes sign.
+        j0, j1, j2 = _tail_chord(-b, -(alpha + w), -a, -alpha)
+        return j0, -j1, j2
     # Chord reaching within 3σ of the mode: here d < 3 and the closed forms lose at most
     # about one digit.
     if a >= 0.0:

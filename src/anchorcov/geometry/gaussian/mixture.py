@@ -156,10 +156,9 @@ def _mixture_span(
             if not ok:
                 part[i, 0:8] = 0.0
                 continue
-            row = table[k, 3:]
-            l11 = row[0]
-            l21 = row[1]
-            l22 = row[2]
+            l11 = table[k, 3]
+            l21 = table[k, 4]
+            l22 = table[k, 5]
             m0 = res[0]
             f1 = res[1]
             f2 = res[2]
