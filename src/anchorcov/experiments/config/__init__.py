@@ -1,0 +1,66 @@
+"""Experiment scenarios: TOML files validated into frozen pydantic models.
+
+A scenario fixes everything a run depends on: the workspace (r*, θ*) around the anchor, the
+robots and their dynamics, sensor noise, the boundary-consensus protocol, the communication
+graph, the importance density φ, the convergence test and the metric settings, plus the
+``methods`` it compares, optional ``[plot]`` settings and an optional ``[sweep]`` grid. This
+package re-exports the public names of its modules, one idea each:
+
+- :mod:`.schema`: the value types and the model of each table (``[robots]``, ``[sensors]``, …);
+- :mod:`.scenario`: :class:`Scenario` (the whole file, rules across tables) and its data forms;
+- :mod:`.errors`: :class:`ConfigError`, one line ``"<source>: <dotted.key>: <what is wrong>;
+  allowed: <what is allowed>"``, and the translation of pydantic's errors into it;
+- :mod:`.overrides`: the ``--set KEY=VALUE`` syntax and where an override lands;
+- :mod:`.sweep`: the ``[sweep]`` grid, every point validated like ``--set`` overrides;
+- :mod:`.loading`: shipped scenarios by name, other ``.toml`` files by path.
+"""
+
+from .errors import ConfigError
+from .loading import list_scenarios, load_scenario
+from .overrides import parse_override
+from .scenario import (
+    DEFAULT_METHODS,
+    Method,
+    Scenario,
+    scenario_from_dict,
+    scenario_hash,
+    scenario_to_dict,
+)
+from .schema import (
+    Anchor,
+    Boundary,
+    Convergence,
+    Density,
+    Metrics,
+    Network,
+    Plot,
+    Robots,
+    Sensors,
+    Workspace,
+)
+from .sweep import SweepPoint, sweep_points
+
+__all__ = [
+    "DEFAULT_METHODS",
+    "Anchor",
+    "Boundary",
+    "ConfigError",
+    "Convergence",
+    "Density",
+    "Method",
+    "Metrics",
+    "Network",
+    "Plot",
+    "Robots",
+    "Scenario",
+    "Sensors",
+    "SweepPoint",
+    "Workspace",
+    "list_scenarios",
+    "load_scenario",
+    "parse_override",
+    "scenario_from_dict",
+    "scenario_hash",
+    "scenario_to_dict",
+    "sweep_points",
+]

@@ -1,0 +1,538 @@
+"""The tables of a scenario: the value types and one pydantic model per TOML table.
+
+A table is a frozen model that forbids unknown keys; scalars are strict (TOML already types its
+values, so ``count = "4"`` is a mistake, not a number), floats must be finite, and a table's own
+cross-field rules (list lengths against ``robots.count``, positive-definite covariances, a disk
+graph needs a range, …) are validators of its model, raising :class:`_Problem` with the key.
+See NOTES.md beside the paper for the meaning of every quantity.
+
+The tables, in the order a scenario file lists them (the whole file, its rules across tables and
+its ``[sweep]`` are :mod:`.scenario`):
+
+- :class:`Workspace` ``[workspace]``: r*, θ* of the nominal square about the anchor;
+- :class:`Anchor` ``[anchor]``: where the anchor is and how it moves;
+- :class:`Robots` ``[robots]``: team size, initial poses, dynamics, control gain and limits;
+- :class:`Sensors` ``[sensors]``: anchor, heading and odometry noise;
+- :class:`Boundary` ``[boundary]``: boundary proposals and their consensus;
+- :class:`Network` ``[network]``: communication graph and message loss;
+- :class:`Density` ``[density]``: the importance density φ;
+- :class:`Convergence` ``[convergence]``, :class:`Metrics` ``[metrics]``, :class:`Plot`
+  ``[plot]``: when a run has converged, how cost and regret are measured, what figures show.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ...geometry.density import covariance_problem
+from ...limits import MAX_RESTARTS, MAX_ROBOTS
+from .errors import _Problem
+
+__all__ = [
+    "Anchor",
+    "Boundary",
+    "Convergence",
+    "Density",
+    "Metrics",
+    "Network",
+    "Plot",
+    "Robots",
+    "Sensors",
+    "Workspace",
+]
+
+# --- value types -------------------------------------------------------------------------------
+# Strict: TOML values are already typed, so a string or a bool where a number belongs is an error
+# rather than something to coerce. Integers are still accepted for floats (``radius = 1``).
+Float = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+PositiveFloat = Annotated[Float, Field(gt=0)]
+NonNegFloat = Annotated[Float, Field(ge=0)]
+Int = Annotated[int, Field(strict=True)]
+Bool = Annotated[bool, Field(strict=True)]
+Str = Annotated[str, Field(strict=True)]
+# Physical bounds: a scenario is metres and seconds on robots, so absurd magnitudes are typos.
+# They also keep every derived quantity (σ², 1/σ², r²) far from floating-point overflow.
+MAX_LENGTH = 1e6
+Coordinate = Annotated[Float, Field(ge=-MAX_LENGTH, le=MAX_LENGTH)]
+Length = Annotated[Float, Field(gt=0, le=MAX_LENGTH)]
+Sigma = Annotated[Float, Field(ge=0, le=1e3)]
+Point = tuple[Coordinate, Coordinate]
+Matrix2 = tuple[tuple[Float, Float], tuple[Float, Float]]
+
+_FROZEN = ConfigDict(extra="forbid", frozen=True)
+
+
+class Workspace(BaseModel):
+    """The nominal workspace: a square of half-width r* about the anchor, rotated by θ* (§4)."""
+
+    model_config = _FROZEN
+
+    radius: Length = Field(description="r*, m: half-width of the square (side 2 r*)")
+    angle_deg: Float = Field(description="θ*, degrees, in the common heading reference")
+
+    @property
+    def angle(self) -> float:
+        """θ* in radians."""
+        return math.radians(self.angle_deg)
+
+
+class Anchor(BaseModel):
+    """The anchor (access point, landmark, target) in the global frame, static or moving."""
+
+    model_config = _FROZEN
+
+    position: Point = Field(default=(0.0, 0.0), description="start position, global frame, m")
+    waypoints: tuple[Point, ...] = Field(
+        default=(), description="path after position, in order; the anchor stops at the last"
+    )
+    speed: NonNegFloat = Field(default=0.0, description="m/s along the waypoint path")
+
+    @model_validator(mode="after")
+    def _moving_needs_speed(self) -> Anchor:
+        if self.waypoints and self.speed <= 0:
+            raise _Problem(
+                "speed",
+                f"is {self.speed!r} but waypoints are given",
+                "a speed > 0 m/s when waypoints is non-empty",
+            )
+        return self
+
+    @property
+    def is_static(self) -> bool:
+        """True when the anchor never moves (no waypoints)."""
+        return not self.waypoints
+
+    @property
+    def path(self) -> np.ndarray:
+        """``(1 + len(waypoints), 2)`` polyline: ``position`` then the waypoints."""
+        return np.array((self.position, *self.waypoints), dtype=np.float64)
+
+
+class Robots(BaseModel):
+    """The team: size, initial poses, dynamics and the Lloyd gain."""
+
+    model_config = _FROZEN
+
+    count: Annotated[Int, Field(ge=1, le=MAX_ROBOTS)]
+    positions: tuple[Point, ...] = Field(
+        default=(), description="global frame, m; empty: uniform in the nominal workspace"
+    )
+    headings_deg: tuple[Float, ...] = Field(default=(), description="empty: uniform random")
+    dynamics: Literal["single_integrator", "unicycle"]
+    max_speed: PositiveFloat = Field(description="m/s; commands are saturated to it")
+    gain: PositiveFloat = Field(description="k in ṗ = k (C − p) (NOTES §5)")
+    max_turn_rate_deg: PositiveFloat = Field(default=180.0, description="deg/s, unicycle only")
+    lookahead: PositiveFloat = Field(
+        default=0.05, description="m, near-identity projection distance, unicycle only"
+    )
+
+    @model_validator(mode="after")
+    def _lengths_match_count(self) -> Robots:
+        for key in ("positions", "headings_deg"):
+            n = len(getattr(self, key))
+            if n not in (0, self.count):
+                raise _Problem(
+                    key,
+                    f"has {n} entries but robots.count is {self.count}",
+                    f"exactly {self.count} entries (one per robot) or an empty list",
+                )
+        return self
+
+    @property
+    def initial_positions(self) -> np.ndarray | None:
+        """``(count, 2)`` given start positions, or None when they are to be drawn."""
+        return np.array(self.positions, dtype=np.float64) if self.positions else None
+
+    @property
+    def initial_headings(self) -> np.ndarray | None:
+        """``(count,)`` given start headings in radians, or None when they are to be drawn."""
+        if not self.headings_deg:
+            return None
+        return np.radians(np.array(self.headings_deg, dtype=np.float64))
+
+    @property
+    def max_turn_rate(self) -> float:
+        """Unicycle turn-rate limit in rad/s."""
+        return math.radians(self.max_turn_rate_deg)
+
+
+class Sensors(BaseModel):
+    """Noise of the anchor observations, of the heading reference and of odometry."""
+
+    model_config = _FROZEN
+
+    anchor_sigma: Sigma | tuple[Sigma, ...] = Field(
+        description="σ_AP, m per axis, re-drawn each step: one value for all or one per robot"
+    )
+    heading_sigma_deg: NonNegFloat = Field(
+        default=0.0, description="deg; 0 = exact known initial headings (NOTES §3)"
+    )
+    heading_reference: Literal["compass", "initial"] = Field(
+        default="compass",
+        description=(
+            "how a robot knows its heading in the common reference (NOTES §3): 'compass' reads it "
+            "every step with fresh noise; 'initial' is told its initial heading once (with one "
+            "draw of noise) at the command station and follows it by odometry"
+        ),
+    )
+    odometry_drift: NonNegFloat = Field(
+        default=0.0, description="std of the odometry random walk, m per sqrt(s)"
+    )
+
+    def anchor_sigmas(self, count: int) -> np.ndarray:
+        """Per-robot σ_AP as a ``(count,)`` array (a scalar is shared by every robot)."""
+        if isinstance(self.anchor_sigma, tuple):
+            if len(self.anchor_sigma) != count:
+                raise ValueError(
+                    f"sensors.anchor_sigma has {len(self.anchor_sigma)} entries, not {count}"
+                )
+            return np.array(self.anchor_sigma, dtype=np.float64)
+        return np.full(count, float(self.anchor_sigma))
+
+    @property
+    def heading_sigma(self) -> float:
+        """Heading noise in radians."""
+        return math.radians(self.heading_sigma_deg)
+
+
+class Boundary(BaseModel):
+    """Initial boundary proposals b_i = (r_i, θ_i) and the consensus that reconciles them (§1–2).
+
+    Radius proposals are drawn from N(r*, radius_sigma²) *truncated* to ``[radius_min, ∞)``: a
+    draw below ``radius_min`` is re-drawn. The paper's plain normal can give a negative or
+    vanishing radius (NOTES, experiment table), which is no workspace at all; the default
+    ``radius_min = 0.1 r*`` keeps every proposal a usable square. The truncation raises the
+    proposals' mean above r* when radius_sigma is comparable to r* (for the paper's small case,
+    N(1, 1) truncated at 0.1 re-draws about 18 % of draws and has mean ≈ 1.33), so the
+    consensus value is biased upwards there. ``radius_min`` may not exceed r*, so at least half
+    of the normal's mass is kept and the re-drawing always terminates quickly.
+    """
+
+    model_config = _FROZEN
+
+    radius_sigma: Sigma = Field(description="m: r_i ~ N(r*, radius_sigma²), truncated")
+    angle_sigma_deg: NonNegFloat = Field(description="deg: θ_i ~ N(θ*, angle_sigma_deg²)")
+    consensus: Literal["linear", "ratio", "flooding", "literal"] = "linear"
+    alpha: Annotated[Float, Field(gt=0, le=1)] = Field(
+        default=0.5, description="consensus step size; 1 is allowed only for 'literal'"
+    )
+    tolerance: PositiveFloat = Field(default=1e-6, description="stop when disagreement ≤ this")
+    # A message's round field is a uint16.
+    max_rounds: Annotated[Int, Field(ge=1, le=65535)] = 1000
+    radius_min: PositiveFloat | None = Field(
+        default=None, description="m, truncation of the radius proposals; None: 0.1 × r*"
+    )
+
+    @model_validator(mode="after")
+    def _alpha_below_one(self) -> Boundary:
+        # With α = 1 the conserving linear update can overshoot (α · Σ_j w_j < 1 is needed,
+        # NOTES §1); only the paper's literal form is kept runnable at its stated bound α ≤ 1.
+        if self.alpha >= 1 and self.consensus != "literal":
+            raise _Problem(
+                "alpha",
+                f"is {self.alpha!r} with consensus {self.consensus!r}",
+                '0 < alpha < 1 (alpha = 1 only with consensus = "literal")',
+            )
+        return self
+
+    @property
+    def angle_sigma(self) -> float:
+        """Orientation-proposal spread in radians."""
+        return math.radians(self.angle_sigma_deg)
+
+    def radius_floor(self, radius: float) -> float:
+        """The truncation point of the radius proposals for a nominal r* = ``radius``."""
+        return self.radius_min if self.radius_min is not None else 0.1 * radius
+
+    def sample_radius_proposals(
+        self, radius: float, count: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """``count`` draws of N(radius, radius_sigma²) truncated to ``[radius_floor, ∞)``."""
+        floor = self.radius_floor(radius)
+        if floor > radius:
+            raise ValueError(f"radius_min {floor!r} exceeds the nominal radius {radius!r}")
+        out = rng.normal(radius, self.radius_sigma, count)
+        low = out < floor
+        while low.any():
+            out[low] = rng.normal(radius, self.radius_sigma, int(low.sum()))
+            low = out < floor
+        return out
+
+    def sample_angle_proposals(
+        self, angle: float, count: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        """``count`` draws of N(angle, angle_sigma²), radians in and out."""
+        return rng.normal(angle, self.angle_sigma, count)
+
+
+class Network(BaseModel):
+    """The communication graph of the consensus and its message losses."""
+
+    model_config = _FROZEN
+
+    graph: Literal["complete", "ring", "line", "disk"]
+    range: Length | None = Field(
+        default=None, description="m, disk graph only (ignored by the other graphs)"
+    )
+    drop: Annotated[Float, Field(ge=0, le=1)] = Field(
+        default=0.0, description="probability that a message is lost"
+    )
+    max_age: Annotated[Int, Field(ge=0, le=10**6)] = Field(
+        default=50,
+        description="steps: oldest relayed position a robot still partitions against (positions "
+        "of non-neighbours travel one hop per step, so keep it above the graph's diameter)",
+    )
+
+    @model_validator(mode="after")
+    def _disk_needs_range(self) -> Network:
+        if self.graph == "disk" and self.range is None:
+            raise _Problem(
+                "range",
+                'is missing but graph is "disk"',
+                'a communication range > 0 m whenever graph = "disk"',
+            )
+        return self
+
+
+# Which density kinds read which keys; any other kind must leave the key out.
+_DENSITY_KEYS: dict[str, tuple[str, ...]] = {
+    "means": ("gaussian_mixture", "moving_gaussian"),
+    "covs": ("gaussian_mixture", "moving_gaussian"),
+    "weights": ("gaussian_mixture", "moving_gaussian"),
+    "grid": ("grid",),
+    "extent": ("grid",),
+}
+
+
+class Density(BaseModel):
+    """The importance density φ in the global frame (cost and controllers use it, NOTES §6).
+
+    * ``uniform``: φ ≡ 1; carries no other key.
+    * ``gaussian_mixture``: Σ_k w_k N(q; means[k], covs[k]).
+    * ``moving_gaussian``: the same, moving rigidly at ``velocity`` (means[k] + v t), or with its
+      first mean travelling through ``path`` at ``speed``.
+    * ``grid``: piecewise constant; ``grid[row][col]`` covers
+      ``x ∈ [xmin + col·dx, xmin + (col+1)·dx)``, ``y ∈ [ymin + row·dy, ymin + (row+1)·dy)`` of
+      ``extent = [xmin, xmax, ymin, ymax]``, zero outside.
+
+    Keys that the chosen kind would ignore are rejected, so a typo in ``kind`` cannot silently
+    turn a mixture into a uniform density.
+    """
+
+    model_config = _FROZEN
+
+    kind: Literal["uniform", "gaussian_mixture", "moving_gaussian", "grid"]
+    means: tuple[Point, ...] = Field(default=(), description="component means, global frame, m")
+    covs: tuple[Matrix2, ...] = Field(default=(), description="2×2 SPD covariances, m²")
+    weights: tuple[NonNegFloat, ...] = Field(default=(), description="≥ 0, sum > 0")
+    velocity: Point | None = Field(default=None, description="m/s, moving_gaussian only")
+    path: tuple[Point, ...] = Field(
+        default=(),
+        description="moving_gaussian only: waypoints the first mean moves through (the mixture "
+        "moves rigidly with it), instead of a constant velocity",
+    )
+    speed: NonNegFloat | None = Field(
+        default=None, description="m/s along `path`, moving_gaussian with a path only"
+    )
+    grid: tuple[tuple[NonNegFloat, ...], ...] = Field(default=(), description="grid only")
+    extent: tuple[Float, Float, Float, Float] | None = Field(
+        default=None, description="[xmin, xmax, ymin, ymax], m, grid only"
+    )
+
+    @model_validator(mode="after")
+    def _kind_rules(self) -> Density:
+        mixture = self.kind in ("gaussian_mixture", "moving_gaussian")
+        for key, users in _DENSITY_KEYS.items():
+            wanted = self.kind in users
+            value = getattr(self, key)
+            given = value is not None and value != ()
+            if given and not wanted:
+                kinds = " or ".join(repr(k) for k in users)
+                raise _Problem(
+                    key,
+                    f"is set but kind {self.kind!r} does not use it",
+                    f"no {key} here ({key} is used only by kind {kinds})",
+                )
+            if wanted and not given:
+                raise _Problem(
+                    key,
+                    f"is missing for kind {self.kind!r}",
+                    f"a non-empty {key} whenever kind = {self.kind!r}",
+                )
+        if self.kind != "moving_gaussian":
+            for key in ("velocity", "path", "speed"):
+                value = getattr(self, key)
+                if value is not None and value != ():
+                    raise _Problem(
+                        key,
+                        f"is set but kind {self.kind!r} does not use it",
+                        f"no {key} here ({key} is used only by kind 'moving_gaussian')",
+                    )
+        else:
+            self._check_motion()
+        if mixture:
+            self._check_mixture()
+        if self.kind == "grid":
+            self._check_grid()
+        return self
+
+    def _check_motion(self) -> None:
+        if self.velocity is None and not self.path:
+            raise _Problem(
+                "velocity",
+                "is missing for kind 'moving_gaussian' (and no path)",
+                "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0",
+            )
+        if self.velocity is not None and self.path:
+            raise _Problem(
+                "velocity",
+                "and path are both set; a source moves one way",
+                "either velocity = [vx, vy] or path = [[x, y], ...] with speed > 0",
+            )
+        if self.path and not (self.speed is not None and self.speed > 0):
+            raise _Problem(
+                "speed",
+                "is missing or 0 for a moving_gaussian with a path",
+                "speed > 0 (m/s along the path)",
+            )
+        if not self.path and self.speed is not None:
+            raise _Problem(
+                "speed", "is set but the density moves by velocity", "speed only together with path"
+            )
+
+    def _check_mixture(self) -> None:
+        k = len(self.means)
+        for key in ("covs", "weights"):
+            n = len(getattr(self, key))
+            if n != k:
+                raise _Problem(
+                    key, f"has {n} entries but means has {k}", f"exactly {k} entries, one per mean"
+                )
+        for i, cov in enumerate(self.covs):
+            problem = covariance_problem(cov)
+            if problem is not None:
+                raise _Problem(
+                    f"covs[{i}]",
+                    problem,
+                    "a symmetric [[a, b], [b, c]] with a > 0 and a·c − b² > 0",
+                )
+        if not sum(self.weights) > 0:
+            raise _Problem("weights", "sum to 0", "weights ≥ 0 with a positive sum")
+
+    def _check_grid(self) -> None:
+        widths = {len(row) for row in self.grid}
+        if len(widths) != 1 or 0 in widths:
+            raise _Problem(
+                "grid",
+                f"rows have lengths {sorted(widths)}",
+                "a rectangular 2-D list with non-empty rows",
+            )
+        if not sum(map(sum, self.grid)) > 0:
+            raise _Problem("grid", "is zero everywhere", "values ≥ 0 with a positive sum")
+        assert self.extent is not None  # guaranteed by the kind rules above
+        xmin, xmax, ymin, ymax = self.extent
+        if not (xmin < xmax and ymin < ymax):
+            raise _Problem(
+                "extent",
+                f"is {list(self.extent)!r}",
+                "[xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax",
+            )
+
+    @property
+    def is_static(self) -> bool:
+        """False only for a moving_gaussian with a non-zero velocity or a path."""
+        if self.kind != "moving_gaussian":
+            return True
+        return not self.path and self.velocity in (None, (0.0, 0.0))
+
+    @property
+    def means_array(self) -> np.ndarray:
+        """``(K, 2)`` means at t = 0 (empty for uniform and grid)."""
+        return np.array(self.means, dtype=np.float64).reshape(-1, 2)
+
+    @property
+    def covs_array(self) -> np.ndarray:
+        """``(K, 2, 2)`` covariances."""
+        return np.array(self.covs, dtype=np.float64).reshape(-1, 2, 2)
+
+    @property
+    def weights_array(self) -> np.ndarray:
+        """``(K,)`` weights normalised to sum 1 (the CVT does not depend on the scale of φ)."""
+        w = np.array(self.weights, dtype=np.float64)
+        return w / w.sum() if w.size else w
+
+    @property
+    def velocity_array(self) -> np.ndarray:
+        """``(2,)`` velocity of the means, zeros when the density is static."""
+        return np.array(self.velocity if self.velocity is not None else (0.0, 0.0))
+
+    @property
+    def grid_array(self) -> np.ndarray:
+        """``(rows, cols)`` raster values (empty unless kind is grid)."""
+        return np.array(self.grid, dtype=np.float64)
+
+
+class Convergence(BaseModel):
+    """When the team counts as converged."""
+
+    model_config = _FROZEN
+
+    epsilon: PositiveFloat = Field(description="m: converged when ‖C_i − p_i‖ ≤ ε for every i")
+    stop: Bool = Field(default=False, description="end the run at convergence")
+
+
+class Metrics(BaseModel):
+    """Settings of the cost/regret evaluation."""
+
+    model_config = _FROZEN
+
+    restarts: Annotated[Int, Field(ge=0, le=MAX_RESTARTS)] = Field(
+        description="K random restarts of global CVT to estimate H* (NOTES §7)"
+    )
+    workspace: Literal["nominal", "agreed"] = Field(
+        default="nominal",
+        description=(
+            "the workspace truth is measured on and CVT covers: 'nominal' is (r*, θ*); 'agreed' "
+            "is the inverse-variance weighted mean of the trial's proposals, the boundary exact "
+            "consensus reaches, which isolates localisation from boundary estimation"
+        ),
+    )
+
+
+class Plot(BaseModel):
+    """What the figures of an experiment show (the simulation ignores this table)."""
+
+    model_config = _FROZEN
+
+    frames: tuple[Annotated[Int, Field(ge=0)], ...] = Field(
+        default=(),
+        description="state indices t (0 … steps) of frame-sequence figures, strictly increasing",
+    )
+    own_frame_robots: tuple[Annotated[Int, Field(ge=0)], ...] = Field(
+        default=(), description="robot ids (0 … count − 1) whose own-frame partitions are drawn"
+    )
+    trials_shown: Annotated[Int, Field(ge=1)] = Field(
+        default=1, description="trials drawn in per-trial figures (1 … trials)"
+    )
+
+    @model_validator(mode="after")
+    def _orderly(self) -> Plot:
+        for i in range(1, len(self.frames)):
+            if self.frames[i] <= self.frames[i - 1]:
+                raise _Problem(
+                    f"frames[{i}]",
+                    f"is {self.frames[i]} after {self.frames[i - 1]}",
+                    "strictly increasing state indices",
+                )
+        seen: set[int] = set()
+        for i, robot in enumerate(self.own_frame_robots):
+            if robot in seen:
+                raise _Problem(
+                    f"own_frame_robots[{i}]", f"repeats robot {robot}", "distinct robot ids"
+                )
+            seen.add(robot)
+        return self
