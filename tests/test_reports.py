@@ -23,6 +23,7 @@ from PIL import Image
 
 from anchorcov.experiments import load_scenario, scenario_hash, scenario_to_dict, simulate
 from anchorcov.experiments.config import Scenario
+from anchorcov.experiments.reading import apply_overrides
 from anchorcov.experiments.results import ResultsDir
 from anchorcov.reports import (
     animate,
@@ -33,7 +34,7 @@ from anchorcov.reports import (
     plot_results,
     write_report,
 )
-from anchorcov.reports.figures import apply_overrides, record_run
+from anchorcov.reports.figures import record_run
 from anchorcov.sim.engine import RunResult
 
 STEPS = 12

@@ -61,10 +61,12 @@ from .config import Scenario, scenario_hash, scenario_to_dict
 
 __all__ = [
     "FORMAT",
+    "LIST_COLUMNS",
     "MANIFEST_CHECKSUM",
     "MARKER_CHECKSUM",
     "MARKER_KEYS",
     "METHOD_ORDER",
+    "SCALAR_COLUMNS",
     "STEP_SCHEMA",
     "PointInfo",
     "ResultsDir",
@@ -100,28 +102,28 @@ MARKER_CHECKSUM = "marker_sha256"
 # Keys a marker adds to the task's summary to make it verifiable; not part of summary.csv.
 MARKER_KEYS = ("results_format", "parquet_size", "parquet_sha256", MARKER_CHECKSUM)
 
-_LIST = pa.list_(pa.float64())
-STEP_SCHEMA = pa.schema(
-    [
-        ("step", pa.int64()),
-        ("time", pa.float64()),
-        ("cost", pa.float64()),
-        ("optimal", pa.float64()),
-        ("regret", pa.float64()),
-        ("cumulative_regret", pa.float64()),
-        ("max_centroid_distance", pa.float64()),
-        ("rounds", pa.int64()),
-        ("radius_spread", pa.float64()),
-        ("mean_radius", pa.float64()),
-        ("anchor_x", pa.float64()),
-        ("anchor_y", pa.float64()),
-        ("x", _LIST),
-        ("y", _LIST),
-        ("radius", _LIST),
-        ("angle", _LIST),
-    ]
+# The per-state columns of a task's parquet, in file order: one value per state, then one list
+# per state with one entry per robot. Every column is float64 except these integer counts.
+SCALAR_COLUMNS = (
+    "step",
+    "time",
+    "cost",
+    "optimal",
+    "regret",
+    "cumulative_regret",
+    "max_centroid_distance",
+    "rounds",
+    "radius_spread",
+    "mean_radius",
+    "anchor_x",
+    "anchor_y",
 )
-_LIST_COLUMNS = ("x", "y", "radius", "angle")
+LIST_COLUMNS = ("x", "y", "radius", "angle")
+_INT_COLUMNS = ("step", "rounds")
+STEP_SCHEMA = pa.schema(
+    [(name, pa.int64() if name in _INT_COLUMNS else pa.float64()) for name in SCALAR_COLUMNS]
+    + [(name, pa.list_(pa.float64())) for name in LIST_COLUMNS]
+)
 # Fixed writer settings: the same table always gives the same bytes (pyarrow stores no timestamp).
 _PARQUET_OPTIONS: dict[str, Any] = {
     "compression": "zstd",
@@ -391,7 +393,7 @@ def steps_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
     arrays = []
     for f in STEP_SCHEMA:
         values = np.asarray(columns[f.name])
-        if f.name in _LIST_COLUMNS:
+        if f.name in LIST_COLUMNS:
             rows, width = values.shape
             offsets = pa.array(np.arange(0, rows * width + 1, width, dtype=np.int32))
             flat = pa.array(values.reshape(-1).astype(np.float64), type=pa.float64())

@@ -11,21 +11,20 @@ A results directory is what the sweep runner writes::
 scalability_exp, noise_exp, N4_targetTracking, N4_dynamicAP) into ``OUT/figures/``;
 :func:`write_report` writes ``OUT/REPORT.md`` and a standalone ``OUT/REPORT.html``, with the
 section "The paper's claims, measured"; :func:`animate` renders one run as a GIF or MP4.
-Everything draws with matplotlib's Agg canvas: no screen is needed.
+Everything draws with matplotlib's Agg canvas: no screen is needed. The directory is read by
+:mod:`anchorcov.experiments.reading`, beside its writer; :func:`load_results` and its records
+are re-exported here.
 """
 
+from ..experiments.reading import FinishedTask, Results, ScenarioResults, load_results
 from .animate import animate
 from .figures import (
     METHOD_COLORS,
     METHOD_LABELS,
     FigureFile,
     GrowthFit,
-    Results,
-    ScenarioResults,
-    Task,
     draw_figures,
     fit_growth_exponent,
-    load_results,
     plot_results,
 )
 from .report import markdown_to_html, write_report
@@ -34,10 +33,10 @@ __all__ = [
     "METHOD_COLORS",
     "METHOD_LABELS",
     "FigureFile",
+    "FinishedTask",
     "GrowthFit",
     "Results",
     "ScenarioResults",
-    "Task",
     "animate",
     "draw_figures",
     "fit_growth_exponent",

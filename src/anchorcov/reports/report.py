@@ -28,15 +28,11 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from ..experiments.reading import FinishedTask, PointSpec, Results, ScenarioResults, load_results
 from .figures import (
     FigureFile,
-    PointSpec,
-    Results,
-    ScenarioResults,
-    Task,
     draw_figures,
     growth_method,
-    load_results,
     method_label,
     nan_mean_std,
     noise_growth,
@@ -71,7 +67,7 @@ _COLUMNS = (
 # --- numbers ----------------------------------------------------------------------------------
 
 
-def _values(tasks: Sequence[Task], key: str) -> np.ndarray:
+def _values(tasks: Sequence[FinishedTask], key: str) -> np.ndarray:
     v = np.array([t.value(key) for t in tasks], dtype=np.float64)
     return v[np.isfinite(v)]
 
@@ -101,7 +97,7 @@ def _pm_angle(values: np.ndarray) -> str:
     return f"{math.degrees(mean):.4g} ± {float(np.std(dev, ddof=1)):.2g}"
 
 
-def _convergence(tasks: Sequence[Task]) -> str:
+def _convergence(tasks: Sequence[FinishedTask]) -> str:
     """Steps to convergence over the trials that converged, and how many did."""
     steps = _values(tasks, "converged_step")
     if not tasks:
