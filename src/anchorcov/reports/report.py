@@ -22,7 +22,7 @@ import base64
 import html
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -164,28 +164,37 @@ def _place(data: ScenarioResults, point: PointSpec) -> str:
     return f"{data.name} ({point.label})" if len(data.points) > 1 else data.name
 
 
-def _claim_cost_vs_cvt(ctx: _Context) -> str:
-    parts, verdicts = [], []
+def _coverage_points(
+    ctx: _Context, parts: list[str]
+) -> Iterator[tuple[ScenarioResults, PointSpec, str]]:
+    """``(data, point, how a claim names it)`` for every sweep point of ``small`` and ``large``
+    with a finished task (claims 1 and 2); a scenario not run is noted in ``parts``."""
     for name in ("small", "large"):
         data = ctx.results.get(name)
         if data is None:
             parts.append(f"{name}: not run")
             continue
         for point in data.run_points():
-            aoc, cvt = _paired(data, point.index, "aoc", "cvt")
-            where = _place(data, point)
-            if aoc.size == 0:
-                parts.append(f"{where}: not run (needs finished aoc and cvt trials of one seed)")
-                continue
-            rel, per = _relative(aoc, cvt)
-            fig = ctx.coverage_figure(data, point.index)
-            holds = abs(rel) <= COMPARABLE_PERCENT
-            verdicts.append(holds)
-            parts.append(
-                f"{where}: {'holds' if holds else 'does not hold'}: AOC's mean final H "
-                f"{aoc.mean():.4g} is {_percent(rel)} relative to CVT's {cvt.mean():.4g} "
-                f"({_spread(per)}; {fig}, {ctx.table(name)})"
-            )
+            yield data, point, _place(data, point)
+
+
+def _claim_cost_vs_cvt(ctx: _Context) -> str:
+    parts: list[str] = []
+    verdicts: list[bool] = []
+    for data, point, where in _coverage_points(ctx, parts):
+        aoc, cvt = _paired(data, point.index, "aoc", "cvt")
+        if aoc.size == 0:
+            parts.append(f"{where}: not run (needs finished aoc and cvt trials of one seed)")
+            continue
+        rel, per = _relative(aoc, cvt)
+        fig = ctx.coverage_figure(data, point.index)
+        holds = abs(rel) <= COMPARABLE_PERCENT
+        verdicts.append(holds)
+        parts.append(
+            f"{where}: {'holds' if holds else 'does not hold'}: AOC's mean final H "
+            f"{aoc.mean():.4g} is {_percent(rel)} relative to CVT's {cvt.mean():.4g} "
+            f"({_spread(per)}; {fig}, {ctx.table(data.name)})"
+        )
     return (
         f"**(1) AOC's final cost is comparable to CVT's (within {COMPARABLE_PERCENT:g} %; "
         f"Figs. N4_0.1std, N6_0.1std).** {_overall(verdicts)}. " + "; ".join(parts) + "."
@@ -193,36 +202,31 @@ def _claim_cost_vs_cvt(ctx: _Context) -> str:
 
 
 def _claim_no_consensus(ctx: _Context) -> str:
-    parts, verdicts = [], []
-    for name in ("small", "large"):
-        data = ctx.results.get(name)
-        if data is None:
-            parts.append(f"{name}: not run")
+    parts: list[str] = []
+    verdicts: list[bool] = []
+    for data, point, where in _coverage_points(ctx, parts):
+        nc_c, cvt = _paired(data, point.index, "aoc-nc", "cvt")
+        nc_a, aoc = _paired(data, point.index, "aoc-nc", "aoc")
+        if nc_a.size == 0:
+            parts.append(f"{where}: not run (needs finished aoc-nc and aoc trials of one seed)")
             continue
-        for point in data.run_points():
-            where = _place(data, point)
-            nc_c, cvt = _paired(data, point.index, "aoc-nc", "cvt")
-            nc_a, aoc = _paired(data, point.index, "aoc-nc", "aoc")
-            if nc_a.size == 0:
-                parts.append(f"{where}: not run (needs finished aoc-nc and aoc trials of one seed)")
-                continue
-            rel_a, per_a = _relative(nc_a, aoc)
-            fig = ctx.coverage_figure(data, point.index)
-            holds = bool(nc_a.mean() > aoc.mean())
-            verdicts.append(holds)
-            worse = int(np.sum(nc_a > aoc))
-            vs_cvt = (
-                f"{_percent(_relative(nc_c, cvt)[0])} relative to CVT's {cvt.mean():.4g} "
-                f"({_spread(_relative(nc_c, cvt)[1])})"
-                if nc_c.size
-                else "CVT not run"
-            )
-            parts.append(
-                f"{where}: {'holds' if holds else 'does not hold'}: AOC without consensus has "
-                f"mean final H {nc_a.mean():.4g}, {_percent(rel_a)} relative to AOC's "
-                f"{aoc.mean():.4g} ({_spread(per_a)}; higher in {worse}/{nc_a.size} trials) and "
-                f"{vs_cvt} ({fig}, {ctx.table(name)})"
-            )
+        rel_a, per_a = _relative(nc_a, aoc)
+        fig = ctx.coverage_figure(data, point.index)
+        holds = bool(nc_a.mean() > aoc.mean())
+        verdicts.append(holds)
+        worse = int(np.sum(nc_a > aoc))
+        vs_cvt = (
+            f"{_percent(_relative(nc_c, cvt)[0])} relative to CVT's {cvt.mean():.4g} "
+            f"({_spread(_relative(nc_c, cvt)[1])})"
+            if nc_c.size
+            else "CVT not run"
+        )
+        parts.append(
+            f"{where}: {'holds' if holds else 'does not hold'}: AOC without consensus has "
+            f"mean final H {nc_a.mean():.4g}, {_percent(rel_a)} relative to AOC's "
+            f"{aoc.mean():.4g} ({_spread(per_a)}; higher in {worse}/{nc_a.size} trials) and "
+            f"{vs_cvt} ({fig}, {ctx.table(data.name)})"
+        )
     return (
         "**(2) Without consensus the cost is higher than with it (Figs. N4_0.1std, "
         f"N6_0.1std).** {_overall(verdicts)}. " + "; ".join(parts) + "."

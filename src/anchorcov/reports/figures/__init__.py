@@ -1,0 +1,125 @@
+"""The paper's figures from a results directory (read by :mod:`anchorcov.experiments.reading`).
+
+One figure family per scenario name (section "Experiments and Results" of the paper), one module
+each:
+
+- :mod:`.coverage`: ``small``, ``large`` (Figs. N4_0.1std, N6_0.1std);
+- :mod:`.frames`: ``orientation`` (Fig. N4_orientation), ``dynamic-density``, ``dynamic-anchor``
+  (Figs. N4_targetTracking, N4_dynamicAP), drawn from a re-simulation (:mod:`.replay`);
+- :mod:`.sweeps`: ``scalability`` (Fig. scalability_exp), ``noise`` (Fig. noise_exp) and any
+  other scenario (H(t) and R(t) per method and sweep point).
+
+:mod:`.style` holds the colours, canvas and drawing helpers every family shares, :mod:`.stats`
+the trial statistics the report uses too. Costs are the paper's H (eq. ``tarditionalLLoydCost``,
+with the ½, NOTES §6) on true positions, the true density and the nominal workspace;
+r(t) = H(t) − H* and R(T) = Σ r(t) (eq. ``eqn: regret``). Figures are drawn on matplotlib's Agg
+canvas (no screen, no pyplot state).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from ...experiments.config import ConfigError
+from ...experiments.reading import Results, ScenarioResults, load_results
+from ...sim.engine import SimulationError
+from .coverage import plot_coverage
+from .frames import plot_frames, plot_orientation
+from .replay import OwnView, Snapshot, density_grid, record_run
+from .stats import (
+    GrowthFit,
+    fit_growth_exponent,
+    growth_method,
+    nan_mean_std,
+    noise_growth,
+)
+from .style import (
+    METHOD_COLORS,
+    METHOD_LABELS,
+    METHOD_ORDER,
+    FigureFile,
+    method_color,
+    method_label,
+    new_figure,
+    square_axes,
+)
+from .sweeps import plot_generic, plot_noise, plot_scalability
+
+__all__ = [
+    "FIGURES",
+    "METHOD_COLORS",
+    "METHOD_LABELS",
+    "METHOD_ORDER",
+    "FigureFile",
+    "GrowthFit",
+    "OwnView",
+    "Snapshot",
+    "density_grid",
+    "draw_figures",
+    "fit_growth_exponent",
+    "growth_method",
+    "method_color",
+    "method_label",
+    "nan_mean_std",
+    "new_figure",
+    "noise_growth",
+    "plot_coverage",
+    "plot_frames",
+    "plot_generic",
+    "plot_noise",
+    "plot_orientation",
+    "plot_results",
+    "plot_scalability",
+    "record_run",
+    "square_axes",
+]
+
+log = logging.getLogger(__name__)
+
+
+FIGURES: dict[str, Callable[[ScenarioResults, Path, Sequence[str]], list[FigureFile]]] = {
+    "small": plot_coverage,
+    "large": plot_coverage,
+    "orientation": plot_orientation,
+    "scalability": plot_scalability,
+    "noise": plot_noise,
+    "dynamic-density": plot_frames,
+    "dynamic-anchor": plot_frames,
+}
+
+
+def draw_figures(
+    results_dir: Path | str, formats: Sequence[str] = ("png",), results: Results | None = None
+) -> list[FigureFile]:
+    """Draw every figure the directory has data for into ``results_dir/figures``.
+
+    A scenario that is absent or has no finished task is skipped (the report says "not run").
+    ``formats`` are matplotlib file formats: ``png`` (default), ``svg``, ``pdf``.
+    """
+    formats = [f.lower().lstrip(".") for f in formats]
+    bad = [f for f in formats if f not in ("png", "svg", "pdf")]
+    if bad or not formats:
+        raise ValueError(f"plot_results: formats {bad or formats!r}; allowed: png, svg, pdf")
+    results = results if results is not None else load_results(results_dir)
+    out_dir = Path(results_dir) / "figures"
+    files: list[FigureFile] = []
+    for name, data in results.scenarios.items():
+        if not data.tasks:
+            log.info("%s: no finished tasks; no figure", name)
+            continue
+        try:
+            files.extend(FIGURES.get(name, plot_generic)(data, out_dir, formats))
+        except (ConfigError, SimulationError) as exc:
+            # A manifest written by another package version may hold a scenario this one can
+            # no longer validate or re-run; the other figures and the report still stand.
+            warnings.warn(f"{name}: figures not drawn: {exc}", stacklevel=2)
+    return files
+
+
+def plot_results(results_dir: Path | str, formats: Sequence[str] = ("png",)) -> list[Path]:
+    """Draw the paper's figures from a results directory into ``results_dir/figures/``; return
+    every file written (one per figure and format)."""
+    return [p for f in draw_figures(results_dir, formats) for p in f.paths]
