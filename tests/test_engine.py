@@ -11,7 +11,17 @@ import pytest
 
 from anchorcov.experiments import simulate
 from anchorcov.experiments.config import load_scenario
+from anchorcov.experiments.runner import prepare
 from anchorcov.sim import SimulationError
+from anchorcov.sim.engine import (
+    Recorder,
+    Stepper,
+    StepReport,
+    check_initial_graph,
+    drive,
+    stepper_for,
+)
+from anchorcov.sim.network import InProcessBus
 
 EXACT = [
     "sensors.anchor_sigma=0",
@@ -119,10 +129,44 @@ def test_disconnected_disk_graph_is_a_clear_error():
         simulate(s, "aoc", 0)
 
 
+def test_a_stepper_of_ones_own_is_driven_as_the_engines_are():
+    """The engine's loop (``drive``) takes any ``Stepper``: wrapping the engine's own choice in
+    one that counts its calls gives the run ``simulate`` gives, bit for bit."""
+    s = load_scenario("small", ["steps=6", "network.graph=ring"])
+    reference = simulate(s, "aoc", 2)
+    trial = prepare(s, "aoc", 2)
+
+    class Counting:
+        def __init__(self, inner: Stepper) -> None:
+            self.inner = inner
+            self.calls: list[int] = []
+
+        def step(self, step: int, graph: tuple, max_rounds: int) -> StepReport:
+            self.calls.append(step)
+            return self.inner.step(step, graph, max_rounds)
+
+    bus = InProcessBus(trial.spec.drop, trial.rngs["network"])
+    record = Recorder(trial.world, trial.spec, trial.rngs)
+    inner = stepper_for(trial.world, trial.agents, trial.spec, bus)
+    assert inner.path == reference.extra["team_path"] == "batched"
+    counting = Counting(inner)
+    drive(trial.world, counting, trial.spec, record)
+    assert counting.calls == list(range(6))
+    np.testing.assert_array_equal(np.asarray(record.positions), reference.positions)
+    np.testing.assert_array_equal(np.asarray(record.costs), reference.cost)
+
+
+def test_the_initial_graph_check_names_the_trial():
+    points = np.array([[0.0, 0.0], [5.0, 0.0]])
+    with pytest.raises(SimulationError, match="the initial disk graph of seed 7 is disconnected"):
+        check_initial_graph("disk", points, 1.0, " of seed 7")
+    check_initial_graph("disk", points, 6.0)  # connected: nothing to say
+
+
 def test_agent_layer_never_imports_the_simulator():
     """DESIGN invariant 1, checked on the source: agent/ imports nothing from sim/ or
     experiments/, in any spelling (``from ..sim import``, ``from .. import sim``, absolute)."""
-    forbidden = {"sim", "experiments", "cli"}
+    forbidden = {"sim", "experiments", "cli", "runtime", "reports"}
     root = pathlib.Path(__file__).resolve().parents[1] / "src" / "anchorcov" / "agent"
     for path in root.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):

@@ -10,16 +10,15 @@ nothing therefore forces the separate calls, and the two runs must record the sa
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 import pytest
+from numba import njit
 
+from anchorcov.agent.team import BatchedTeam
 from anchorcov.experiments.config import load_scenario
 from anchorcov.experiments.runner import prepare, simulate
-from anchorcov.sim.fused import _FIXED_FIELDS, FusedStep, _new_fixed, fused_problem
+from anchorcov.sim.fused import FusedStep, fused_problem, pack
 from anchorcov.sim.network import neighbours
-from anchorcov.sim.team import BatchedTeam
 
 # The batched-team tests' mixture (pytest puts tests/ on the path).
 from test_team import MIXTURE
@@ -58,14 +57,14 @@ def _assert_same_state(a, b) -> None:  # type: ignore[no-untyped-def]
     assert wa.step_index == wb.step_index
     assert wa.time == wb.time
     np.testing.assert_array_equal(wa.poses, wb.poses)
-    np.testing.assert_array_equal(wa._drift, wb._drift)
-    np.testing.assert_array_equal(team_a._state, team_b._state)
+    np.testing.assert_array_equal(wa.sensing.drift, wb.sensing.drift)
+    np.testing.assert_array_equal(team_a.arrays.state, team_b.arrays.state)
     np.testing.assert_array_equal(team_a.boundary, team_b.boundary)
     np.testing.assert_array_equal(team_a.rounds, team_b.rounds)
     np.testing.assert_array_equal(team_a.centroid, team_b.centroid)
     np.testing.assert_array_equal(team_a.converged, team_b.converged)
-    if team_a._known is not None:
-        np.testing.assert_array_equal(team_a._known, team_b._known)
+    if team_a.gossip is not None:
+        np.testing.assert_array_equal(team_a.gossip.ages, team_b.gossip.ages)
     for ca, cb in zip(team_a.cells_in_own_frames(), team_b.cells_in_own_frames(), strict=True):
         np.testing.assert_array_equal(ca, cb)
     for va, vb in zip(team_a.views(), team_b.views(), strict=True):
@@ -149,8 +148,21 @@ def test_a_moving_density_takes_the_separate_calls() -> None:
     )
 
 
-def test_fixed_arguments_keep_one_order() -> None:
-    """The packed arguments are zipped with _FIXED_FIELDS by position, then passed to
-    _new_fixed by position: the two orders must be the same (else fields get wrong values)."""
-    params = list(inspect.signature(_new_fixed.py_func).parameters)
-    assert params[0] == "t" and tuple(params[1:]) == _FIXED_FIELDS
+@njit
+def _read(bundle):  # type: ignore[no-untyped-def]
+    bundle.values[0] = bundle.scale * bundle.count
+    return bundle.flag, bundle.values.sum()
+
+
+def test_a_bundle_holds_each_value_under_its_name() -> None:
+    """``pack`` fills a compiled struct by field order: every name must read back its own value
+    (a wrong order would mix them up), arrays by reference (written in place)."""
+    values = np.ones(3)
+    bundle = pack([("count", 4), ("values", values), ("flag", True), ("scale", 0.5)])
+    assert _read(bundle) == (True, 4.0)
+    assert values[0] == 2.0
+
+
+def test_a_bundle_refuses_a_name_given_twice() -> None:
+    with pytest.raises(ValueError, match="pack: names given twice: delta"):
+        pack([("delta", 1.0), ("offset", 2.0), ("delta", 3.0)])

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from anchorcov.agent.controller import body_command, lloyd_velocity
+from anchorcov.agent.law import ControlLaw, lloyd_command
 from anchorcov.agent.observation import Command
 from anchorcov.agent.partition import anchor_offset, heading_offset, rebuild_team
 from anchorcov.experiments import simulate
@@ -97,21 +97,59 @@ def test_unicycle_arc_is_exact():
 def test_near_identity_map_tracks_the_lloyd_velocity():
     """The point ``l`` ahead of the axle moves with the commanded planar velocity."""
     heading, lookahead = 0.7, 0.05
-    v = lloyd_velocity([0.0, 0.0], [0.05, 0.02], gain=1.0, max_speed=0.2)
-    cmd = body_command(v, heading, "unicycle", 1.0, 100.0, lookahead)
+    law = ControlLaw(1.0, 1.0, "unicycle", 100.0, lookahead).packed()
+    *_, vx, vy, omega = lloyd_command(law, 0.0, 0.0, heading, 0.05, 0.02, False, 0, 0, 1, 0)
+    assert vy == 0.0
     ahead_velocity = np.array(
         [
-            cmd.vx * math.cos(heading) - lookahead * cmd.omega * math.sin(heading),
-            cmd.vx * math.sin(heading) + lookahead * cmd.omega * math.cos(heading),
+            vx * math.cos(heading) - lookahead * omega * math.sin(heading),
+            vx * math.sin(heading) + lookahead * omega * math.cos(heading),
         ]
     )
-    np.testing.assert_allclose(ahead_velocity, v, atol=1e-12)
+    np.testing.assert_allclose(ahead_velocity, [0.05, 0.02], atol=1e-12)
 
 
 def test_speed_limit_keeps_the_direction():
-    v = lloyd_velocity([0.0, 0.0], [3.0, 4.0], gain=2.0, max_speed=0.2)
-    assert math.hypot(*v) == pytest.approx(0.2)
-    np.testing.assert_allclose(v / np.linalg.norm(v), [0.6, 0.8])
+    law = ControlLaw(gain=2.0, max_speed=0.2).packed()
+    tx, ty, converged, vx, vy, omega = lloyd_command(law, 0, 0, 0, 3.0, 4.0, False, 0, 0, 1, 0)
+    assert (tx, ty, converged, omega) == (3.0, 4.0, False, 0.0)
+    assert math.hypot(vx, vy) == pytest.approx(0.2)
+    np.testing.assert_allclose(np.array([vx, vy]) / math.hypot(vx, vy), [0.6, 0.8])
+
+
+def test_a_robot_with_an_empty_cell_heads_for_the_nearest_point_of_its_square():
+    """The fallback target is the projection onto ``ⁱQ`` (an oracle: the clamp in the square's
+    own axes, here a square of half-width 1 about (2, 0) rotated by 90°)."""
+    law = ControlLaw(epsilon=1e-3).packed()
+    tx, ty, converged, *_ = lloyd_command(
+        law, 5.0, 0.5, 0.0, 0.0, 0.0, True, 2.0, 0.0, 1.0, math.pi / 2
+    )
+    assert (tx, ty) == pytest.approx((3.0, 0.5))
+    assert not converged
+    # Inside the square, the target is the robot itself: converged.
+    *_, converged, vx, vy, _ = lloyd_command(
+        law, 2.5, 0.5, 0.0, 0.0, 0.0, True, 2.0, 0.0, 1.0, math.pi / 2
+    )
+    assert converged and abs(vx) < 1e-12 and abs(vy) < 1e-12
+
+
+def test_the_law_compiled_and_its_python_body_agree():
+    """The per-robot path runs the law's Python body, the team's kernels the compiled one: the
+    same source, equal to rounding (CPython's hypot and numba's differ in the last bit)."""
+    rng = np.random.default_rng(7)
+    for dynamics in ("single_integrator", "unicycle"):
+        law = ControlLaw(1.3, 0.4, dynamics, 2.0, 0.05, 1e-2).packed()
+        for _ in range(200):
+            args = (*rng.normal(size=5), bool(rng.random() < 0.3), *rng.normal(size=2), 0.7, 0.4)
+            compiled = lloyd_command(law, *args)
+            python = lloyd_command.py_func(law, *args)
+            assert compiled[2] == python[2]
+            np.testing.assert_allclose(compiled[:2] + compiled[3:], python[:2] + python[3:], 1e-14)
+
+
+def test_an_unknown_dynamics_is_refused():
+    with pytest.raises(ValueError, match="dynamics: unknown 'tank'; allowed: single_integrator"):
+        ControlLaw(dynamics="tank")
 
 
 def test_graphs():

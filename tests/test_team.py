@@ -15,11 +15,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from anchorcov.agent.consensus import _angular_distance as reference_angular_distance
+from anchorcov.agent.gossip import _used_ages
+from anchorcov.agent.law import agrees
+from anchorcov.agent.team_consensus import _fsum
 from anchorcov.experiments.config import load_scenario
 from anchorcov.experiments.runner import simulate
+from anchorcov.geometry import wrap_angle
 from anchorcov.sim.engine import RunResult
-from anchorcov.sim.team import _angular_distance, _fsum, _used_ages
 
 MIXTURE = [
     "density.kind=gaussian_mixture",
@@ -143,13 +145,20 @@ def test_fsum_half_even_correction() -> None:
     st.floats(-50.0, 50.0, allow_nan=False),
     st.floats(-50.0, 50.0, allow_nan=False),
 )
-def test_angular_distance_is_the_consensus_rule(a: float, b: float) -> None:
-    assert _angular_distance(a, b) == reference_angular_distance(a, b)
+def test_agrees_is_the_stopping_rule(a: float, b: float) -> None:
+    """The stopping rule's test, compiled (the team) and as Python (the agent), against the
+    rule written out: ``|r − r0| ≤ tol`` and ``|wrap(θ − θ0)| ≤ tol``."""
+    for tol in (1e-6, 0.5, 3.0):
+        expected = abs(float(wrap_angle(a - b))) <= tol
+        assert agrees(1.0, a, 1.0, b, tol) == agrees.py_func(1.0, a, 1.0, b, tol) == expected
+    assert not agrees(1.0, a, 1.0 + 1e-3, a, 1e-4)
 
 
-def test_angular_distance_edges() -> None:
+def test_agrees_edges() -> None:
     for a, b in [(math.pi, -math.pi), (math.pi, 0.0), (-math.pi, 0.0), (3 * math.pi, 0.0)]:
-        assert _angular_distance(a, b) == reference_angular_distance(a, b)
+        for tol in (1e-9, math.pi - 1e-9, math.pi):
+            expected = abs(float(wrap_angle(a - b))) <= tol
+            assert agrees(2.0, a, 2.0, b, tol) == agrees.py_func(2.0, a, 2.0, b, tol) == expected
 
 
 @pytest.mark.parametrize("graph", ["complete", "line"])

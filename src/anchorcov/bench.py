@@ -10,7 +10,7 @@ repetitions):
 2. ``aoc-step``: one full AOC control step of the team at steady state (sensing, the message
    round with consensus and gossip, every robot's own workspace, cell and centroid with the
    density in its own frame, the commands and the motion), Gaussian mixture, disk graph for
-   N ≥ 200 (:class:`~anchorcov.sim.team.BatchedTeam`).
+   N ≥ 200 (:class:`~anchorcov.agent.team.BatchedTeam`).
 3. ``cvt-step``: one global (GPS) Lloyd step for the same N and density: one diagram, every
    centroid, every robot moves.
 4. ``reproduce``: wall time of ``anchorcov reproduce --trials 10`` (``--quick``: 2 trials) in a
@@ -226,10 +226,10 @@ class _TeamStepper:
     world in one compiled call per step (:class:`~anchorcov.sim.fused.FusedStep`)."""
 
     def __init__(self, n: int, method: str = "aoc") -> None:
+        from .agent.team import BatchedTeam
         from .experiments.runner import prepare
         from .sim.fused import FusedStep
         from .sim.network import neighbours
-        from .sim.team import BatchedTeam
 
         s = team_scenario(n)
         self.trial = prepare(s, method, 0)
@@ -388,7 +388,7 @@ start = float({start!r})  # the parent's clock just before it started this proce
 from anchorcov.experiments.config import load_scenario
 from anchorcov.experiments.runner import prepare
 from anchorcov.sim.network import neighbours
-from anchorcov.sim.team import BatchedTeam
+from anchorcov.agent.team import BatchedTeam
 t = prepare(load_scenario("small"), "aoc", 0)
 team = BatchedTeam([a.config for a in t.agents])
 team.observe(t.world.observe_team())

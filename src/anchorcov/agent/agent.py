@@ -18,16 +18,15 @@ Per control step (Algorithm ``algo:aoc``):
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..geometry import Square, cell_moments_packed, voronoi_cells_packed
 from ..geometry.polygon import EMPTY, FloatArray
 from .consensus import BoundaryConsensus, ConsensusDomainError, ConsensusMethod
-from .controller import body_command, lloyd_velocity
+from .law import ControlLaw, lloyd_command
 from .messages import AgentMessage
 from .observation import Command, Observation
 from .partition import anchor_offset, heading_offset, local_workspace, rebuild_team
@@ -39,6 +38,9 @@ __all__ = ["AgentConfig", "CoverageAgent", "anchor_weight"]
 SIGMA_FLOOR = 1e-3
 
 _NEVER = (-1, (0.0, 0.0))
+
+# The law's Python body (agent.law): a robot compiles nothing for it, and keeps CPython's math.
+_command = lloyd_command.py_func
 
 
 def anchor_weight(anchor_sigma: float) -> float:
@@ -56,12 +58,8 @@ class AgentConfig:
     consensus: ConsensusMethod | None = ConsensusMethod.LINEAR
     alpha: float = 0.5
     tolerance: float = 1e-6
-    gain: float = 1.0
-    max_speed: float = 0.2
-    dynamics: str = "single_integrator"
-    max_turn_rate: float = math.pi
-    lookahead: float = 0.05
-    epsilon: float = 1e-3
+    #: The control law's parameters (gain, speed limit, dynamics, ε, …).
+    law: ControlLaw = field(default_factory=ControlLaw)
     #: The smallest half-width the robot will build ``ⁱQ`` with. Only the paper's ``literal``
     #: consensus drives the agreed radius below it (it decays towards 0, NOTES §1); the robot then
     #: covers the smallest workspace it accepts instead of a degenerate one.
@@ -81,6 +79,7 @@ class CoverageAgent:
 
     def __init__(self, config: AgentConfig) -> None:
         self.config = config
+        self._law = tuple(config.law.packed().tolist())
         self._consensus: BoundaryConsensus | None = None
         self._obs: Observation | None = None
         self._delta = 0.0
@@ -246,18 +245,16 @@ class CoverageAgent:
         )
         self.cell = flat
         p = obs.position
-        if offsets[1] == 0:
-            # An empty cell: every point of ⁱQ is closer to another robot (this one is outside
-            # the workspace, behind others). Head for the nearest point of ⁱQ rather than stand
-            # still forever; the cell grows back once the robot is inside.
-            self.centroid = region.closest_point(p)
-        else:
-            self.centroid = moments.centroid[0]
-        self.converged = bool(math.hypot(*(self.centroid - p)) <= c.epsilon)
-        velocity = lloyd_velocity(p, self.centroid, c.gain, c.max_speed)
-        return body_command(
-            velocity, obs.pose.theta, c.dynamics, c.max_speed, c.max_turn_rate, c.lookahead
-        )
+        r, theta = self.boundary
+        cx, cy = moments.centroid[0] if offsets[1] > 0 else (0.0, 0.0)
+        tx, ty, converged, vx, vy, omega = _command(
+            self._law, float(p[0]), float(p[1]), obs.pose.theta, float(cx), float(cy),
+            bool(offsets[1] == 0), float(obs.anchor[0]), float(obs.anchor[1]),
+            max(r, c.radius_min), theta - self._delta,
+        )  # fmt: skip
+        self.centroid = np.array([tx, ty])
+        self.converged = converged
+        return Command(vx, vy, omega)
 
     def _require_obs(self) -> Observation:
         if self._obs is None:

@@ -92,8 +92,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..geometry.se2 import angle_difference, wrap_angle
+from ..geometry.se2 import wrap_angle
+from .law import agrees, linear_increment
 from .messages import MAX_COORDINATE, MAX_WEIGHT, AgentMessage
+
+# The law's Python bodies (agent.law): a robot compiles nothing for them, and keeps CPython's math.
+_increment = linear_increment.py_func
+_agrees = agrees.py_func
 
 __all__ = [
     "BoundaryConsensus",
@@ -125,10 +130,6 @@ class ConsensusDomainError(ArithmeticError):
     """The update left the domain a proposal lives in (radius ≤ 0 or non-finite). Only the
     ``literal`` form of eq. ``eq:consensus`` can do this: its self-coefficient
     ``w̃_i − α Σ_j w̃_j`` goes negative when a robot's normalised weight is below ``α / (1 + α)``."""
-
-
-def _angular_distance(a: float, b: float) -> float:
-    return abs(float(angle_difference(a, b)))
 
 
 def _mean_of(entries: Iterable[tuple[float, float, float]]) -> tuple[float, float, float]:
@@ -462,12 +463,13 @@ class BoundaryConsensus:
             w_j = self._previous.get(m.robot_id)
             if w_j is None:
                 continue  # not admitted yet: this robot's S_i does not include it
-            # w_j is the weight counted into S_i (last round's), not m.weight: the coefficients
-            # then sum to ≤ α whatever j sends now. S_i ≥ w_j > 0, so the division is safe.
-            a = self._alpha * w_j / max(self._weight_sum, m.weight_sum)
-            dr += a * (m.radius - r)
-            dc += a * (m.resultant * math.cos(m.angle) - c)
-            ds += a * (m.resultant * math.sin(m.angle) - s)
+            er, ec, es = _increment(
+                self._alpha, w_j, self._weight_sum, m.weight_sum, r, c, s,
+                m.radius, m.resultant * math.cos(m.angle), m.resultant * math.sin(m.angle),
+            )  # fmt: skip
+            dr += er
+            dc += ec
+            ds += es
         return r + dr, c + dc, s + ds
 
     def _ratio(self, neighbours: Sequence[AgentMessage]) -> tuple[State, float]:
@@ -526,12 +528,10 @@ class BoundaryConsensus:
         tol = self._tolerance
         r0, a0, _ = before
         r1, a1, _ = self._polar()
-        if abs(r1 - r0) > tol or _angular_distance(a1, a0) > tol:
+        if not _agrees(r1, a1, r0, a0, tol):
             return False
         # Compare with what the neighbours sent this round, i.e. their pre-update estimates.
-        return all(
-            abs(m.radius - r0) <= tol and _angular_distance(m.angle, a0) <= tol for m in neighbours
-        )
+        return all(_agrees(m.radius, m.angle, r0, a0, tol) for m in neighbours)
 
 
 # -- team-level helpers ---------------------------------------------------------------------------

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from ..geometry import SE2, Density
 from ..geometry.polygon import FloatArray
 
-__all__ = ["Command", "Observation"]
+__all__ = ["Command", "Observation", "TeamObservation"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,3 +61,47 @@ class Command:
     vx: float
     vy: float
     omega: float
+
+
+class TeamObservation(NamedTuple):
+    """Every robot's :class:`Observation` at one step as arrays; row *i* is robot *i*'s own frame.
+
+    ``own_from_world`` (N, 3) is the transform ``O_i ← world`` with which robot *i*'s sensors
+    place what they see: it senses the density ``φ_i(x) = φ(T⁻¹x)``. Only the simulated batched
+    team (:mod:`anchorcov.agent.team`) reads it, to integrate ``φ_i`` over a cell by mapping
+    the cell to the world frame (the same integral: a shortcut of the simulation, not knowledge
+    a robot uses); the robot's own view is :meth:`split`. An immutable record made once
+    per step (a named tuple: a quarter of a frozen dataclass's construction time).
+    """
+
+    step: int
+    time: float
+    odometry: FloatArray  # (N, 3) odometry pose x, y, θ in each robot's own frame
+    anchor: FloatArray  # (N, 2) anchor estimate ⁱp_AP, own frame
+    anchor_sigma: FloatArray  # (N,) σ_AP per axis
+    heading: FloatArray  # (N,) heading in the common heading reference
+    heading_sigma: float
+    density: Density  # the world-frame density at this step
+    own_from_world: FloatArray  # (N, 3) T_{O_i ← world}
+
+    def split(self) -> list[Observation]:
+        """One :class:`Observation` per robot, each with the density in that robot's frame."""
+        out = []
+        for i in range(self.odometry.shape[0]):
+            t = self.own_from_world[i]
+            density = self.density
+            if t[0] != 0.0 or t[1] != 0.0 or t[2] != 0.0:
+                density = density.transformed(SE2(t[0], t[1], t[2]))
+            out.append(
+                Observation(
+                    self.step,
+                    self.time,
+                    SE2(*self.odometry[i]),
+                    self.anchor[i],
+                    float(self.anchor_sigma[i]),
+                    float(self.heading[i]),
+                    self.heading_sigma,
+                    density,
+                )
+            )
+        return out

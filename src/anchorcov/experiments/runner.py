@@ -18,13 +18,14 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
 from ..agent.agent import AgentConfig, CoverageAgent, anchor_weight
 from ..agent.consensus import ConsensusMethod, weighted_circular_mean
+from ..agent.law import ControlLaw
 from ..geometry import (
     Density,
     GaussianMixture,
@@ -35,8 +36,7 @@ from ..geometry import (
     wrap_angle,
 )
 from ..geometry.polygon import FloatArray
-from ..sim.engine import EngineSpec, RunResult, SimulationError, run
-from ..sim.network import adjacency, is_connected
+from ..sim.engine import EngineSpec, RunResult, SimulationError, check_initial_graph, run
 from ..sim.world import World, WorldParams
 from .config import Scenario
 
@@ -138,10 +138,20 @@ def _world_params(s: Scenario, start: TrialStart) -> WorldParams:
     )
 
 
+def control_law(s: Scenario) -> ControlLaw:
+    """The robots' :class:`~anchorcov.agent.law.ControlLaw`: every field from the ``robots``
+    section's field of the same name, but ``epsilon`` from ``convergence``."""
+    names = [f.name for f in fields(ControlLaw) if f.name != "epsilon"]
+    return ControlLaw(
+        epsilon=s.convergence.epsilon, **{name: getattr(s.robots, name) for name in names}
+    )
+
+
 def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
     consensus = ConsensusMethod(s.boundary.consensus) if method == "aoc" else None
     r_star = s.workspace.radius
     reference = reference_boundary(s, start)
+    law = control_law(s)
     agents = []
     for i in range(s.robots.count):
         radius, angle = reference if method == "cvt" else start.proposals[i]
@@ -152,12 +162,7 @@ def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
             consensus=consensus,
             alpha=s.boundary.alpha,
             tolerance=s.boundary.tolerance,
-            gain=s.robots.gain,
-            max_speed=s.robots.max_speed,
-            dynamics=s.robots.dynamics,
-            max_turn_rate=s.robots.max_turn_rate,
-            lookahead=s.robots.lookahead,
-            epsilon=s.convergence.epsilon,
+            law=law,
             radius_min=s.boundary.radius_floor(r_star),
             max_age=s.network.max_age,
         )
@@ -234,13 +239,9 @@ def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None
         return
     for seed in seeds:
         start = trial_start(s, seed)
-        links = adjacency(s.network.graph, start.poses[:, :2], s.network.range)
-        if not is_connected(links):
-            raise SimulationError(
-                f"network: the initial {s.network.graph} graph of seed {seed} is disconnected, "
-                "but boundary consensus needs a connected graph; allowed: a larger "
-                "network.range or another network.graph"
-            )
+        check_initial_graph(
+            s.network.graph, start.poses[:, :2], s.network.range, f" of seed {seed}"
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -304,7 +305,7 @@ def simulate(
 
     ``observer(step, world, agents)`` is called every step after the robots act (see
     :func:`anchorcov.sim.engine.run`). ``batched=False`` forces the per-agent path (the
-    reference) even where the batched team path (:mod:`anchorcov.sim.team`) supports the set-up;
+    reference) even where the batched team path (:mod:`anchorcov.agent.team`) supports the set-up;
     both give the same results to rounding."""
     t = prepare(s, method, seed, batched=batched)
     return run(

@@ -42,9 +42,8 @@ import numpy as np
 
 from ..agent.observation import Command
 from ..experiments.runner import prepare
-from ..sim.engine import Recorder, RunResult, SimulationError
+from ..sim.engine import Recorder, RunResult, SimulationError, StepReport, drive
 from ..sim.metrics import coverage_state, optimal_cost
-from ..sim.network import adjacency, is_connected, neighbours
 from . import wire
 from .session import Heartbeat, NodeOptions, TeamKeys, close_session, open_node_session
 
@@ -96,6 +95,10 @@ class WorldNode:
         self._judged: set[int] = set()
         self._cmds: dict[int, wire.CmdEnvelope] = {}
         self._step = 0
+        #: During :meth:`run`: each robot's last reported (r, θ), and per step whether every
+        #: live robot's own ‖C_i − p_i‖ ≤ ε test passed.
+        self._boundary = np.zeros((self.n, 2))
+        self._converged: list[bool] = []
         self.session = open_node_session(opts, log, "world", "--listen tcp/127.0.0.1:PORT")
         import zenoh
 
@@ -258,55 +261,19 @@ class WorldNode:
                 self._cv.wait(min(left, 0.1))
 
     def run(self, progress: Callable[[int], None] = lambda _: None) -> RunResult:
-        """Step the scenario with the robot processes; ``progress(step)`` at each step's start."""
+        """Step the scenario with the robot processes; ``progress(step)`` at each step's start.
+
+        The engine's own loop (:func:`~anchorcov.sim.engine.drive`) steps it, with this node
+        as its stepper (:meth:`step`): the same graphs, initial-graph check, recording and
+        stopping rule as an in-process run."""
         trial = self.trial
         world, spec = trial.world, trial.spec
         self._await_team()
         record = Recorder(world, spec, trial.rngs)
-        boundary = np.array([[a.config.radius, a.config.angle] for a in trial.agents])
-        record_converged: list[bool] = []
-        for step in range(spec.steps):
-            progress(step)
-            with self._cv:
-                self._sweep()
-                alive = set(self._alive)
-            positions = world.positions
-            if (
-                step == 0
-                and spec.require_connected
-                and not is_connected(adjacency(spec.graph, positions, spec.comm_range))
-            ):
-                raise SimulationError(
-                    f"network: the initial {spec.graph} graph is disconnected, but boundary "
-                    "consensus needs a connected graph; allowed: a larger network.range or "
-                    "another network.graph"
-                )
-            indptr, indices = neighbours(spec.graph, positions, spec.comm_range)
-            key = self._key
-            packets = []
-            for i, obs in enumerate(world.observe(spec.exact_global)):
-                if i not in alive:
-                    continue
-                heard = tuple(int(j) for j in indices[indptr[i] : indptr[i + 1]] if j in alive)
-                packets.append((i, wire.encode_obs(obs, i, heard, key)))
-            # Encoded first, then sent together: the robots start the step (and time it) as
-            # close together as the transport allows, rather than one encode apart each.
-            for i, packet in packets:
-                self._pubs[i].put(packet)
-            cmds = self._await_commands(alive)
-            commands = [Command(0.0, 0.0, 0.0)] * self.n
-            for i, env in cmds.items():
-                commands[i] = env.command
-                boundary[i] = (env.radius, env.angle)
-            used = max((env.rounds for env in cmds.values()), default=0)
-            all_converged = bool(cmds) and all(cmds[i].converged for i in cmds)
-            all_converged = all_converged and set(cmds) >= alive
-            record_converged.append(all_converged)
-            record.step(step, boundary.copy(), used, all_converged)
-            world.advance(commands, spec.dt)
-            record.snapshot()
-            if spec.stop_on_convergence and record.converged_step is not None:
-                break
+        self._boundary = np.array([[a.config.radius, a.config.angle] for a in trial.agents])
+        self._converged = []
+        drive(world, self, spec, record, progress)
+        record_converged = self._converged
         extra: dict[str, Any] = {
             "team_path": "runtime",
             "rejected_messages": self.rejected.total,
@@ -335,6 +302,38 @@ class WorldNode:
             extra=extra,
         )
 
+    def step(self, step: int, graph: tuple[np.ndarray, np.ndarray], max_rounds: int) -> StepReport:
+        """One step for :func:`~anchorcov.sim.engine.drive` (a
+        :class:`~anchorcov.sim.engine.Stepper`): send every live robot its observation with the
+        ids its radio hears, then wait for the live robots' commands. A robot that sent none
+        stands still and counts with the last ``(r, θ)`` it sent. ``max_rounds`` is each robot's
+        own business (its scenario's)."""
+        with self._cv:
+            self._sweep()
+            alive = set(self._alive)
+        indptr, indices = graph
+        key = self._key
+        packets = []
+        for i, obs in enumerate(self.trial.world.observe(self.trial.spec.exact_global)):
+            if i not in alive:
+                continue
+            heard = tuple(int(j) for j in indices[indptr[i] : indptr[i + 1]] if j in alive)
+            packets.append((i, wire.encode_obs(obs, i, heard, key)))
+        # Encoded first, then sent together: the robots start the step (and time it) as
+        # close together as the transport allows, rather than one encode apart each.
+        for i, packet in packets:
+            self._pubs[i].put(packet)
+        cmds = self._await_commands(alive)
+        commands = [Command(0.0, 0.0, 0.0)] * self.n
+        for i, env in cmds.items():
+            commands[i] = env.command
+            self._boundary[i] = (env.radius, env.angle)
+        used = max((env.rounds for env in cmds.values()), default=0)
+        all_converged = bool(cmds) and all(cmds[i].converged for i in cmds)
+        all_converged = all_converged and set(cmds) >= alive
+        self._converged.append(all_converged)
+        return StepReport(self._boundary.copy(), used, all_converged, commands)
+
     def _survivors(self, survivors: list[int]) -> dict[str, Any]:
         """With robots gone: the survivors' own coverage cost on the nominal workspace, and a
         fresh CVT of the survivors (Lloyd from their positions and the scenario's restarts,
@@ -356,3 +355,4 @@ class WorldNode:
         """Close the session within about ``timeout`` seconds (:func:`close_session`)."""
         self._heartbeat.stop(min(timeout, 0.5))
         return close_session(self.session, self._token, self._subs, timeout)
+

@@ -19,7 +19,7 @@ _STRAIGHT = 1e-9
 
 
 @njit(cache=True)
-def _integrate_kernel(
+def integrate_into(
     poses: FloatArray,
     commands: FloatArray,
     dt: float,
@@ -29,6 +29,8 @@ def _integrate_kernel(
     wrap: bool,
     out: FloatArray,
 ) -> None:
+    """:func:`integrate_all`'s arithmetic into ``out`` (for compiled callers: the engine's
+    one-call step, :mod:`anchorcov.sim.fused`)."""
     for i in range(poses.shape[0]):
         x, y, psi = poses[i, 0], poses[i, 1], poses[i, 2]
         c, s = math.cos(psi), math.sin(psi)
@@ -77,7 +79,7 @@ def integrate_all(
     u = np.ascontiguousarray(commands, dtype=np.float64).reshape(-1, 3)
     out = np.empty_like(p)
     unicycle = dynamics == "unicycle"
-    _integrate_kernel(p, u, float(dt), unicycle, max_speed, max_turn_rate, wrap, out)
+    integrate_into(p, u, float(dt), unicycle, max_speed, max_turn_rate, wrap, out)
     return out
 
 

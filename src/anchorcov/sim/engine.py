@@ -12,20 +12,38 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from ..agent.agent import CoverageAgent
+from ..agent.observation import Command
+from ..agent.team import BatchedTeam, batch_problem
 from ..geometry import wrap_angle
-from ..geometry.polygon import FloatArray
+from ..geometry.polygon import FloatArray, IntArray
 from .fused import FusedStep, fused_problem
 from .metrics import coverage_state, optimal_cost
-from .network import InProcessBus, adjacency, is_connected, neighbours
-from .team import BatchedTeam, batch_problem
+from .network import STATIC_GRAPHS, InProcessBus, adjacency, is_connected, links_matrix, neighbours
 from .world import World
 
-__all__ = ["EngineSpec", "Recorder", "RunResult", "SimulationError", "run"]
+#: ``observer(step, world, agents)`` (see :func:`run`).
+Observer = Callable[[int, World, Sequence[Any]], None]
+
+__all__ = [
+    "AgentStepper",
+    "BatchedStepper",
+    "EngineSpec",
+    "FusedStepper",
+    "Recorder",
+    "RunResult",
+    "SimulationError",
+    "StepReport",
+    "Stepper",
+    "check_initial_graph",
+    "drive",
+    "run",
+    "stepper_for",
+]
 
 
 class SimulationError(ValueError):
@@ -50,7 +68,7 @@ class EngineSpec:
     exact_global: bool = False
     require_connected: bool = False
     stop_on_convergence: bool = False
-    #: Step the team as arrays (:class:`~anchorcov.sim.team.BatchedTeam`) where it supports the
+    #: Step the team as arrays (:class:`~anchorcov.agent.team.BatchedTeam`) where it supports the
     #: set-up; ``False`` always runs one :class:`CoverageAgent` per robot (the reference).
     batched: bool = True
 
@@ -131,6 +149,185 @@ class RunResult:
         }
 
 
+class StepReport(NamedTuple):
+    """What a team reported at one control step: ``boundary`` (N, 2) each robot's (r, θ), the
+    message ``rounds`` used, whether every robot's own ``‖C_i − p_i‖ ≤ ε`` test passed, and
+    the body-frame ``commands`` for the world to integrate (``None``: the stepper moved the
+    world itself, as the one-call step does)."""
+
+    boundary: FloatArray
+    rounds: int
+    converged: bool
+    commands: Sequence[Command] | FloatArray | None
+
+
+class Stepper(Protocol):
+    """One control step of a team over this step's graph: the one interface behind
+    :func:`drive`, whether one :class:`CoverageAgent` per robot (:class:`AgentStepper`), the
+    batched team (:class:`BatchedStepper`), the one-call step
+    (:class:`~anchorcov.sim.fused.FusedStep`) or robot processes over the network (the runtime
+    world)."""
+
+    def step(self, step: int, graph: tuple[IntArray, IntArray], max_rounds: int) -> StepReport:
+        """Observe, exchange up to ``max_rounds`` rounds over ``graph`` (CSR rows), act."""
+        ...
+
+
+class AgentStepper:
+    """One :class:`CoverageAgent` per robot, messages encoded and delivered by the bus: the
+    reference, and the only path for lossy networks and per-agent-only consensus methods."""
+
+    path = "agents"
+
+    def __init__(
+        self, world: World, agents: Sequence[CoverageAgent], spec: EngineSpec, bus: InProcessBus,
+        observer: Observer | None,
+    ) -> None:  # fmt: skip
+        self.world, self.agents, self.spec, self.bus, self.observer = (
+            world, agents, spec, bus, observer
+        )  # fmt: skip
+        self._graph: tuple[IntArray, IntArray] | None = None
+        self._links = np.zeros((0, 0), dtype=bool)
+
+    @property
+    def messages(self) -> tuple[int, int]:
+        """Messages ``(sent, delivered)`` so far."""
+        return self.bus.sent, self.bus.delivered
+
+    def step(self, step: int, graph: tuple[IntArray, IntArray], max_rounds: int) -> StepReport:
+        agents = self.agents
+        if graph is not self._graph:
+            self._graph, self._links = graph, links_matrix(*graph)
+        for agent, obs in zip(agents, self.world.observe(self.spec.exact_global), strict=True):
+            agent.observe(obs)
+        used = 0
+        while True:
+            inbox = self.bus.deliver([a.message(used) for a in agents], self._links)
+            for agent, received in zip(agents, inbox, strict=True):
+                agent.receive(received)
+            used += 1
+            if used >= max_rounds or all(a.consensus_converged for a in agents):
+                break
+        commands = [a.act() for a in agents]
+        if self.observer is not None:
+            self.observer(step, self.world, agents)
+        boundary = np.array([a.boundary for a in agents], dtype=np.float64)
+        return StepReport(boundary, used, all(a.converged for a in agents), commands)
+
+
+class BatchedStepper:
+    """The team as arrays (:class:`~anchorcov.agent.team.BatchedTeam`): observe, exchange and
+    act are a few compiled calls; an observer sees :class:`~anchorcov.agent.team.RobotView`
+    objects."""
+
+    path = "batched"
+
+    def __init__(
+        self, world: World, team: BatchedTeam, spec: EngineSpec, observer: Observer | None
+    ) -> None:
+        self.world, self.team, self.spec, self.observer = world, team, spec, observer
+        self.sent = 0
+
+    @property
+    def messages(self) -> tuple[int, int]:
+        """Messages ``(sent, delivered)`` so far (a lossless network: the same)."""
+        return self.sent, self.sent
+
+    def step(self, step: int, graph: tuple[IntArray, IntArray], max_rounds: int) -> StepReport:
+        team = self.team
+        team.observe(self.world.observe_team(exact_global=self.spec.exact_global))
+        used = team.exchange(graph, max_rounds)
+        self.sent += used * int(graph[1].shape[0])
+        commands = team.act()
+        if self.observer is not None:
+            self.observer(step, self.world, team.views())
+        return StepReport(team.boundary, used, bool(team.converged.all()), commands)
+
+
+class FusedStepper(BatchedStepper):
+    """The batched team and the world in one compiled call a step
+    (:class:`~anchorcov.sim.fused.FusedStep`, the same bits as :class:`BatchedStepper`); it
+    moves the world itself, so no observer can look between acting and moving."""
+
+    path = "batched"
+
+    def __init__(self, world: World, team: BatchedTeam, spec: EngineSpec) -> None:
+        super().__init__(world, team, spec, None)
+        self.fused = FusedStep(world, team, spec.dt, spec.exact_global)
+
+    def step(self, step: int, graph: tuple[IntArray, IntArray], max_rounds: int) -> StepReport:
+        used = self.fused.step(graph, max_rounds)
+        self.sent += used * int(graph[1].shape[0])
+        team = self.team
+        return StepReport(team.boundary, used, bool(team.converged.all()), None)
+
+
+def stepper_for(
+    world: World,
+    agents: Sequence[CoverageAgent],
+    spec: EngineSpec,
+    bus: InProcessBus,
+    observer: Observer | None = None,
+) -> AgentStepper | BatchedStepper:
+    """The fastest stepper that runs this set-up: the one-call step where the team batches
+    (:func:`~anchorcov.agent.team.batch_problem`), ``spec.batched``, no observer must look
+    between acting and moving and :func:`~anchorcov.sim.fused.fused_problem` allows it; else the
+    batched team; else one agent per robot. They agree to rounding, the first two bit for bit."""
+    configs = [a.config for a in agents]
+    if not spec.batched or batch_problem(configs, spec.drop) is not None:
+        return AgentStepper(world, agents, spec, bus, observer)
+    team = BatchedTeam(configs, complete_graph=spec.graph == "complete")
+    if observer is None and fused_problem(world, team) is None:
+        return FusedStepper(world, team, spec)
+    return BatchedStepper(world, team, spec, observer)
+
+
+def check_initial_graph(
+    graph: str, positions: FloatArray, comm_range: float | None, what: str = ""
+) -> None:
+    """Refuse (:class:`SimulationError`) a disconnected initial ``graph`` where boundary
+    consensus needs a connected one; ``what`` names the trial in the message (e.g. " of
+    seed 3")."""
+    if not is_connected(adjacency(graph, positions, comm_range)):
+        raise SimulationError(
+            f"network: the initial {graph} graph{what} is disconnected, but boundary consensus "
+            "needs a connected graph; allowed: a larger network.range or another network.graph"
+        )
+
+
+def drive(
+    world: World,
+    stepper: Stepper,
+    spec: EngineSpec,
+    record: Recorder,
+    progress: Callable[[int], None] | None = None,
+) -> None:
+    """The step loop, the one every path runs (the runtime world's too): per step, this step's
+    graph from true positions (once, for graphs that follow robot ids), the initial graph's
+    check where ``spec.require_connected``, the stepper's step, then truth recorded and the
+    world moved; it stops early once every robot has converged if
+    ``spec.stop_on_convergence``. ``progress(step)`` is called at each step's start."""
+    # Graphs that follow robot ids do not change: computed once.
+    static = spec.graph in STATIC_GRAPHS
+    graph = neighbours(spec.graph, world.positions, spec.comm_range) if static else None
+    for step in range(spec.steps):
+        if progress is not None:
+            progress(step)
+        positions = world.positions
+        if not static:
+            graph = neighbours(spec.graph, positions, spec.comm_range)
+        if step == 0 and spec.require_connected:
+            check_initial_graph(spec.graph, positions, spec.comm_range)
+        assert graph is not None
+        report = stepper.step(step, graph, spec.max_rounds)
+        record.step(step, report.boundary, report.rounds, report.converged)
+        if report.commands is not None:
+            world.advance(report.commands, spec.dt)
+        record.snapshot()
+        if spec.stop_on_convergence and record.converged_step is not None:
+            break
+
+
 def run(
     world: World,
     agents: Sequence[CoverageAgent],
@@ -141,103 +338,29 @@ def run(
     seed: int,
     proposals: FloatArray,
     target: tuple[float, float],
-    observer: Callable[[int, World, Sequence[Any]], None] | None = None,
+    observer: Observer | None = None,
 ) -> RunResult:
     """Step the team ``spec.steps`` times and record truth.
 
-    Per step: every robot observes; message rounds (each robot's message reaches its current
-    neighbours through the bus) until every robot's consensus is locally settled or
+    Per step (:func:`drive`): every robot observes; message rounds (each robot's message
+    reaches its current neighbours) until every robot's consensus is locally settled or
     ``spec.max_rounds``; every robot acts; the world integrates. ``rngs`` needs ``network`` and
     ``metrics`` streams. ``observer(step, world, agents)``, if given, is called after the robots
     act and before the world moves (figures and animations read each robot's own view there:
     ``agent.cell``, ``agent.centroid``, ``agent.team_in_own_frame()``, ``agent.workspace()``);
-    on the batched path ``agents`` are :class:`~anchorcov.sim.team.RobotView` objects with the
-    same members. It must not mutate them.
+    on the batched path ``agents`` are :class:`~anchorcov.agent.team.RobotView` objects with
+    the same members. It must not mutate them.
 
-    Where :func:`~anchorcov.sim.team.batch_problem` allows it and ``spec.batched``, the team is
-    stepped as arrays (:class:`~anchorcov.sim.team.BatchedTeam`), and without an observer the
-    world's sensing, the team's step and the integration run as one compiled call
-    (:class:`~anchorcov.sim.fused.FusedStep`, the same bits); otherwise one
-    :class:`CoverageAgent` per robot exchanges encoded messages over the bus. The two agree to
-    rounding; ``extra["team_path"]`` says which ran.
+    The team is stepped by :func:`stepper_for`'s choice: as arrays where the set-up allows it
+    and ``spec.batched`` (with the world, in one compiled call, when no observer looks), else
+    one :class:`CoverageAgent` per robot exchanging encoded messages over the bus. The paths
+    agree to rounding; ``extra["team_path"]`` says which ran.
     """
     bus = InProcessBus(spec.drop, rngs["network"])
     record = Recorder(world, spec, rngs)
-    configs = [a.config for a in agents]
-    team = (
-        BatchedTeam(configs, complete_graph=spec.graph == "complete")
-        if spec.batched and batch_problem(configs, spec.drop) is None
-        else None
-    )
-    # The one-call step needs no observer between acting and moving (it would see the world
-    # already moved).
-    fused = (
-        FusedStep(world, team, spec.dt, spec.exact_global)
-        if team is not None and observer is None and fused_problem(world, team) is None
-        else None
-    )
-    batched_messages = 0
-    # Graphs that follow robot ids do not change: computed once.
-    static_graph = spec.graph in ("complete", "ring", "line")
-    graph = neighbours(spec.graph, world.positions, spec.comm_range) if static_graph else None
-    links = adjacency(spec.graph, world.positions) if static_graph else None
-    for step in range(spec.steps):
-        if not static_graph:
-            graph = neighbours(spec.graph, world.positions, spec.comm_range)
-            links = None
-        if (
-            step == 0
-            and spec.require_connected
-            and not is_connected(adjacency(spec.graph, world.positions, spec.comm_range))
-        ):
-            raise SimulationError(
-                f"network: the initial {spec.graph} graph is disconnected, but boundary "
-                "consensus needs a connected graph; allowed: a larger network.range or "
-                "another network.graph"
-            )
-        assert graph is not None
-        if fused is not None:
-            # Sense, exchange, act and integrate in one compiled call (the same bits).
-            used = fused.step(graph, spec.max_rounds)
-            batched_messages += used * int(graph[1].shape[0])
-            record.step(step, team.boundary, used, bool(team.converged.all()))
-            record.snapshot()
-            if spec.stop_on_convergence and record.converged_step is not None:
-                break
-            continue
-        if team is not None:
-            team.observe(world.observe_team(exact_global=spec.exact_global))
-            used = team.exchange(graph, spec.max_rounds)
-            batched_messages += used * int(graph[1].shape[0])
-            commands = team.act()
-            if observer is not None:
-                observer(step, world, team.views())
-            boundary = team.boundary
-            all_converged = bool(team.converged.all())
-        else:
-            if links is None:
-                links = adjacency(spec.graph, world.positions, spec.comm_range)
-            for agent, obs in zip(agents, world.observe(spec.exact_global), strict=True):
-                agent.observe(obs)
-            used = 0
-            while True:
-                inbox = bus.deliver([a.message(used) for a in agents], links)
-                for agent, received in zip(agents, inbox, strict=True):
-                    agent.receive(received)
-                used += 1
-                if used >= spec.max_rounds or all(a.consensus_converged for a in agents):
-                    break
-            commands = [a.act() for a in agents]
-            if observer is not None:
-                observer(step, world, agents)
-            boundary = np.array([a.boundary for a in agents], dtype=np.float64)
-            all_converged = all(a.converged for a in agents)
-        record.step(step, boundary, used, all_converged)
-        world.advance(commands, spec.dt)
-        record.snapshot()
-        if spec.stop_on_convergence and record.converged_step is not None:
-            break
-
+    stepper = stepper_for(world, agents, spec, bus, observer)
+    drive(world, stepper, spec, record)
+    sent, delivered = stepper.messages
     return record.result(
         method=method,
         seed=seed,
@@ -245,12 +368,12 @@ def run(
         target=target,
         consensus=any(a.config.consensus is not None for a in agents),
         extra={
-            "messages_sent": bus.sent + batched_messages,
-            "messages_delivered": bus.delivered + batched_messages,
+            "messages_sent": sent,
+            "messages_delivered": delivered,
             "consensus_failures": sum(a.consensus_failed for a in agents),
             # Which implementation stepped the team: "batched" (arrays) or "agents" (one
             # CoverageAgent per robot, the reference); they agree to rounding.
-            "team_path": "agents" if team is None else "batched",
+            "team_path": stepper.path,
         },
     )
 

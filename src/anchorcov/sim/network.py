@@ -13,14 +13,18 @@ from ..geometry.polygon import FloatArray
 
 __all__ = [
     "GRAPHS",
+    "STATIC_GRAPHS",
     "InProcessBus",
     "adjacency",
     "graph_diameter",
     "is_connected",
+    "links_matrix",
     "neighbours",
 ]
 
 GRAPHS = ("complete", "ring", "line", "disk")
+#: The graphs that follow robot ids, not positions: the same every step.
+STATIC_GRAPHS = ("complete", "ring", "line")
 
 
 def neighbours(
@@ -60,7 +64,12 @@ def neighbours(
 
 def adjacency(kind: str, positions: FloatArray, comm_range: float | None = None) -> np.ndarray:
     """:func:`neighbours` as a symmetric boolean ``(N, N)`` matrix (no self loops)."""
-    indptr, indices = neighbours(kind, positions, comm_range)
+    return links_matrix(*neighbours(kind, positions, comm_range))
+
+
+def links_matrix(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
+    """CSR rows ``(indptr, indices)`` as a boolean ``(N, N)`` matrix: ``a[i, j]`` when *j* is
+    among *i*'s neighbours."""
     n = indptr.shape[0] - 1
     a = np.zeros((n, n), dtype=bool)
     a[np.repeat(np.arange(n), np.diff(indptr)), indices] = True

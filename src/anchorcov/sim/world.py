@@ -23,18 +23,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from ..agent.observation import Command, Observation
-from ..geometry import SE2, Density, Square, polyline_position
+from ..agent.observation import Command, Observation, TeamObservation
+from ..geometry import Density, Square, polyline_position
 from ..geometry.polygon import FloatArray
 from ..geometry.se2 import se2_inverse, wrap_scalar
 from .dynamics import integrate_all
 
-__all__ = ["TeamObservation", "World", "WorldParams"]
+__all__ = ["SensorArrays", "TeamObservation", "World", "WorldParams"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,37 +56,23 @@ class WorldParams:
     max_turn_rate: float
 
 
-@njit(cache=True)
-def _sense(
-    poses: FloatArray,
-    to_odom: FloatArray,
-    drift: FloatArray,
-    anchor: FloatArray,
-    sigmas: FloatArray,
-    noise: FloatArray,
-    heading_base: FloatArray,
-    initial: bool,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Every robot's odometry pose ``(O_i ← world) ∘ x_i`` plus drift, the transform
-    ``O_i ← world`` its sensors place things with, its noisy anchor estimate and its heading
-    in the common reference (``initial``: ``heading_base + θ_odom``; compass: ``ψ_i +
-    heading_base``, the noise). The same arithmetic as :meth:`SE2.compose`/``inverse``/``apply``.
-    Returns ``(odometry, own_from_world, anchor, heading)``, fresh arrays.
-    """
-    n = poses.shape[0]
-    odom = np.empty((n, 3))
-    own_from_world = np.empty((n, 3))
-    anchor_own = np.empty((n, 2))
-    heading = np.empty(n)
-    _sense_into(
-        poses, to_odom, drift, anchor, sigmas, noise, heading_base, initial,
-        odom, own_from_world, anchor_own, heading,
-    )  # fmt: skip
-    return odom, own_from_world, anchor_own, heading
+@dataclass(frozen=True, eq=False)
+class SensorArrays:
+    """What the world's sensing reads besides the true poses and the step's random draws, by
+    name, for a compiled caller (:mod:`anchorcov.sim.fused`): the world updates them in place
+    and never rebinds them. ``to_odom`` (N, 3) each robot's ``O_i ← world``, ``drift`` (N, 2)
+    its odometry drift so far, ``sigmas`` (N,) its σ_AP (read-only), ``anchor_start`` (2,)
+    the anchor's start (its position throughout when ``static_anchor``)."""
+
+    to_odom: FloatArray
+    drift: FloatArray
+    sigmas: FloatArray
+    anchor_start: FloatArray
+    static_anchor: bool
 
 
 @njit(cache=True)
-def _sense_into(
+def sense_into(
     poses: FloatArray,
     to_odom: FloatArray,
     drift: FloatArray,
@@ -101,8 +86,12 @@ def _sense_into(
     anchor_own: FloatArray,
     heading: FloatArray,
 ) -> None:
-    """:func:`_sense` into given ``(N, 3)``, ``(N, 3)``, ``(N, 2)``, ``(N,)`` outputs (the
-    engine's one-call step, :mod:`anchorcov.sim.fused`, keeps them between steps)."""
+    """Every robot's odometry pose ``(O_i ← world) ∘ x_i`` plus drift into ``odom`` (N, 3),
+    the transform ``O_i ← world`` its sensors place things with into ``own_from_world`` (N, 3),
+    its noisy anchor estimate into ``anchor_own`` (N, 2) and its heading in the common reference
+    into ``heading`` (N,) (``initial``: ``heading_base + θ_odom``; compass: ``ψ_i +
+    heading_base``, the noise). The same arithmetic as :meth:`SE2.compose`/``inverse``/``apply``.
+    The engine's one-call step (:mod:`anchorcov.sim.fused`) keeps the outputs between steps."""
     for i in range(poses.shape[0]):
         ax, ay, at = to_odom[i, 0], to_odom[i, 1], to_odom[i, 2]
         bx, by, bt = poses[i, 0], poses[i, 1], poses[i, 2]
@@ -130,49 +119,6 @@ def _sense_into(
             heading[i] = wrap_scalar(bt + heading_base[i])
 
 
-class TeamObservation(NamedTuple):
-    """Every robot's :class:`Observation` at one step as arrays; row *i* is robot *i*'s own frame.
-
-    ``own_from_world`` (N, 3) is the transform ``O_i ← world`` with which robot *i*'s sensors
-    place what they see: it senses the density ``φ_i(x) = φ(T⁻¹x)``. Only the simulator's batched
-    team path reads it (to integrate ``φ_i`` over a cell it maps back to the world frame, which
-    is the same integral); the robot's own view is :meth:`split`. An immutable record made once
-    per step (a named tuple: a quarter of a frozen dataclass's construction time).
-    """
-
-    step: int
-    time: float
-    odometry: FloatArray  # (N, 3) odometry pose x, y, θ in each robot's own frame
-    anchor: FloatArray  # (N, 2) anchor estimate ⁱp_AP, own frame
-    anchor_sigma: FloatArray  # (N,) σ_AP per axis
-    heading: FloatArray  # (N,) heading in the common heading reference
-    heading_sigma: float
-    density: Density  # the world-frame density at this step
-    own_from_world: FloatArray  # (N, 3) T_{O_i ← world}
-
-    def split(self) -> list[Observation]:
-        """One :class:`Observation` per robot, each with the density in that robot's frame."""
-        out = []
-        for i in range(self.odometry.shape[0]):
-            t = self.own_from_world[i]
-            density = self.density
-            if t[0] != 0.0 or t[1] != 0.0 or t[2] != 0.0:
-                density = density.transformed(SE2(t[0], t[1], t[2]))
-            out.append(
-                Observation(
-                    self.step,
-                    self.time,
-                    SE2(*self.odometry[i]),
-                    self.anchor[i],
-                    float(self.anchor_sigma[i]),
-                    float(self.heading[i]),
-                    self.heading_sigma,
-                    density,
-                )
-            )
-        return out
-
-
 class World:
     """Truth, sensors and dynamics for ``N`` robots.
 
@@ -192,8 +138,6 @@ class World:
         self.time = 0.0
         self.step_index = 0
         # T_{O_i ← world}: the inverse of each robot's true starting pose.
-        self._to_odom = se2_inverse(self.poses)
-        self._drift = np.zeros((self.n, 2))
         # The anchor noise, drawn ahead in blocks of steps (the same numbers, in the same order,
         # as one draw per step: the generator fills arrays sequentially).
         self._noise_block = np.empty((0, self.n, 2))
@@ -209,9 +153,17 @@ class World:
             params.initial_poses[:, 2] + self._initial_heading_error, dtype=np.float64
         )
         self._zeros = np.zeros(self.n)
-        self._sigmas = np.ascontiguousarray(params.anchor_sigmas, dtype=np.float64).reshape(self.n)
-        self._sigmas.setflags(write=False)
-        self._anchor_start = np.ascontiguousarray(params.anchor_start, dtype=np.float64).reshape(2)
+        sigmas = np.ascontiguousarray(params.anchor_sigmas, dtype=np.float64).reshape(self.n)
+        sigmas.setflags(write=False)
+        #: The sensing's fixed inputs (:class:`SensorArrays`); ``O_i ← world`` is the inverse of
+        #: each robot's true starting pose.
+        self.sensing = SensorArrays(
+            to_odom=se2_inverse(self.poses),
+            drift=np.zeros((self.n, 2)),
+            sigmas=sigmas,
+            anchor_start=np.ascontiguousarray(params.anchor_start, dtype=np.float64).reshape(2),
+            static_anchor=params.anchor_waypoints.shape[0] == 0,
+        )
 
     # -- truth ---------------------------------------------------------------------------
     @property
@@ -221,8 +173,8 @@ class World:
     @property
     def anchor(self) -> FloatArray:
         p = self.params
-        if p.anchor_waypoints.shape[0] == 0:
-            return self._anchor_start.copy()
+        if self.sensing.static_anchor:
+            return self.sensing.anchor_start.copy()
         return polyline_position(p.anchor_start, p.anchor_waypoints, p.anchor_speed, self.time)
 
     @property
@@ -260,22 +212,19 @@ class World:
                 own_from_world=np.zeros((n, 3)),
             )
         noise, heading_base, initial = self.sensor_draws()
-        odom, own_from_world, anchor_own, heading = _sense(
-            self.poses,
-            self._to_odom,
-            self._drift,
-            anchor,
-            self._sigmas,
-            noise,
-            heading_base,
-            initial,
-        )
+        odom, own_from_world = np.empty((n, 3)), np.empty((n, 3))
+        anchor_own, heading = np.empty((n, 2)), np.empty(n)
+        s = self.sensing
+        sense_into(
+            self.poses, s.to_odom, s.drift, anchor, s.sigmas, noise, heading_base, initial,
+            odom, own_from_world, anchor_own, heading,
+        )  # fmt: skip
         return TeamObservation(
             self.step_index,
             self.time,
             odom,
             anchor_own,
-            self._sigmas,
+            self.sensing.sigmas,
             heading,
             p.heading_sigma,
             density,
@@ -284,7 +233,8 @@ class World:
 
     def sensor_draws(self) -> tuple[FloatArray, FloatArray, bool]:
         """This step's random draws for sensing: ``(anchor noise (N, 2), heading base (N,),
-        initial)`` (see :func:`_sense`); each call is one step's draws, in the streams' order."""
+        initial)`` (see :func:`sense_into`); each call is one step's draws, in the streams'
+        order."""
         p = self.params
         noise = self._anchor_noise()
         initial = p.heading_reference == "initial"
@@ -331,6 +281,6 @@ class World:
         self.poses = poses
         if p.odometry_drift > 0:
             walk = self.rngs["drift"].standard_normal((self.n, 2))
-            self._drift += p.odometry_drift * math.sqrt(dt) * walk
+            self.sensing.drift[:] += p.odometry_drift * math.sqrt(dt) * walk
         self.time += dt
         self.step_index += 1

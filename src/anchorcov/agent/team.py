@@ -1,0 +1,390 @@
+"""The whole team's AOC step as arrays: what N :class:`CoverageAgent` objects compute, batched.
+
+:class:`~anchorcov.agent.agent.CoverageAgent` is the reference: one robot, one object, messages
+through the byte encoding, exactly what a robot process runs. Simulating N of them costs Python
+work per robot per round. :class:`BatchedTeam` computes the same step for the whole team with a
+few compiled calls (one, world included, through :mod:`anchorcov.sim.fused`), for the
+configurations :func:`batch_problem` allows, through the same law (:mod:`anchorcov.agent.law`):
+the consensus rounds of :mod:`~anchorcov.agent.team_consensus`, the gossip ages of
+:mod:`~anchorcov.agent.gossip`, the act step of :mod:`~anchorcov.agent.team_act` (each module's
+docstring says why the arrays compute what the agents do). Its state is one public bundle,
+:class:`TeamArrays`, which the one-call step reads by name.
+
+Results equal the per-agent path to rounding (``tests/test_team.py`` compares them on random
+teams, frames, graphs and densities); the two paths are each deterministic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wrap_angle
+from ..geometry.polygon import FloatArray, IntArray
+from .agent import AgentConfig, anchor_weight
+from .consensus import ConsensusMethod
+from .gossip import fresh_points, gossip_ages
+from .observation import TeamObservation
+from .team_act import (
+    centroids_and_commands,
+    observe_offsets,
+    own_to_world,
+    team_cells,
+    team_commands,
+    to_own_frames,
+    world_to_own,
+)
+from .team_consensus import boundary_from_state, consensus_rounds
+
+__all__ = ["BatchedTeam", "Gossip", "RobotView", "TeamArrays", "batch_problem"]
+
+#: Consensus methods the batched path runs (the others go through the agents).
+BATCHED_CONSENSUS = (None, ConsensusMethod.LINEAR)
+
+#: AgentConfig fields that must be equal across the team for the batched path.
+_SHARED = ("consensus", "alpha", "tolerance", "law", "radius_min", "max_age")
+
+
+def batch_problem(configs: Sequence[AgentConfig], drop: float) -> str | None:
+    """Why this team cannot take the batched path (``None``: it can).
+
+    Supported: robot ids ``0 … N−1`` in order, one configuration shared by all but the
+    proposals, consensus ``linear`` or none, and a lossless network (a lost message is a draw
+    of the bus's random stream, which only the per-agent path makes).
+    """
+    if not configs:
+        return "no robots"
+    if [c.robot_id for c in configs] != list(range(len(configs))):
+        return "robot ids are not 0 … N−1 in order"
+    first = configs[0]
+    for name in _SHARED:
+        if any(getattr(c, name) != getattr(first, name) for c in configs):
+            return f"robots differ in {name}"
+    if first.consensus not in BATCHED_CONSENSUS:
+        return f"consensus {first.consensus} is per-agent only"
+    if drop > 0:
+        return "lossy network"
+    return None
+
+
+@dataclass(frozen=True, eq=False)
+class TeamArrays:
+    """The batched team's state, by name: the arrays its compiled step reads and writes in
+    place, and the constants it reads. The team never rebinds them after construction, so a
+    compiled caller may hold them (:mod:`anchorcov.sim.fused` packs them once, by field name).
+
+    Per robot *i* (row *i*): ``delta`` δ_i, ``offset`` the anchor-relative position o_i it
+    sends, ``state`` its consensus state ``(r, cos θ, sin θ)``, ``boundary`` the ``(r, θ)`` it
+    reports, ``weight`` its consensus weight ``w_i`` (set once, from the first observation's
+    σ_AP), ``previous``/``previous_count``/``weight_sum`` the neighbourhood of its last round
+    (the admission lag), ``settled`` its stopping rule, ``rounds`` its rounds so far,
+    ``centroid`` the point it heads for and ``converged`` its ε test. ``history`` (max_age + 1,
+    N, 2) the offsets of the last steps (gossiped positions are read from it by age); ``ids``,
+    ``zeros``, ``all_visible`` the constant view of a complete graph. ``law`` the packed
+    :class:`~anchorcov.agent.law.ControlLaw`; the rest are the shared configuration.
+    """
+
+    delta: FloatArray
+    offset: FloatArray
+    history: FloatArray
+    state: FloatArray
+    boundary: FloatArray
+    weight: FloatArray
+    previous: np.ndarray
+    previous_count: IntArray
+    weight_sum: FloatArray
+    settled: np.ndarray
+    rounds: IntArray
+    centroid: FloatArray
+    converged: np.ndarray
+    ids: IntArray
+    zeros: IntArray
+    all_visible: IntArray
+    law: FloatArray
+    linear: bool
+    alpha: float
+    tol: float
+    radius_min: float
+    max_age: int
+    cap: int
+
+    def items(self) -> list[tuple[str, object]]:
+        """``(name, value)`` for every field, in declaration order."""
+        return [(f.name, getattr(self, f.name)) for f in fields(self)]
+
+
+class Gossip:
+    """The relayed-position ages (:mod:`~anchorcov.agent.gossip`), double-buffered: a step's
+    merge reads :attr:`ages` and writes :attr:`spare`, then :meth:`swap` makes it current."""
+
+    def __init__(self, n: int, cap: int) -> None:
+        # Ages up to cap, and cap + 1 while merging, must fit the dtype.
+        dtype = np.uint8 if cap < 2**8 - 1 else np.uint16 if cap < 2**16 - 1 else np.int64
+        self.ages = np.full((n, n), cap, dtype=dtype)
+        self.spare = np.empty_like(self.ages)
+
+    def swap(self) -> None:
+        self.ages, self.spare = self.spare, self.ages
+
+
+class BatchedTeam:
+    """N robots running :class:`~anchorcov.agent.agent.CoverageAgent`'s step as arrays.
+
+    Same protocol as the agents, for the whole team: :meth:`observe`, :meth:`exchange` (the
+    rounds of one step), :meth:`act`. Built from the agents' configurations; raises
+    ``ValueError`` where :func:`batch_problem` finds the team unsupported. ``arrays`` is its
+    state (:class:`TeamArrays`); ``gossip`` the ages of what each robot has heard of the others
+    (``None`` on a complete graph, where every robot hears every current position directly).
+    """
+
+    def __init__(self, configs: Sequence[AgentConfig], complete_graph: bool = True) -> None:
+        problem = batch_problem(configs, 0.0)
+        if problem is not None:
+            raise ValueError(f"BatchedTeam: {problem}")
+        c = configs[0]
+        self.config = c
+        self.n = n = len(configs)
+        radius = np.array([cfg.radius for cfg in configs], dtype=np.float64)
+        angle = np.array([cfg.angle for cfg in configs], dtype=np.float64)
+        linear = c.consensus is ConsensusMethod.LINEAR
+        wrapped = np.asarray(wrap_angle(angle), dtype=np.float64).reshape(n)
+        self.arrays = a = TeamArrays(
+            delta=np.zeros(n),
+            offset=np.zeros((n, 2)),
+            history=np.zeros((c.max_age + 1, n, 2)),
+            state=np.column_stack([radius, np.cos(wrapped), np.sin(wrapped)]),
+            # (r, θ) as the agents report it: the proposal without consensus (θ as configured),
+            # else the consensus state's (r, atan2(s, c)).
+            boundary=np.column_stack([radius, angle]),
+            weight=np.zeros(n),
+            previous=np.zeros((n, n), dtype=np.bool_),
+            previous_count=np.zeros(n, dtype=np.int64),
+            weight_sum=np.zeros(n),
+            settled=np.zeros(n, dtype=np.bool_),
+            rounds=np.zeros(n, dtype=np.int64),
+            centroid=np.zeros((n, 2)),
+            converged=np.zeros(n, dtype=np.bool_),
+            ids=np.arange(n, dtype=np.int64),
+            zeros=np.zeros(n, dtype=np.int64),
+            all_visible=np.zeros((n, n), dtype=np.int64),
+            law=c.law.packed(),
+            linear=linear,
+            alpha=float(c.alpha),
+            tol=float(c.tolerance),
+            radius_min=float(c.radius_min),
+            max_age=int(c.max_age),
+            cap=int(c.max_age) + 1,
+        )
+        if linear:
+            boundary_from_state(a.state, a.boundary)
+        self._weighted = False
+        self.gossip = None if complete_graph else Gossip(n, a.cap)
+        self._obs: TeamObservation | None = None
+        self._cells: tuple[FloatArray, IntArray] | None = None
+
+    # -- observe ---------------------------------------------------------------------------
+    def weigh(self, anchor_sigma: FloatArray) -> None:
+        """Set each robot's consensus weight ``w_i = 1/(σ_i² + σ₀²)`` from its σ_AP, once (the
+        first observation's; later calls change nothing, as the agents' weights are fixed)."""
+        if not self._weighted:
+            self.arrays.weight[:] = [anchor_weight(float(x)) for x in anchor_sigma]
+            self._weighted = True
+
+    def observe(self, obs: TeamObservation) -> None:
+        """This step's observations: heading offsets ``δ_i`` and the offsets ``o_i`` each robot
+        will send (``agent.partition.anchor_offset``, row-wise)."""
+        if obs.odometry.shape[0] != self.n:
+            raise ValueError(f"BatchedTeam.observe: {obs.odometry.shape[0]} rows for {self.n}")
+        a = self.arrays
+        self._obs = obs
+        observe_offsets(obs.heading, obs.odometry, obs.anchor, a.delta, a.offset)
+        a.history[obs.step % a.history.shape[0]] = a.offset
+        self.weigh(obs.anchor_sigma)
+
+    # -- exchange --------------------------------------------------------------------------
+    def exchange(self, graph: tuple[IntArray, IntArray], max_rounds: int) -> int:
+        """Run this step's message rounds over the undirected ``graph`` (CSR rows
+        ``(indptr, indices)``, :func:`~anchorcov.sim.network.neighbours`) until every robot's
+        consensus is settled or ``max_rounds``; returns the rounds used."""
+        self._require_obs()
+        a = self.arrays
+        indptr, indices = graph
+        if self.gossip is not None:
+            gossip_ages(self.gossip.ages, indptr, indices, a.cap, self.gossip.spare)
+            self.gossip.swap()
+        if not a.linear:
+            return 1
+        return consensus_rounds(
+            a.state, a.weight, a.previous, a.previous_count, a.weight_sum, indptr, indices,
+            a.alpha, a.tol, a.settled, a.rounds, a.boundary, max_rounds,
+        )  # fmt: skip
+
+    @property
+    def boundary(self) -> FloatArray:
+        """(N, 2) every robot's current ``(r, θ)`` (θ in the common heading reference); a
+        fresh array."""
+        return self.arrays.boundary.copy()
+
+    @property
+    def rounds(self) -> IntArray:
+        """(N,) every robot's consensus rounds so far."""
+        return self.arrays.rounds
+
+    @property
+    def centroid(self) -> FloatArray:
+        """(N, 2) the point each robot heads for after :meth:`act` (its centroid), own frame."""
+        return self.arrays.centroid
+
+    @property
+    def converged(self) -> np.ndarray:
+        """(N,) each robot's own test ``‖C_i − p_i‖ ≤ ε`` after :meth:`act`."""
+        return self.arrays.converged
+
+    @property
+    def consensus_converged(self) -> bool:
+        return not self.arrays.linear or bool(self.arrays.settled.all())
+
+    # -- act ---------------------------------------------------------------------------------
+    def act(self) -> FloatArray:
+        """Every robot's cell and centroid; returns the body-frame commands ``(N, 3)``."""
+        obs = self._require_obs()
+        a = self.arrays
+        flat, offsets, half = team_cells(a.boundary, a.radius_min, *self.cell_inputs(obs.step))
+        density = obs.density
+        commands = np.empty((self.n, 3))
+        if isinstance(density, Uniform | GaussianMixture):
+            gaussian = isinstance(density, GaussianMixture)
+            table = density.table if isinstance(density, GaussianMixture) else NO_TABLE
+            centroids_and_commands(
+                flat, offsets, half, a.boundary, a.offset, obs.anchor, a.delta, obs.odometry,
+                obs.own_from_world, gaussian, table, a.law, a.centroid, a.converged, commands,
+            )  # fmt: skip
+        else:
+            # Any other density: its own moments code, on the cells mapped to the world frame.
+            own_flat = to_own_frames(flat, offsets, obs.anchor, a.delta)
+            world_flat, about = own_to_world(
+                own_flat, offsets, obs.own_from_world, obs.odometry[:, :2]
+            )
+            moments = cell_moments_packed(world_flat, offsets, density, about, need_cost=False)
+            a.centroid[:] = world_to_own(moments.centroid, obs.own_from_world)
+            team_commands(
+                a.law, a.centroid, offsets, half, a.boundary, obs.anchor, a.delta, obs.odometry,
+                a.converged, commands,
+            )  # fmt: skip
+        self._cells = (flat, offsets)
+        return commands
+
+    def cell_inputs(self, step: int) -> tuple[FloatArray, IntArray, IntArray, IntArray, np.ndarray]:
+        """``(points, key, stamp, sites, view)`` of
+        :func:`~anchorcov.geometry.voronoi.cells_with_views` at ``step``: every position some
+        robot still uses and who sees which."""
+        a = self.arrays
+        if self.gossip is None:
+            return a.offset, a.ids, a.zeros, a.ids, a.all_visible
+        points, key, stamp = fresh_points(self.gossip.ages, a.history, step, a.max_age)
+        # A robot's own current position is the entry (i, age 0); entries are by key.
+        return points, key, stamp, np.flatnonzero(stamp == 0), self.gossip.ages
+
+    def stepped(self, obs: TeamObservation, cells: tuple[FloatArray, IntArray] | None) -> None:
+        """Take a step that a compiled caller ran on :attr:`arrays` (:mod:`anchorcov.sim.fused`):
+        its observation and the packed cells it computed, or ``None`` to recompute them from
+        the state it left (the same pure function of it)."""
+        self._obs = obs
+        if cells is None:
+            a = self.arrays
+            flat, offsets, _ = team_cells(
+                a.boundary, a.radius_min, *self.cell_inputs(obs.step)
+            )
+            cells = (flat, offsets)
+        self._cells = cells
+
+    @property
+    def cells(self) -> tuple[FloatArray, IntArray]:
+        """The last packed cells ``(flat, offsets)``, in the anchor-relative frame."""
+        if self._cells is None:
+            raise RuntimeError("BatchedTeam: act() must be called before reading cells")
+        return self._cells
+
+    def cells_in_own_frames(self) -> list[FloatArray]:
+        """Each robot's last cell in its own frame (for inspection and tests)."""
+        obs = self._require_obs()
+        flat, offsets = self.cells
+        own = to_own_frames(flat, offsets, obs.anchor, self.arrays.delta)
+        return [own[offsets[i] : offsets[i + 1]].copy() for i in range(self.n)]
+
+    def team_of(self, i: int) -> tuple[FloatArray, int, list[int]]:
+        """Robot *i*'s ``ⁱP``: itself and every robot it knows within ``max_age``, by id, in
+        its own frame, with its index and the ids (as :meth:`CoverageAgent.team_in_own_frame`)."""
+        obs = self._require_obs()
+        a = self.arrays
+        if self.gossip is None:
+            ids = list(range(self.n))
+            offsets = a.offset
+        else:
+            row = self.gossip.ages[i]
+            ids = [int(j) for j in np.flatnonzero(row <= a.max_age)]
+            depth = a.history.shape[0]
+            offsets = np.array([a.history[(obs.step - int(row[j])) % depth, j] for j in ids])
+        points = to_own_frames(
+            np.ascontiguousarray(offsets, dtype=np.float64),
+            np.array([0, len(ids)]),
+            obs.anchor[i : i + 1],
+            a.delta[i : i + 1],
+        )
+        own = ids.index(i)
+        points[own] = obs.odometry[i, :2]
+        return np.ascontiguousarray(points), own, ids
+
+    def workspace_of(self, i: int) -> Square:
+        """Robot *i*'s ``ⁱQ`` in its own frame."""
+        obs = self._require_obs()
+        a = self.arrays
+        r, theta = a.boundary[i]
+        half = max(float(r), a.radius_min)
+        return Square(obs.anchor[i], half, float(wrap_angle(float(theta) - a.delta[i])))
+
+    def views(self) -> list[RobotView]:
+        """Every robot's own view after :meth:`act`, read like a :class:`CoverageAgent`'s
+        (``team_in_own_frame()``, ``workspace()``, ``centroid``, ``cell``), for observers."""
+        return [RobotView(self, i) for i in range(self.n)]
+
+    def _require_obs(self) -> TeamObservation:
+        if self._obs is None:
+            raise RuntimeError("BatchedTeam: observe() must be called before exchange or act")
+        return self._obs
+
+
+#: The act kernel's table argument where the density is not a mixture (never read; any
+#: width types the same).
+NO_TABLE = np.zeros((0, 0))
+
+
+class RobotView:
+    """Robot *i* of a :class:`BatchedTeam`, seen through the agent's read-only interface."""
+
+    def __init__(self, team: BatchedTeam, index: int) -> None:
+        self._team = team
+        self._i = index
+
+    @property
+    def centroid(self) -> FloatArray:
+        return self._team.centroid[self._i].copy()
+
+    @property
+    def cell(self) -> FloatArray:
+        return self._team.cells_in_own_frames()[self._i]
+
+    @property
+    def boundary(self) -> tuple[float, float]:
+        r, theta = self._team.arrays.boundary[self._i]
+        return float(r), float(theta)
+
+    def team_in_own_frame(self) -> tuple[FloatArray, int, list[int]]:
+        """``ⁱP``: itself and every robot it knows within ``max_age``, by id (as the agent)."""
+        return self._team.team_of(self._i)
+
+    def workspace(self) -> Square:
+        """``ⁱQ`` in the robot's own frame."""
+        return self._team.workspace_of(self._i)
