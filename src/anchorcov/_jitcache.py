@@ -3,9 +3,9 @@
 Numba invalidates a cached function when *its own* source file changes, but not when a function
 it calls (and has compiled into itself) changes in another file: edit ``geometry/gaussian/``
 and the batched team's act kernel in ``agent/team_act.py`` would go on running the old moments,
-or crash on a changed signature. Keying the whole cache by a hash of every source file of the package that
-holds kernels makes any edit of them a clean recompile (about a minute) instead of a silent mix
-of old and new code.
+or crash on a changed signature. Keying the whole cache by a hash of every source file of the
+package that holds kernels makes any edit of them a clean recompile (about a minute) instead of
+a silent mix of old and new code.
 
 A ``NUMBA_CACHE_DIR`` set by the user wins; if no user cache directory can be written, numba's
 default (``__pycache__`` beside the sources) is left in place.
@@ -51,8 +51,9 @@ def prepare() -> Path | None:
     """Configure the cache for this package and start the threading layer, once per process.
 
     Called by the subpackages that define compiled kernels (``geometry``, ``sim``; ``agent``'s
-    kernel modules import ``geometry`` first) before their first kernel, rather than by ``import anchorcov``: the command line then starts, and
-    installs its signal handling, before numba is imported (about half a second)."""
+    kernel modules import ``geometry`` first) before their first kernel, rather than by ``import
+    anchorcov``: the command line then starts, and installs its signal handling, before numba is
+    imported (about half a second)."""
     if not _PREPARED:
         _PREPARED.append(configure(Path(__file__).parent))
         start_parallel_runtime()
