@@ -93,6 +93,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..geometry.se2 import wrap_angle
+from ..validate import positive, real
 from .law import agrees, linear_increment
 from .messages import MAX_COORDINATE, MAX_WEIGHT, AgentMessage
 
@@ -161,22 +162,6 @@ def _mean_of(entries: Iterable[tuple[float, float, float]]) -> tuple[float, floa
     if not math.isfinite(radius):
         raise ValueError("Σ w r overflows float64: the radii are beyond range")
     return radius, math.atan2(s, c), math.hypot(c, s) / total
-
-
-def _check_real(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number; got {type(value).__name__}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite; got {x!r}")
-    return x
-
-
-def _check_positive(name: str, value: object) -> float:
-    x = _check_real(name, value)
-    if not x > 0.0:
-        raise ValueError(f"{name} must be finite and > 0; got {x!r}")
-    return x
 
 
 class BoundaryConsensus:
@@ -254,19 +239,19 @@ class BoundaryConsensus:
             allowed = ", ".join(m.value for m in ConsensusMethod)
             raise ValueError(f"method must be one of {allowed}; got {method!r}") from None
         self._id = int(robot_id)
-        r = _check_positive("radius", radius)
+        r = positive("radius", radius)
         if r > MAX_COORDINATE:
             raise ValueError(f"radius must be <= MAX_COORDINATE = {MAX_COORDINATE:g}; got {r!r}")
-        a = wrap_angle(_check_real("angle", angle))
-        self._weight = _check_positive("weight", weight)
+        a = wrap_angle(real("angle", angle))
+        self._weight = positive("weight", weight)
         if self._weight > MAX_WEIGHT:
             raise ValueError(f"weight must be <= MAX_WEIGHT = {MAX_WEIGHT:g}; got {self._weight!r}")
-        self._alpha = _check_real("alpha", alpha)
+        self._alpha = real("alpha", alpha)
         if self._method is ConsensusMethod.LINEAR and not 0.0 < self._alpha < 1.0:
             raise ValueError(f"alpha must be in (0, 1) for method linear; got {self._alpha!r}")
         if self._method is ConsensusMethod.LITERAL and not 0.0 < self._alpha <= 1.0:
             raise ValueError(f"alpha must be in (0, 1] for method literal; got {self._alpha!r}")
-        self._tolerance = _check_positive("tolerance", tolerance)
+        self._tolerance = positive("tolerance", tolerance)
         self._proposal = (r, a)
 
         self._state: State = (r, math.cos(a), math.sin(a))
