@@ -407,8 +407,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         fail(f"-o: must end in .gif or .mp4; got {args.output!r}")
     check_int("--seed", args.seed, 0, MAX_SEED)
     scenario = load_scenario(args.scenario, args.overrides)
-    if args.robot is not None and not 0 <= args.robot < scenario.robots.count:
-        fail(f"--robot: must be in 0…{scenario.robots.count - 1}; got {args.robot}")
+    check_int("--robot", args.robot, 0, scenario.robots.count - 1)
     seed = scenario.seed if args.seed is None else args.seed
     reports = _reports()
     print(reports.animate(scenario, args.method, seed, output, robot=args.robot))

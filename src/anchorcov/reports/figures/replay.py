@@ -9,7 +9,7 @@ the workspace the metrics are measured on, as the runner defines it.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,19 +27,12 @@ __all__ = [
     "Snapshot",
     "clamp_frames",
     "density_grid",
-    "nominal_square",
     "own_view",
     "record_run",
     "scenario_boundary",
     "truth_boundary",
     "truth_name",
 ]
-
-
-def nominal_square(config: Mapping[str, Any], anchor: Sequence[float]) -> Square:
-    """The nominal workspace Q (eq. ``eq:square``): half-width r*, angle θ*, about the anchor."""
-    ws = config.get("workspace") or {}
-    return Square(anchor, float(ws.get("radius", 1.0)), math.radians(ws.get("angle_deg", 0.0)))
 
 
 def truth_boundary(point: PointSpec, seed: int) -> tuple[float, float]:
