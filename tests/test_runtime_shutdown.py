@@ -144,13 +144,22 @@ def _client(port: int) -> Any:
     )
 
 
-def _wait_stepping(port: int, robot: int = 0, timeout: float = LIMIT_S) -> None:
-    """Until the world on ``port`` has sent robot ``robot`` an observation (it is stepping)."""
+def _wait_stepping(port: int, robot: int = 0, timeout: float = LIMIT_S, count: int = 1) -> None:
+    """Until the world on ``port`` has sent robot ``robot`` ``count`` observations (it is
+    stepping; with ``count`` ≥ 3 the robot has finished a whole step: the world sends a step's
+    observation only once it has the previous step's command)."""
     seen = threading.Event()
+    heard = [0]
+
+    def on_obs(_: object) -> None:
+        heard[0] += 1
+        if heard[0] >= count:
+            seen.set()
+
     client = _client(port)
-    sub = client.declare_subscriber(TeamKeys("team").obs(robot), lambda _: seen.set())
+    sub = client.declare_subscriber(TeamKeys("team").obs(robot), on_obs)
     try:
-        assert seen.wait(timeout), "the world did not start stepping"
+        assert seen.wait(timeout), f"the world did not send {count} observation(s)"
     finally:
         sub.undeclare()
         client.close()
@@ -239,7 +248,9 @@ def test_a_world_and_a_robot_each_end_on_sigterm_with_one_line() -> None:
     procs = [world, robot]
     try:
         world_err, robot_err = _Lines(world.stderr), _Lines(robot.stderr)
-        _wait_stepping(port)
+        # Three observations: the robot has finished a step, so its report has one to count
+        # (one observation raced its first step on a busy machine).
+        _wait_stepping(port, count=3)
         robot.send_signal(signal.SIGTERM)
         assert _wait_gone([robot.pid], GONE_S) is not None
         out, _ = robot.communicate(timeout=10)
