@@ -253,7 +253,9 @@ def test_a_world_and_a_robot_each_end_on_sigterm_with_one_line() -> None:
         _wait_stepping(port, count=3)
         robot.send_signal(signal.SIGTERM)
         assert _wait_gone([robot.pid], GONE_S) is not None
-        out, _ = robot.communicate(timeout=10)
+        # Its stdout only: communicate() would read stderr too, racing robot_err for the line.
+        robot.wait(timeout=10)
+        out = robot.stdout.read()
         assert robot.returncode == 143
         assert robot_err.done() == ["anchorcov: terminated"]
         report = json.loads(out.strip().splitlines()[-1])  # its report, still
