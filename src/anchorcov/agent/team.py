@@ -17,7 +17,7 @@ teams, frames, graphs and densities); the two paths are each deterministic.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -109,10 +109,6 @@ class TeamArrays:
     radius_min: float
     max_age: int
     cap: int
-
-    def items(self) -> list[tuple[str, object]]:
-        """``(name, value)`` for every field, in declaration order."""
-        return [(f.name, getattr(self, f.name)) for f in fields(self)]
 
 
 class Gossip:

@@ -249,8 +249,6 @@ class FusedStepper(BatchedStepper):
     (:class:`~anchorcov.sim.fused.FusedStep`, the same bits as :class:`BatchedStepper`); it
     moves the world itself, so no observer can look between acting and moving."""
 
-    path = "batched"
-
     def __init__(self, world: World, team: BatchedTeam, spec: EngineSpec) -> None:
         super().__init__(world, team, spec, None)
         self.fused = FusedStep(world, team, spec.dt, spec.exact_global)
@@ -313,11 +311,10 @@ def drive(
     for step in range(spec.steps):
         if progress is not None:
             progress(step)
-        positions = world.positions
         if not static:
-            graph = neighbours(spec.graph, positions, spec.comm_range)
+            graph = neighbours(spec.graph, world.positions, spec.comm_range)
         if step == 0 and spec.require_connected:
-            check_initial_graph(spec.graph, positions, spec.comm_range)
+            check_initial_graph(spec.graph, world.positions, spec.comm_range)
         assert graph is not None
         report = stepper.step(step, graph, spec.max_rounds)
         record.step(step, report.boundary, report.rounds, report.converged)

@@ -23,6 +23,7 @@ world.advance(team.act())`` (``tests/test_fused.py``).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import fields
 
 import numpy as np
 from numba import njit, typeof, types
@@ -114,6 +115,11 @@ def pack(items: Sequence[tuple[str, object]]) -> Bundle:
         raise ValueError(f"pack: names given twice: {', '.join(twice)}")
     t = _BundleType([(name, typeof(value)) for name, value in items])
     return _new_bundle(t, tuple(value for _, value in items))
+
+
+def _fields(bundle: object) -> list[tuple[str, object]]:
+    """``(name, value)`` for every field of the dataclass ``bundle``, in declaration order."""
+    return [(f.name, getattr(bundle, f.name)) for f in fields(bundle)]  # type: ignore[arg-type]
 
 
 # -- the step --------------------------------------------------------------------------------------
@@ -266,9 +272,7 @@ class FusedStep:
             "world_max_speed": float(p.max_speed),
             "world_max_turn_rate": float(p.max_turn_rate),
         }
-        sensing = self.world.sensing
-        world = [(name, getattr(sensing, name)) for name in ("to_odom", "drift", "sigmas")]
-        return pack([*world, *self.team.arrays.items(), *own.items()])
+        return pack([*_fields(self.world.sensing), *_fields(self.team.arrays), *own.items()])
 
     def step(self, graph: tuple[IntArray, IntArray], max_rounds: int) -> int:
         """One control step over the undirected ``graph`` (CSR rows); returns the rounds used."""
