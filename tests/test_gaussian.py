@@ -613,20 +613,29 @@ def test_batched_equals_single_cell_calls() -> None:
 
 
 def test_parallel_spans_equal_single_cell_calls() -> None:
-    """Many cells are split into spans run by parallel threads: each cell's moments are the
-    same bits as computing that cell alone, and as one thread computes them all."""
+    """Many cells split into spans run by parallel threads: each cell's moments are the same
+    bits as computing that cell alone, as the serial loop computes them all (``spans`` None,
+    what teams below the thread threshold run) and as one thread runs the spans."""
     import numba
 
     from anchorcov.geometry import Square
+    from anchorcov.geometry._parallel import MAX_SPANS
     from anchorcov.geometry.voronoi import voronoi_cells_packed
 
     rng = np.random.default_rng(5)
     points = rng.uniform(-4.0, 4.0, (70, 2))
     flat, offsets = voronoi_cells_packed(
-        points, Square((0.0, 0.0), 5.0, 0.3).vertices, np.arange(70, dtype=np.int64)
+        points, Square((0.0, 0.0), 5.0, 0.3).kernel_vertices, np.arange(70, dtype=np.int64), None
     )
     weights = np.array([0.5, 2.0, 1.25])
-    got = gaussian_mixture_moments(flat, offsets, points, MEANS, COVS, weights)
+    table = prepare_mixture(MEANS, COVS, weights)
+
+    def moments(spans: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        mass, first, cost = np.empty(70), np.empty((70, 2)), np.empty(70)
+        mixture_moments_into(flat, offsets, points, table, mass, first, cost, True, spans)
+        return mass, first, cost
+
+    got = moments(MAX_SPANS)
     for c in range(70):
         one = gaussian_mixture_moments(
             flat[offsets[c] : offsets[c + 1]],
@@ -638,10 +647,12 @@ def test_parallel_spans_equal_single_cell_calls() -> None:
         )
         assert (one[0][0], one[2][0]) == (got[0][c], got[2][c])
         np.testing.assert_array_equal(one[1][0], got[1][c])
+    for a, b in zip(moments(None), got, strict=True):
+        np.testing.assert_array_equal(a, b)
     threads = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        serial = gaussian_mixture_moments(flat, offsets, points, MEANS, COVS, weights)
+        serial = moments(MAX_SPANS)
     finally:
         numba.set_num_threads(threads)
     for a, b in zip(serial, got, strict=True):
@@ -1221,7 +1232,9 @@ def test_tail_cells_redone_by_the_small_cell_cubature_match_the_accurate_kernel(
 
     pts = np.random.default_rng(0).uniform(-1.0, 1.0, size=(1000, 2))
     region = Square((0.0, 0.0), 1.0, 0.0)
-    flat, off = voronoi_cells_packed(pts, region.vertices, np.arange(1000, dtype=np.int64))
+    flat, off = voronoi_cells_packed(
+        pts, region.kernel_vertices, np.arange(1000, dtype=np.int64), None
+    )
     means = np.array([[0.4, 0.3], [-0.5, -0.2], [0.1, -0.6]])
     covs = np.array(
         [[[0.16, 0.03], [0.03, 0.09]], [[0.09, 0.0], [0.0, 0.25]], [[0.2, -0.05], [-0.05, 0.1]]]

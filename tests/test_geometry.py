@@ -108,6 +108,22 @@ def test_convex_polygon_validation():
     assert clockwise.area == pytest.approx(1.0)
 
 
+def test_a_region_freezes_its_own_vertices_not_the_callers():
+    """The region's vertices are read-only (its normals depend on them), but the caller's
+    array stays writable, and the kernels get a writable copy with the same values (a read-only
+    array would compile every kernel a second time)."""
+    mine = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    region = ConvexPolygon(mine)
+    assert mine.flags.writeable
+    mine[0, 0] = 5.0  # the region does not alias the caller's array
+    assert region.vertices[0, 0] == 0.0 and not region.vertices.flags.writeable
+    for r in (region, Square((1.0, 2.0), 0.5, 0.3)):
+        kernel = r.kernel_vertices
+        assert kernel.flags.writeable and kernel.flags.c_contiguous
+        np.testing.assert_array_equal(kernel, r.vertices)
+        assert r.kernel_vertices is kernel  # made once per region
+
+
 def test_square_is_eq_square():
     # eq:square: |u+v| + |u−v| ≤ 2r*  ⇔  max(|u|, |v|) ≤ r*, rotated by θ* about the anchor.
     rng = np.random.default_rng(3)

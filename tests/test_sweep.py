@@ -446,3 +446,18 @@ def test_a_pool_worker_ends_when_its_sweep_is_gone(tmp_path: Path) -> None:
     while worker.is_running() and worker.status() != psutil.STATUS_ZOMBIE:
         assert time.monotonic() < deadline, "the orphaned worker is still running"
         time.sleep(0.1)
+
+
+@pytest.mark.parametrize(("told", "threads"), [(None, 1), ("3", 3), ("0", 1), ("many", 1)])
+def test_pool_workers_run_one_thread_unless_told(
+    monkeypatch: pytest.MonkeyPatch, told: str | None, threads: int
+) -> None:
+    """Two workers on two cores with numba's default threads each would start four threads
+    that contend; a worker runs one unless the user set NUMBA_NUM_THREADS (issue 15)."""
+    from anchorcov.experiments.tasks import worker_threads
+
+    if told is None:
+        monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("NUMBA_NUM_THREADS", told)
+    assert worker_threads() == threads

@@ -196,9 +196,10 @@ def test_observers_see_the_same_own_views(graph: str) -> None:
 )
 def test_used_ages_is_the_set_of_held_ages(n: int, cap: int, span: int) -> None:
     """``_used_ages`` (bit masks up to 63 ages, a scatter beyond) marks exactly the (age, robot)
-    pairs some row holds, ages from ``span`` on in the last row."""
+    pairs some row holds, ages from ``span`` on in the last row, serially and in threads."""
     age = np.random.default_rng(n).integers(0, cap + 1, (n, n)).astype(np.uint8)
     expected = np.zeros((span + 1, n), dtype=bool)
     for row in age:
         expected[np.minimum(row.astype(np.int64), span), np.arange(n)] = True
-    np.testing.assert_array_equal(_used_ages(age, span), expected)
+    for spans in (None, 16):  # serial, and blocks of columns in parallel threads
+        np.testing.assert_array_equal(_used_ages(age, span, spans), expected)

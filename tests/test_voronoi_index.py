@@ -11,6 +11,10 @@ from hypothesis import strategies as st
 
 from anchorcov.geometry import Square
 from anchorcov.geometry import voronoi as vor
+from anchorcov.geometry._parallel import MAX_SPANS
+
+#: A query's view entry for a robot it has not heard of (views are uint8 gossip ages).
+UNSEEN = 255
 
 UNIT = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
@@ -20,17 +24,15 @@ def _square(center: tuple[float, float], half: float, angle: float = 0.0) -> np.
 
 
 def _assert_same(points: np.ndarray, region: np.ndarray, indices: np.ndarray | None = None) -> None:
-    """Index path == reference path, bit for bit, and the public entry point agrees."""
+    """The grid walk == the all-pairs reference, bit for bit, serial and in parallel spans."""
     p = np.ascontiguousarray(points, dtype=np.float64)
     idx = np.arange(p.shape[0], dtype=np.int64) if indices is None else indices
     snapped = vor._snap(p, region)
     ref_flat, ref_off = vor._cells_all_pairs(snapped, region, idx)
-    got_flat, got_off = vor._cells_indexed(snapped, region, idx)
-    assert np.array_equal(ref_off, got_off)
-    assert np.array_equal(ref_flat, got_flat)
-    pub_flat, pub_off = vor.voronoi_cells_packed(p, region, idx)
-    assert np.array_equal(ref_off, pub_off)
-    assert np.array_equal(ref_flat, pub_flat)
+    for spans in (None, MAX_SPANS):
+        got_flat, got_off = vor.voronoi_cells_packed(p, region, idx, spans)
+        assert np.array_equal(ref_off, got_off)
+        assert np.array_equal(ref_flat, got_flat)
 
 
 def _cases(rng: np.random.Generator) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -162,7 +164,7 @@ def _random_views(rng: np.random.Generator, n_keys: int, clustered: bool):
     points = vor.snap_points(np.ascontiguousarray(raw), 1.0)
     n_queries = int(rng.integers(1, n_keys + 1))
     sites = rng.integers(0, key.shape[0], n_queries).astype(np.int64)
-    view = np.full((n_queries, n_keys), -1, dtype=np.int64)
+    view = np.full((n_queries, n_keys), UNSEEN, dtype=np.uint8)
     for c in range(n_queries):
         for j in range(n_keys):
             options = stamp[key == j]
@@ -184,26 +186,32 @@ def test_cells_with_views_equals_filtered_reference(seed: int) -> None:
     rng = np.random.default_rng(100 + seed)
     n_keys = int(rng.choice([1, 2, 5, 40, 200]))
     args = _random_views(rng, n_keys, clustered=seed % 3 == 0)
-    got_flat, got_off = vor.cells_with_views(*args)
     ref_flat, ref_off = _reference_views(*args)
-    assert np.array_equal(ref_off, got_off)
-    assert np.array_equal(ref_flat, got_flat)
+    for spans in (None, MAX_SPANS):
+        got_flat, got_off = vor.cells_with_views(*args, spans)
+        assert np.array_equal(ref_off, got_off)
+        assert np.array_equal(ref_flat, got_flat)
 
 
-def test_cells_with_views_seeing_everything_is_voronoi_cells_packed() -> None:
+@pytest.mark.parametrize("columns", ["all", "none"])
+def test_cells_with_views_seeing_everything_is_voronoi_cells_packed(columns: str) -> None:
+    """Every point seen, by a full view of equal stamps or by a view with no columns (the
+    complete graph's), gives the cells of the whole team."""
     rng = np.random.default_rng(9)
     n = 500
     points = vor.snap_points(rng.random((n, 2)), 1.0)
     key = rng.permutation(n).astype(np.int64)  # keys need not follow point order
     stamp = np.zeros(n, dtype=np.int64)
     sites = np.arange(n, dtype=np.int64)
-    view = np.zeros((n, n), dtype=np.int64)
+    view = np.zeros((n, n if columns == "all" else 0), dtype=np.uint8)
     regions = np.tile(UNIT, (n, 1))
     offsets = np.arange(n + 1, dtype=np.int64) * 4
-    got_flat, got_off = vor.cells_with_views(points, key, stamp, sites, view, regions, offsets)
+    got_flat, got_off = vor.cells_with_views(
+        points, key, stamp, sites, view, regions, offsets, None
+    )
     # The reference orders the team by key.
     order = np.argsort(key)
-    ref_flat, ref_off = vor.voronoi_cells_packed(points[order], UNIT, key)
+    ref_flat, ref_off = vor.voronoi_cells_packed(points[order], UNIT, key, None)
     assert np.array_equal(ref_off, got_off)
     assert np.array_equal(ref_flat, got_flat)
 
@@ -224,19 +232,22 @@ def test_cells_with_views_parallel_spans_equal_the_serial_walk() -> None:
     key = np.arange(n, dtype=np.int64)
     stamp = np.zeros(n, dtype=np.int64)
     sites = np.concatenate([np.arange(n), [0, 0, 0]]).astype(np.int64)
-    view = np.zeros((sites.shape[0], n), dtype=np.int64)
+    view = np.zeros((sites.shape[0], n), dtype=np.uint8)
     regions = np.tile(UNIT, (sites.shape[0], 1))
     offsets = np.arange(sites.shape[0] + 1, dtype=np.int64) * 4
     args = (points, key, stamp, sites, view, regions, offsets)
-    got_flat, got_off = vor.cells_with_views(*args)
+    got_flat, got_off = vor.cells_with_views(*args, MAX_SPANS)
     assert got_off[1] - got_off[0] > vor._SLOT  # the ringed site really overflows its slot
     ref_flat, ref_off = _reference_views(*args)
     assert np.array_equal(ref_off, got_off)
     assert np.array_equal(ref_flat, got_flat)
+    serial_flat, serial_off = vor.cells_with_views(*args, None)
+    assert np.array_equal(serial_off, got_off)
+    assert np.array_equal(serial_flat, got_flat)
     threads = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        one_flat, one_off = vor.cells_with_views(*args)
+        one_flat, one_off = vor.cells_with_views(*args, MAX_SPANS)
     finally:
         numba.set_num_threads(threads)
     assert np.array_equal(one_off, got_off)
@@ -254,9 +265,8 @@ def test_grid_path_parallel_spans_equal_all_pairs_and_one_thread() -> None:
     around = [0.5, 0.5] + 0.05 * np.column_stack([np.cos(angles), np.sin(angles)])
     raw = np.vstack([[0.5, 0.5], around, rng.uniform(0.0, 1.0, (300, 2))])
     points = vor.snap_points(np.ascontiguousarray(raw), 1.0)
-    assert points.shape[0] >= vor.INDEX_MIN_POINTS
     index = np.arange(points.shape[0], dtype=np.int64)
-    got_flat, got_off = vor.voronoi_cells_packed(points, UNIT, index)
+    got_flat, got_off = vor.voronoi_cells_packed(points, UNIT, index, MAX_SPANS)
     assert got_off[1] - got_off[0] > vor._SLOT
     ref_flat, ref_off = vor._cells_all_pairs(points, UNIT, index)
     assert np.array_equal(ref_off, got_off)
@@ -264,7 +274,7 @@ def test_grid_path_parallel_spans_equal_all_pairs_and_one_thread() -> None:
     threads = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        one_flat, one_off = vor.voronoi_cells_packed(points, UNIT, index)
+        one_flat, one_off = vor.voronoi_cells_packed(points, UNIT, index, MAX_SPANS)
     finally:
         numba.set_num_threads(threads)
     assert np.array_equal(one_off, got_off)
@@ -275,10 +285,10 @@ def test_cells_with_views_rejects_a_query_blind_to_itself() -> None:
     points = np.array([[0.2, 0.2], [0.8, 0.8]])
     key = np.array([0, 1], dtype=np.int64)
     stamp = np.array([3, 3], dtype=np.int64)
-    view = np.array([[2, 3]], dtype=np.int64)
+    view = np.array([[2, 3]], dtype=np.uint8)
     with pytest.raises(ValueError, match="own site"):
         vor.cells_with_views(
-            points, key, stamp, np.array([0]), view, UNIT, np.array([0, 4], dtype=np.int64)
+            points, key, stamp, np.array([0]), view, UNIT, np.array([0, 4], dtype=np.int64), None
         )
 
 

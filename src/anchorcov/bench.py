@@ -181,21 +181,25 @@ def _record(case: str, n: int | None, density: str | None, times: Sequence[float
 
 def _all_cells(points: np.ndarray, region: Any, density: Any) -> None:
     from .geometry import cell_moments_packed
+    from .geometry._parallel import spans_for
     from .geometry.voronoi import voronoi_cells_packed
 
     index = np.arange(points.shape[0], dtype=np.int64)
-    flat, offsets = voronoi_cells_packed(points, region.vertices, index)
+    flat, offsets = voronoi_cells_packed(
+        points, region.kernel_vertices, index, spans_for(points.shape[0])
+    )
     cell_moments_packed(flat, offsets, density, points)
 
 
 def _lloyd_step(state: dict[str, np.ndarray], region: Any, density: Any) -> None:
     """``p ← C_V(p)`` once, the generators kept in ``state["p"]``."""
     from .geometry import cell_moments_packed
+    from .geometry._parallel import spans_for
     from .geometry.voronoi import voronoi_cells_packed
 
     p = state["p"]
     index = np.arange(p.shape[0], dtype=np.int64)
-    flat, offsets = voronoi_cells_packed(p, region.vertices, index)
+    flat, offsets = voronoi_cells_packed(p, region.kernel_vertices, index, spans_for(p.shape[0]))
     # A Lloyd step needs the centroids only (the cost is a metric, not part of the step).
     state["p"] = cell_moments_packed(flat, offsets, density, p, need_cost=False).centroid
 

@@ -236,8 +236,9 @@ class CoverageAgent:
         c = self.config
         points, own, _ = self.team_in_own_frame()
         region = self.workspace()
+        # One query: serial (spans None), and the region's writable copy (one signature).
         flat, offsets = voronoi_cells_packed(
-            points, region.vertices, np.array([own], dtype=np.int64)
+            points, region.kernel_vertices, np.array([own], dtype=np.int64), None
         )
         # Only the centroid drives the robot (the cost is the metrics' business).
         moments = cell_moments_packed(

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wrap_angle
+from ..geometry._parallel import spans_for
 from ..geometry.polygon import FloatArray, IntArray
 from .agent import AgentConfig, anchor_weight
 from .consensus import ConsensusMethod
@@ -82,8 +83,11 @@ class TeamArrays:
     (the admission lag), ``settled`` its stopping rule, ``rounds`` its rounds so far,
     ``centroid`` the point it heads for and ``converged`` its ε test. ``history`` (max_age + 1,
     N, 2) the offsets of the last steps (gossiped positions are read from it by age); ``ids``,
-    ``zeros``, ``all_visible`` the constant view of a complete graph. ``law`` the packed
-    :class:`~anchorcov.agent.law.ControlLaw`; the rest are the shared configuration.
+    ``zeros``, ``all_visible`` the constant view of a complete graph (``all_visible`` a view
+    with no columns: every robot sees every robot). ``law`` the packed
+    :class:`~anchorcov.agent.law.ControlLaw`; ``spans`` the kernels' threads for this team's
+    size (:func:`~anchorcov.geometry._parallel.spans_for`: None runs them serially); the rest
+    are the shared configuration.
     """
 
     delta: FloatArray
@@ -101,8 +105,9 @@ class TeamArrays:
     converged: np.ndarray
     ids: IntArray
     zeros: IntArray
-    all_visible: IntArray
+    all_visible: np.ndarray
     law: FloatArray
+    spans: int | None
     linear: bool
     alpha: float
     tol: float
@@ -164,8 +169,9 @@ class BatchedTeam:
             converged=np.zeros(n, dtype=np.bool_),
             ids=np.arange(n, dtype=np.int64),
             zeros=np.zeros(n, dtype=np.int64),
-            all_visible=np.zeros((n, n), dtype=np.int64),
+            all_visible=np.zeros((n, 0), dtype=np.uint8),
             law=c.law.packed(),
+            spans=spans_for(n),
             linear=linear,
             alpha=float(c.alpha),
             tol=float(c.tolerance),
@@ -208,7 +214,7 @@ class BatchedTeam:
         a = self.arrays
         indptr, indices = graph
         if self.gossip is not None:
-            gossip_ages(self.gossip.ages, indptr, indices, a.cap, self.gossip.spare)
+            gossip_ages(self.gossip.ages, indptr, indices, a.cap, self.gossip.spare, a.spans)
             self.gossip.swap()
         if not a.linear:
             return 1
@@ -247,15 +253,16 @@ class BatchedTeam:
         """Every robot's cell and centroid; returns the body-frame commands ``(N, 3)``."""
         obs = self._require_obs()
         a = self.arrays
-        flat, offsets, half = team_cells(a.boundary, a.radius_min, *self.cell_inputs(obs.step))
+        flat, offsets, half = team_cells(
+            a.boundary, a.radius_min, *self.cell_inputs(obs.step), a.spans
+        )
         density = obs.density
         commands = np.empty((self.n, 3))
         if isinstance(density, Uniform | GaussianMixture):
-            gaussian = isinstance(density, GaussianMixture)
-            table = density.table if isinstance(density, GaussianMixture) else NO_TABLE
+            table = density.table if isinstance(density, GaussianMixture) else None
             centroids_and_commands(
                 flat, offsets, half, a.boundary, a.offset, obs.anchor, a.delta, obs.odometry,
-                obs.own_from_world, gaussian, table, a.law, a.centroid, a.converged, commands,
+                obs.own_from_world, table, a.spans, a.law, a.centroid, a.converged, commands,
             )  # fmt: skip
         else:
             # Any other density: its own moments code, on the cells mapped to the world frame.
@@ -279,7 +286,7 @@ class BatchedTeam:
         a = self.arrays
         if self.gossip is None:
             return a.offset, a.ids, a.zeros, a.ids, a.all_visible
-        points, key, stamp = fresh_points(self.gossip.ages, a.history, step, a.max_age)
+        points, key, stamp = fresh_points(self.gossip.ages, a.history, step, a.max_age, a.spans)
         # A robot's own current position is the entry (i, age 0); entries are by key.
         return points, key, stamp, np.flatnonzero(stamp == 0), self.gossip.ages
 
@@ -291,7 +298,7 @@ class BatchedTeam:
         if cells is None:
             a = self.arrays
             flat, offsets, _ = team_cells(
-                a.boundary, a.radius_min, *self.cell_inputs(obs.step)
+                a.boundary, a.radius_min, *self.cell_inputs(obs.step), a.spans
             )
             cells = (flat, offsets)
         self._cells = cells
@@ -350,11 +357,6 @@ class BatchedTeam:
         if self._obs is None:
             raise RuntimeError("BatchedTeam: observe() must be called before exchange or act")
         return self._obs
-
-
-#: The act kernel's table argument where the density is not a mixture (never read; any
-#: width types the same).
-NO_TABLE = np.zeros((0, 0))
 
 
 class RobotView:

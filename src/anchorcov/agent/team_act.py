@@ -63,11 +63,14 @@ def team_cells(
     key: IntArray,
     stamp: IntArray,
     sites: IntArray,
-    view: IntArray,
+    view: np.ndarray,
+    spans: int | None,
 ) -> tuple[FloatArray, IntArray, FloatArray]:
     """Every robot's cell in the anchor-relative frame: its square ``ⁱQ`` of half-width
     ``max(r_i, radius_min)`` rotated by ``θ_i`` about the origin (``Square``'s corners),
-    clipped against the team it sees. Returns ``(flat, offsets, half_widths)``."""
+    clipped against the team it sees (``view``, ``spans``: as
+    :func:`~anchorcov.geometry.voronoi.cells_with_views` reads them). Returns ``(flat,
+    offsets, half_widths)``."""
     n = boundary.shape[0]
     regions = np.empty((4 * n, 2))
     half = np.empty(n)
@@ -85,7 +88,9 @@ def team_cells(
     region_offsets = np.arange(0, 4 * n + 1, 4)
     # One lattice for the team: the largest square's extent (2√2 r at 45°, an upper bound).
     snapped = snap_points(points, 2.0 * math.sqrt(2.0) * top)
-    flat, offsets = cells_with_views(snapped, key, stamp, sites, view, regions, region_offsets)
+    flat, offsets = cells_with_views(
+        snapped, key, stamp, sites, view, regions, region_offsets, spans
+    )
     return flat, offsets, half
 
 
@@ -169,6 +174,16 @@ def team_commands(
 
 
 @njit(cache=True)
+def _copy_points(src: FloatArray, dst: FloatArray) -> None:
+    """``dst[:] = src`` for ``(N, 2)`` arrays of equal shape, element by element: a slice
+    assignment compiles numba's shape-mismatch error formatting (about a second of a first
+    run; issue 15)."""
+    for i in range(src.shape[0]):
+        dst[i, 0] = src[i, 0]
+        dst[i, 1] = src[i, 1]
+
+
+@njit(cache=True)
 def centroids_and_commands(
     flat: FloatArray,
     offsets: IntArray,
@@ -179,25 +194,30 @@ def centroids_and_commands(
     delta: FloatArray,
     odometry: FloatArray,
     own_from_world: FloatArray,
-    gaussian: bool,
-    table: FloatArray,
+    table: FloatArray | None,
+    spans: int | None,
     law: FloatArray,
     centroid: FloatArray,
     converged: np.ndarray,
     commands: FloatArray,
 ) -> None:
     """The rest of the act step for the cells of :func:`team_cells`, in one compiled call, for
-    φ uniform (moments in the anchor-relative frame) or a Gaussian mixture (its table; moments
-    in the world frame): every robot's centroid in its own frame, then its command."""
+    φ uniform (``table`` None; moments in the anchor-relative frame) or a Gaussian mixture (its
+    table; moments in the world frame, ``spans`` their threads): every robot's centroid in its
+    own frame, then its command. The density is told by the table's *type*, so a uniform run
+    never compiles the mixture kernels (numba prunes ``table is None`` by type)."""
     n = boundary.shape[0]
     mass = np.empty(n)
     first = np.empty((n, 2))
-    if gaussian:
+    if table is not None:
         own_flat = to_own_frames(flat, offsets, anchor, delta)
         world_flat, about = own_to_world(own_flat, offsets, own_from_world, odometry[:, :2])
-        mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first)
+        if spans is None:
+            mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first, None)
+        else:
+            mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first, spans)
         world_c = centroids_packed(world_flat, offsets, about, mass, first)
-        centroid[:] = world_to_own(world_c, own_from_world)
+        _copy_points(world_to_own(world_c, own_from_world), centroid)
     else:
         for i in range(n):
             a, fx, fy, _ = _moments_about(
@@ -208,7 +228,7 @@ def centroids_and_commands(
             first[i, 1] = fy
         rel = centroids_packed(flat, offsets, offset, mass, first)
         # Back to each robot's own frame, one point per robot.
-        centroid[:] = to_own_frames(rel, np.arange(n + 1), anchor, delta)
+        _copy_points(to_own_frames(rel, np.arange(n + 1), anchor, delta), centroid)
     team_commands(
         law, centroid, offsets, half, boundary, anchor, delta, odometry, converged, commands
     )

@@ -112,8 +112,10 @@ def consensus_rounds(
     sent_sum = np.empty(n)
     used = 0
     while True:
-        sent_sum[:] = weight_sum
         for j in range(n):
+            # Element by element: a slice assignment compiles numba's shape-mismatch error
+            # formatting (about a second of a first run; issue 15).
+            sent_sum[j] = weight_sum[j]
             radius[j] = state[j, 0]
             angle[j] = math.atan2(state[j, 2], state[j, 1])
             resultant = min(math.hypot(state[j, 1], state[j, 2]), 1.0)

@@ -224,12 +224,20 @@ def _init_worker(threads: int) -> None:
     threading.Thread(
         target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True
     ).start()
-    # The compiled kernels run parallel loops on every core by default; a pool of workers
-    # already uses the cores, and more threads than cores only contend. Results do not depend
-    # on the thread count (each parallel loop writes disjoint slots).
+    # A pool of workers already uses the cores: each worker runs its kernels on `threads`
+    # threads (one, unless the user set NUMBA_NUM_THREADS), so that two workers on two cores
+    # do not start four threads that contend (issue 15 measured a 100x slower step). With one
+    # thread the kernels also take their serial paths (geometry._parallel.spans_for), which
+    # give the same bits.
     import numba
 
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+
+
+def worker_threads() -> int:
+    """Threads per pool worker: 1, or ``NUMBA_NUM_THREADS`` where the user set it."""
+    told = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+    return int(told) if told.isdigit() and int(told) > 0 else 1
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
@@ -290,7 +298,7 @@ def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOu
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=_init_worker,
-        initargs=((os.cpu_count() or 1) // workers,),
+        initargs=(worker_threads(),),
     )
     finished = False
     # Ctrl-C and SIGTERM become a flag here: ``concurrent.futures.wait`` takes every pending

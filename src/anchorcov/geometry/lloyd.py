@@ -10,6 +10,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from ._checks import check_finite_result, check_moment_extent, integer, real_scalar
+from ._parallel import spans_for
 from .density import Density, Uniform
 from .moments import cell_moments_packed, centroids_packed
 from .polygon import FloatArray, _moments_about
@@ -42,7 +43,10 @@ def _checked_density(density: object, name: str) -> Density:
 
 
 def _cost(p: FloatArray, region: ConvexPolygon, density: Density) -> float:
-    flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
+    n = p.shape[0]
+    flat, offsets = voronoi_cells_packed(
+        p, region.kernel_vertices, np.arange(n, dtype=np.int64), spans_for(n)
+    )
     return cell_moments_packed(flat, offsets, density, p).total_cost
 
 
@@ -62,18 +66,18 @@ def partition_cost(points: ArrayLike, region: ConvexPolygon, density: Density) -
 
 @njit(cache=True)
 def _lloyd_uniform(
-    p: FloatArray, region: FloatArray, tol: float, max_iter: int
+    p: FloatArray, region: FloatArray, tol: float, max_iter: int, spans: int | None
 ) -> tuple[FloatArray, int, bool]:
     """:func:`lloyd` for φ ≡ 1 without the cost record, in one compiled loop: the same cells
-    (:func:`voronoi_cells_packed`), centroids (:func:`centroids_packed` of the exact polygon
-    moments) and stopping rule."""
+    (:func:`voronoi_cells_packed`, ``spans`` its threads), centroids (:func:`centroids_packed`
+    of the exact polygon moments) and stopping rule."""
     n = p.shape[0]
     index = np.arange(n)
     area = np.empty(n)
     first = np.empty((n, 2))
     iterations = 0
     while True:
-        flat, offsets = voronoi_cells_packed(p, region, index)
+        flat, offsets = voronoi_cells_packed(p, region, index, spans)
         for i in range(n):
             a, fx, fy, _ = _moments_about(flat[offsets[i] : offsets[i + 1]], p[i, 0], p[i, 1])
             area[i] = a
@@ -133,16 +137,19 @@ def lloyd(
     if isinstance(density, Uniform) and not record_costs:
         # The whole iteration compiled: for small teams the Python around each step cost
         # more than the geometry.
-        p, iterations, converged = _lloyd_uniform(p, region.vertices, tol, max_iter)
+        p, iterations, converged = _lloyd_uniform(
+            p, region.kernel_vertices, tol, max_iter, spans_for(p.shape[0])
+        )
         final = np.array([_cost(p, region, density)])
         check_finite_result("lloyd", cost=final)
         return LloydResult(p, final, iterations, converged)
     index = np.arange(p.shape[0], dtype=np.int64)
+    spans = spans_for(p.shape[0])
     costs: list[float] = []
     converged = False
     iterations = 0
     while True:
-        flat, offsets = voronoi_cells_packed(p, region.vertices, index)
+        flat, offsets = voronoi_cells_packed(p, region.kernel_vertices, index, spans)
         m = cell_moments_packed(flat, offsets, density, p, need_cost=record_costs)
         if record_costs:
             costs.append(m.total_cost)

@@ -43,12 +43,14 @@ EMPTY: FloatArray = np.zeros((0, 2))
 
 
 def as_polygon(vertices: ArrayLike, name: str = "polygon") -> FloatArray:
-    """Validate and return a ``(k, 2)`` float64 C-contiguous vertex array of finite reals
-    (``name`` is the argument the messages name)."""
+    """Validate and return a ``(k, 2)`` float64 C-contiguous, writable vertex array of finite
+    reals (``name`` is the argument the messages name). A read-only input (a region's
+    ``vertices``) is copied: numba types read-only arrays apart, and the kernels this feeds
+    would compile a second time for them."""
     v = real_array(vertices, name)
     if v.ndim != 2 or v.shape[1] != 2:
         raise ValueError(f"{name}: vertices must have shape (k, 2); got {v.shape}")
-    return v
+    return v if v.flags.writeable else v.copy()
 
 
 def pack(cells: Sequence[ArrayLike]) -> tuple[FloatArray, IntArray]:

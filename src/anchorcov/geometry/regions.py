@@ -8,6 +8,7 @@ anchor, rotated by ``θ*`` in the common heading reference (NOTES §4).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,7 +45,8 @@ class ConvexPolygon:
             raise ValueError("ConvexPolygon: vertices enclose zero area")
         if area < 0:
             v = v[::-1]
-        v = np.ascontiguousarray(v)
+        # Always a copy: the region freezes its own vertices below, never the caller's array.
+        v = np.array(v, dtype=np.float64, order="C")
         edges = np.roll(v, -1, axis=0) - v
         cross = (
             edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1]
@@ -70,6 +72,16 @@ class ConvexPolygon:
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "normals", normals)
         object.__setattr__(self, "offsets", offsets)
+
+    @cached_property
+    def kernel_vertices(self) -> FloatArray:
+        """The vertices as a writable copy, for compiled kernels only (they never write to it).
+
+        :attr:`vertices` is read-only so that the region cannot change under its normals; but
+        numba types a read-only array apart from a writable one, and every kernel handed one
+        would compile a second time (issue 15 measured 14 such compiles, 33 s of a first
+        run)."""
+        return self.vertices.copy()
 
     @property
     def area(self) -> float:

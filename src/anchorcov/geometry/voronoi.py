@@ -20,12 +20,13 @@ them, possibly an empty cell (shape ``(0, 2)``).
 
 **Reference and index.** :func:`_cell_into` is the reference: it sorts all ``N`` candidates by
 the computed ``d_j = fl(Δx² + Δy²)`` (ties by index) and walks them in that order, which costs
-``O(N log N)`` per cell. For larger teams the same walk is driven by a uniform grid (built per
-call by a counting sort, about :data:`GRID_POINTS_PER_CELL` points per grid cell): the grid
-cells around ``p_i`` are visited in square rings ``m = 0, 1, 2, …``; visited points wait in a
-queue, and after each ring those with ``d_j`` below a lower bound ``L_m`` on the ``d`` of every
-point not yet visited are taken in ``(d_j, index)`` order. The result is **bit-for-bit** the
-reference's, because the index changes *which points are looked at*, never the arithmetic:
+``O(N log N)`` per cell; the tests hold the kernels to it. Every run drives the same walk by a
+uniform grid (built per call by a counting sort, about :data:`GRID_POINTS_PER_CELL` points per
+grid cell), whatever the team's size, so one path is compiled: the grid cells around ``p_i`` are
+visited in square rings ``m = 0, 1, 2, …``; visited points wait in a queue, and after each ring
+those with ``d_j`` below a lower bound ``L_m`` on the ``d`` of every point not yet visited are
+taken in ``(d_j, index)`` order. The result is **bit-for-bit** the reference's, because the
+index changes *which points are looked at*, never the arithmetic:
 
 * The grid lines ``b_0 < b_1 < …`` are stored floating-point numbers and a point's grid cell
   ``g`` is decided by exact comparisons (``b_g ≤ x < b_{g+1}``). An unvisited point lies beyond
@@ -58,12 +59,12 @@ from numba import njit, prange
 from numpy.typing import ArrayLike
 
 from ._checks import check_reach, integer, points_array
+from ._parallel import spans_for
 from .polygon import FloatArray, IntArray, clip_into, unpack
 from .regions import ConvexPolygon
 
 __all__ = [
     "GRID_POINTS_PER_CELL",
-    "INDEX_MIN_POINTS",
     "RESCALE_EXPONENT",
     "SNAP_BITS",
     "cells_with_views",
@@ -77,10 +78,6 @@ __all__ = [
 #: Generators closer than 2⁻⁴⁰ (≈ 1e-12) of the region's size are indistinguishable.
 SNAP_BITS = 40
 
-#: From this many generators on, :func:`voronoi_cells_packed` uses the grid index (measured
-#: crossover on a 2-core machine; both paths give bit-identical cells).
-INDEX_MIN_POINTS = 12
-
 #: Target mean number of generators per grid cell of the index.
 GRID_POINTS_PER_CELL = 2.0
 
@@ -92,11 +89,9 @@ RESCALE_EXPONENT = 200
 # The far² test for discarding a visited point keeps this relative margin: clipping can only
 # shrink the cell, but rounding may move a new vertex outwards by a few ulps per clip.
 _FAR_MARGIN = 1.0 + 1e-6
-# Queries walked in parallel spans (cells_with_views and the grid path of
-# voronoi_cells_packed): at most _MAX_SPANS (fixed, not the thread count, so that the compiled
-# code caches), of at least _SPAN_MIN queries each, and each cell copied back through a slot of
-# _SLOT vertices (a cell with more is walked again).
-_MAX_SPANS = 16
+# Queries walked in parallel spans (a caller's ``spans``, at most): each span of at least
+# _SPAN_MIN queries, and each cell copied back through a slot of _SLOT vertices (a cell with more
+# is walked again).
 _SPAN_MIN = 8
 _SLOT = 24
 
@@ -342,8 +337,7 @@ def _walk_queries(
     gstamp: IntArray,
     sites: IntArray,
     site_tie: IntArray,
-    view: IntArray,
-    all_visible: bool,
+    view: np.ndarray,
     regions_flat: FloatArray,
     rlo: IntArray,
     rhi: IntArray,
@@ -353,7 +347,8 @@ def _walk_queries(
     Query ``c`` is the cell of ``points[sites[c]]`` (grid cell ``pcell``) in the region
     ``regions_flat[rlo[c] : rhi[c]]``. Grid slot ``s`` holds the point ``(gx[s], gy[s])`` with
     tie key ``gtie[s]`` (index or robot key; the coincident rank counts keys below
-    ``site_tie[c]``), visible iff ``all_visible`` or ``view[c, gtie[s]] == gstamp[s]``. See the
+    ``site_tie[c]``), visible iff ``view`` has no columns (every point is) or ``view[c, gtie[s]]
+    == gstamp[s]``; ``view`` is uint8 (gossip ages), so there is one signature. See the
     module docstring for why every step equals the reference's. All of the walk is written out
     in this one function: helpers taking arrays would either be real calls or, inlined by
     Numba, pay reference counting per use.
@@ -362,6 +357,7 @@ def _walk_queries(
     nq = sites.shape[0]
     nxg = bx.shape[0]
     nyg = by.shape[0]
+    all_visible = view.shape[1] == 0
     cap = n + 3
     for c in range(nq):
         cap = max(cap, rhi[c] - rlo[c] + n + 3)
@@ -383,7 +379,7 @@ def _walk_queries(
         for v in range(k):
             buf[0, v, 0] = regions_flat[rlo[c] + v, 0] - px
             buf[0, v, 1] = regions_flat[rlo[c] + v, 1] - py
-        w = 0
+        w = np.int64(0)  # not the literal 0: _clip_buf would compile once for it, once for int64
         if k < 3:
             k = 0
         far2 = 0.0
@@ -549,7 +545,9 @@ def _walk_queries(
         used = offsets[c]
         if used + k > flat.shape[0]:
             grown = np.empty((max(2 * flat.shape[0], used + k), 2))
-            grown[:used] = flat[:used]
+            for v in range(used):  # not a slice assignment: see team_consensus.consensus_rounds
+                grown[v, 0] = flat[v, 0]
+                grown[v, 1] = flat[v, 1]
             flat = grown
         for v in range(k):
             flat[used + v, 0] = buf[w, v, 0] + px
@@ -563,7 +561,8 @@ def _walk_queries(
 def _cells_all_pairs(
     points: FloatArray, region: FloatArray, indices: IntArray
 ) -> tuple[FloatArray, IntArray]:
-    """The reference path: :func:`_cell_into` for each index (``points`` already snapped)."""
+    """The reference: :func:`_cell_into` for each index (``points`` already snapped). The
+    tests check the grid walk against it; no run calls it (one path compiles, not two)."""
     n = points.shape[0]
     cap = region.shape[0] + n + 3
     buf_a = np.empty((cap, 2))
@@ -583,58 +582,53 @@ def _cells_all_pairs(
 
 
 @njit(cache=True)
-def _cells_indexed(
-    points: FloatArray, region: FloatArray, indices: IntArray
-) -> tuple[FloatArray, IntArray]:
-    """The grid path, bit-identical to :func:`_cells_all_pairs` (``points`` already snapped)."""
-    n = points.shape[0]
-    bx, by, start, perm, cell = _build_grid(points, GRID_POINTS_PER_CELL)
-    gx = np.empty(n)
-    gy = np.empty(n)
-    for s in range(n):
-        gx[s] = points[perm[s], 0]
-        gy[s] = points[perm[s], 1]
-    m = indices.shape[0]
-    no_view = np.zeros((m, 1), dtype=np.int64)  # every point is visible: never read
-    rlo = np.zeros(m, dtype=np.int64)
-    rhi = np.full(m, region.shape[0], dtype=np.int64)
-    return _walk_spans(
-        points, bx, by, start, cell, gx, gy, perm, perm, indices, indices, no_view, True,
-        region, rlo, rhi,
-    )  # fmt: skip
-
-
-@njit(cache=True)
 def voronoi_cells_packed(
-    points: FloatArray, region: FloatArray, indices: IntArray
+    points: FloatArray, region: FloatArray, indices: IntArray, spans: int | None
 ) -> tuple[FloatArray, IntArray]:
     """Cells of ``points[indices]`` among all ``points``, packed as ``(flat, offsets)``.
 
-    Small teams (fewer than :data:`INDEX_MIN_POINTS`) take the all-pairs reference, larger
-    ones the grid index; both give the same bits. A region whose extent is beyond
-    ``2^±RESCALE_EXPONENT`` is worked on scaled by a power of two (exact), so its squared
-    distances stay normal floats. Inputs are trusted (finite, ``(N, 2)``, a convex
-    counter-clockwise region, generators within 1e10 region sizes of it): the public
-    :func:`voronoi_cells` checks them.
+    Snaps the generators, builds the grid index and walks it (the module docstring: the same
+    bits as the all-pairs reference :func:`_cell_into`, for any team size). ``spans``: None
+    walks the queries in one loop, an integer in up to that many parallel spans
+    (:func:`~anchorcov.geometry._parallel.spans_for`; same bits). A region whose extent is
+    beyond ``2^±RESCALE_EXPONENT`` is worked on scaled by a power of two (exact), so its
+    squared distances stay normal floats. Inputs are trusted (finite, ``(N, 2)``, a convex
+    counter-clockwise region, generators within 1e10 region sizes of it, writable C arrays:
+    a read-only array is a numba type of its own and would compile all of this again); the
+    public :func:`voronoi_cells` checks them.
     """
     span = max(region[:, 0].max() - region[:, 0].min(), region[:, 1].max() - region[:, 1].min())
     exponent = math.frexp(span)[1]
-    if abs(exponent) <= RESCALE_EXPONENT:
-        return _cells_packed(points, region, indices)
-    down = math.ldexp(1.0, -exponent)
-    flat, offsets = _cells_packed(points * down, region * down, indices)
-    return flat * math.ldexp(1.0, exponent), offsets
-
-
-@njit(cache=True)
-def _cells_packed(
-    points: FloatArray, region: FloatArray, indices: IntArray
-) -> tuple[FloatArray, IntArray]:
-    """:func:`voronoi_cells_packed` at the given scale: snap, then the reference or the index."""
-    points = _snap(points, region)
-    if points.shape[0] < INDEX_MIN_POINTS:
-        return _cells_all_pairs(points, region, indices)
-    return _cells_indexed(points, region, indices)
+    scaled = abs(exponent) > RESCALE_EXPONENT
+    down = math.ldexp(1.0, -exponent) if scaled else 1.0
+    # Scaling by a power of two is exact; unscaled inputs are used as they are (no copy).
+    work_points = points * down if scaled else points
+    work_region = region * down if scaled else region
+    snapped = _snap(work_points, work_region)
+    n = snapped.shape[0]
+    bx, by, start, perm, cell = _build_grid(snapped, GRID_POINTS_PER_CELL)
+    gx = np.empty(n)
+    gy = np.empty(n)
+    for s in range(n):
+        gx[s] = snapped[perm[s], 0]
+        gy[s] = snapped[perm[s], 1]
+    m = indices.shape[0]
+    every = np.zeros((m, 0), dtype=np.uint8)  # no columns: every point is visible
+    rlo = np.zeros(m, dtype=np.int64)
+    rhi = np.full(m, work_region.shape[0], dtype=np.int64)
+    if spans is None:
+        flat, offsets = _walk_queries(
+            snapped, bx, by, start, cell, gx, gy, perm, perm, indices, indices, every,
+            work_region, rlo, rhi,
+        )  # fmt: skip
+    else:
+        flat, offsets = _walk_spans(
+            snapped, bx, by, start, cell, gx, gy, perm, perm, indices, indices, every,
+            work_region, rlo, rhi, spans,
+        )  # fmt: skip
+    if scaled:
+        flat = flat * math.ldexp(1.0, exponent)
+    return flat, offsets
 
 
 @njit(cache=True)
@@ -643,18 +637,21 @@ def cells_with_views(
     key: IntArray,
     stamp: IntArray,
     sites: IntArray,
-    view: IntArray,
+    view: np.ndarray,
     regions_flat: FloatArray,
     region_offsets: IntArray,
+    spans: int | None,
 ) -> tuple[FloatArray, IntArray]:
     """Cells of many queries, each with its own region and its own view of the team.
 
     ``points (P, 2)`` are generators already snapped (:func:`snap_points`), ``key (P,)`` in
     ``[0, K)`` says which robot a point is and ``stamp (P,)`` when it was measured. Query ``c``
-    sees point ``p`` iff ``view[c, key[p]] == stamp[p]`` (``view (C, K)``; at most one point
-    per key may be visible to a query, else ties between them are unspecified); its own
+    sees point ``p`` iff ``view[c, key[p]] == stamp[p]`` (``view (C, K)`` uint8, the gossip
+    ages; at most one point per key may be visible to a query, else ties between them are
+    unspecified), or sees every point when ``view`` has no columns (``(C, 0)``); its own
     generator is ``points[sites[c]]``, which it must see; its convex counter-clockwise region is
-    ``regions_flat[region_offsets[c] : region_offsets[c + 1]]``.
+    ``regions_flat[region_offsets[c] : region_offsets[c + 1]]``. ``spans`` as in
+    :func:`voronoi_cells_packed`.
 
     Returns the cells packed as ``(flat (W, 2), offsets (C + 1,))``; cell ``c`` is bit-identical
     to ``_cell_into(visible, r, region_c, …)`` where ``visible`` are the points query ``c`` sees
@@ -666,12 +663,13 @@ def cells_with_views(
     n = points.shape[0]
     nq = sites.shape[0]
     nkeys = view.shape[1]
+    every = nkeys == 0
     if points.ndim != 2 or points.shape[1] != 2 or key.shape[0] != n or stamp.shape[0] != n:
         raise ValueError("cells_with_views: points (P, 2), key (P,) and stamp (P,) disagree")
     if view.shape[0] != nq or region_offsets.shape[0] != nq + 1:
         raise ValueError("cells_with_views: sites (C,), view (C, K), region_offsets (C + 1,)")
     for p in range(n):
-        if not 0 <= key[p] < nkeys:
+        if not every and not 0 <= key[p] < nkeys:
             raise ValueError("cells_with_views: key must lie in [0, K)")
     for c in range(nq):
         if not 0 <= region_offsets[c] <= region_offsets[c + 1] <= regions_flat.shape[0]:
@@ -679,7 +677,7 @@ def cells_with_views(
         i = sites[c]
         if not 0 <= i < n:
             raise ValueError("cells_with_views: sites must index points")
-        if view[c, key[i]] != stamp[i]:
+        if not every and view[c, key[i]] != stamp[i]:
             raise ValueError("cells_with_views: a query must see its own site")
     offsets = np.zeros(nq + 1, dtype=np.int64)
     if n == 0 or nq == 0:
@@ -699,9 +697,14 @@ def cells_with_views(
         site_key[c] = key[sites[c]]
     rlo = region_offsets[:-1]
     rhi = region_offsets[1:]
+    if spans is None:
+        return _walk_queries(
+            points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view,
+            regions_flat, rlo, rhi,
+        )  # fmt: skip
     return _walk_spans(
-        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, False,
-        regions_flat, rlo, rhi,
+        points, bx, by, start, cell, gx, gy, gkey, gstamp, sites, site_key, view, regions_flat,
+        rlo, rhi, spans,
     )  # fmt: skip
 
 
@@ -718,14 +721,15 @@ def _walk_spans(
     gstamp: IntArray,
     sites: IntArray,
     site_tie: IntArray,
-    view: IntArray,
-    all_visible: bool,
+    view: np.ndarray,
     regions_flat: FloatArray,
     rlo: IntArray,
     rhi: IntArray,
+    spans: int,
 ) -> tuple[FloatArray, IntArray]:
-    """:func:`_walk_queries` over contiguous spans of the queries in parallel (at most
-    _MAX_SPANS, each of at least _SPAN_MIN queries; fewer queries are walked serially).
+    """:func:`_walk_queries` over up to ``spans`` contiguous spans of the queries in parallel
+    threads, each of at least _SPAN_MIN queries. Compiled only for callers handed an integer
+    ``spans`` (large teams; :mod:`~anchorcov.geometry._parallel`).
 
     A query's walk reads only shared inputs and its own scratch, so each cell is the same
     bits whichever span or thread computes it (tested against the serial walk). Spans hand
@@ -733,12 +737,7 @@ def _walk_spans(
     again alone, then everything is packed in query order.
     """
     nq = sites.shape[0]
-    nspan = min(max(nq // _SPAN_MIN, 1), _MAX_SPANS)
-    if nspan == 1:
-        return _walk_queries(
-            points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites, site_tie, view,
-            all_visible, regions_flat, rlo, rhi,
-        )  # fmt: skip
+    nspan = min(max(nq // _SPAN_MIN, 1), spans)
     count = np.zeros(nq, dtype=np.int64)
     slots = np.empty((nq, _SLOT, 2))
     for k in prange(nspan):
@@ -746,7 +745,7 @@ def _walk_spans(
         c1 = (k + 1) * nq // nspan
         flat, offsets = _walk_queries(
             points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c0:c1], site_tie[c0:c1],
-            view[c0:c1], all_visible, regions_flat, rlo[c0:c1], rhi[c0:c1],
+            view[c0:c1], regions_flat, rlo[c0:c1], rhi[c0:c1],
         )  # fmt: skip
         for c in range(c1 - c0):
             m = offsets[c + 1] - offsets[c]
@@ -764,7 +763,7 @@ def _walk_spans(
         else:
             flat, _ = _walk_queries(
                 points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c : c + 1],
-                site_tie[c : c + 1], view[c : c + 1], all_visible, regions_flat, rlo[c : c + 1],
+                site_tie[c : c + 1], view[c : c + 1], regions_flat, rlo[c : c + 1],
                 rhi[c : c + 1],
             )  # fmt: skip
             out[out_offsets[c] : out_offsets[c + 1]] = flat
@@ -798,7 +797,10 @@ def voronoi_cells(points: ArrayLike, region: ConvexPolygon) -> list[FloatArray]:
     wrong by more than about 1e-6 of the region).
     """
     p = checked_generators(points, region, "voronoi_cells")
-    flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
+    n = p.shape[0]
+    flat, offsets = voronoi_cells_packed(
+        p, region.kernel_vertices, np.arange(n, dtype=np.int64), spans_for(n)
+    )
     return unpack(flat, offsets)
 
 
@@ -811,6 +813,6 @@ def voronoi_cell(points: ArrayLike, index: int, region: ConvexPolygon) -> FloatA
     if not -p.shape[0] <= index < p.shape[0]:
         raise IndexError(f"voronoi_cell: index {index} out of range for {p.shape[0]} points")
     flat, offsets = voronoi_cells_packed(
-        p, region.vertices, np.array([index % p.shape[0]], dtype=np.int64)
+        p, region.kernel_vertices, np.array([index % p.shape[0]], dtype=np.int64), None
     )
     return flat[offsets[0] : offsets[1]].copy()

@@ -33,7 +33,7 @@ from numba.experimental.structref import _Utils
 
 from ..agent.gossip import fresh_points, gossip_ages
 from ..agent.observation import TeamObservation
-from ..agent.team import NO_TABLE, BatchedTeam
+from ..agent.team import BatchedTeam
 from ..agent.team_act import centroids_and_commands, observe_offsets, team_cells
 from ..agent.team_consensus import consensus_rounds
 from ..geometry import GaussianMixture, Uniform
@@ -133,8 +133,8 @@ def _engine_step(
     heading_base: FloatArray,
     initial: bool,
     step: int,
-    known: np.ndarray,
-    known_next: np.ndarray,
+    known: np.ndarray | None,
+    known_next: np.ndarray | None,
     indptr: IntArray,
     indices: IntArray,
     max_rounds: int,
@@ -145,7 +145,9 @@ def _engine_step(
     are copied into ``flat_out``/``offsets_out`` when they fit (else the count is −1 and the
     caller recomputes them, the same pure function of the state this leaves). ``fx`` holds
     what stays the same from step to step: the world's sensing arrays, the team's arrays and
-    this step's buffers, by name (:meth:`FusedStep._pack`)."""
+    this step's buffers, by name (:meth:`FusedStep._pack`). ``known`` is None on a complete
+    graph (no gossip) and ``fx.table`` None for a uniform density: numba prunes those branches
+    by type, so a run compiles only the gossip and density code it uses."""
     n = poses.shape[0]
     odom, own_from_world = fx.odom, fx.own_from_world
     anchor_own, heading = fx.anchor_own, fx.heading
@@ -166,11 +168,15 @@ def _engine_step(
     # BatchedTeam.observe.
     delta, offset, history = fx.delta, fx.offset, fx.history
     observe_offsets(heading, odom, anchor_own, delta, offset)
-    history[step % history.shape[0]] = offset
+    # Element by element, as below: slice assignments would compile numba's shape-mismatch
+    # error formatting (about a second of a first run; issue 15).
+    slot = history[step % history.shape[0]]
+    for i in range(n):
+        slot[i, 0] = offset[i, 0]
+        slot[i, 1] = offset[i, 1]
     # BatchedTeam.exchange (the caller swaps the gossip buffers afterwards).
-    gossip = known.shape[0] > 0
-    if gossip:
-        gossip_ages(known, indptr, indices, fx.cap, known_next)
+    if known is not None and known_next is not None:
+        gossip_ages(known, indptr, indices, fx.cap, known_next, fx.spans)
     used = 1
     if fx.linear:
         used = consensus_rounds(
@@ -179,24 +185,28 @@ def _engine_step(
         )  # fmt: skip
     # BatchedTeam.act (two calls for the cells: the views' dtypes differ).
     boundary, radius_min = fx.boundary, fx.radius_min
-    if gossip:
-        points, key, stamp = fresh_points(known_next, history, step, fx.max_age)
+    if known is not None and known_next is not None:
+        points, key, stamp = fresh_points(known_next, history, step, fx.max_age, fx.spans)
         sites = np.flatnonzero(stamp == 0)
         flat, offsets, half = team_cells(
-            boundary, radius_min, points, key, stamp, sites, known_next
+            boundary, radius_min, points, key, stamp, sites, known_next, fx.spans
         )
     else:
         flat, offsets, half = team_cells(
-            boundary, radius_min, offset, fx.ids, fx.zeros, fx.ids, fx.all_visible
+            boundary, radius_min, offset, fx.ids, fx.zeros, fx.ids, fx.all_visible, fx.spans
         )
     centroids_and_commands(
         flat, offsets, half, boundary, offset, anchor_own, delta, odom, own_from_world,
-        fx.gaussian, fx.table, fx.law, fx.centroid, fx.converged, fx.commands,
+        fx.table, fx.spans, fx.law, fx.centroid, fx.converged, fx.commands,
     )  # fmt: skip
     nv = flat.shape[0]
     if nv <= fx.flat_out.shape[0]:
-        fx.flat_out[:nv] = flat
-        fx.offsets_out[:] = offsets
+        flat_out, offsets_out = fx.flat_out, fx.offsets_out
+        for v in range(nv):
+            flat_out[v, 0] = flat[v, 0]
+            flat_out[v, 1] = flat[v, 1]
+        for i in range(n + 1):
+            offsets_out[i] = offsets[i]
     else:
         nv = -1
     # World.advance.
@@ -228,8 +238,7 @@ class FusedStep:
         p = world.params
         density = p.density
         self._density = density
-        self._gaussian = isinstance(density, GaussianMixture)
-        self._table = density.table if isinstance(density, GaussianMixture) else NO_TABLE
+        self._table = density.table if isinstance(density, GaussianMixture) else None
         self._odom = np.empty((n, 3))
         self._own_from_world = np.empty((n, 3))
         self._anchor_own = np.empty((n, 2))
@@ -239,7 +248,6 @@ class FusedStep:
         self._sigmas = np.zeros(n) if exact_global else world.sensing.sigmas
         self._heading_sigma = 0.0 if exact_global else p.heading_sigma
         self._zero_noise = np.zeros((n, 2))
-        self._no_known = np.zeros((0, 0), dtype=np.uint8)
         # Room for the cells of a typical step (a bounded Voronoi cell averages under six
         # vertices); a step that needs more recomputes them once and the room grows.
         self._flat = np.empty((8 * n + 16, 2))
@@ -262,7 +270,6 @@ class FusedStep:
             "own_from_world": self._own_from_world,
             "anchor_own": self._anchor_own,
             "heading": self._heading,
-            "gaussian": self._gaussian,
             "table": self._table,
             "commands": self._commands,
             "flat_out": self._flat,
@@ -285,8 +292,8 @@ class FusedStep:
         anchor = sensing.anchor_start if sensing.static_anchor else world.anchor
         team.weigh(self._sigmas)
         gossip = team.gossip
-        known = self._no_known if gossip is None else gossip.ages
-        spare = self._no_known if gossip is None else gossip.spare
+        known = None if gossip is None else gossip.ages
+        spare = None if gossip is None else gossip.spare
         indptr, indices = graph
         poses_out = np.empty_like(world.poses)
         used, nv = _engine_step(

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..geometry import ConvexPolygon, Density, cell_moments_packed, lloyd, voronoi_cells_packed
+from ..geometry._parallel import spans_for
 from ..geometry.polygon import FloatArray
 
 __all__ = ["coverage_state", "optimal_cost"]
@@ -21,7 +22,10 @@ def coverage_state(
 ) -> tuple[float, FloatArray]:
     """``H(p)`` and every robot's distance to its true Voronoi centroid."""
     p = np.ascontiguousarray(positions, dtype=np.float64)
-    flat, offsets = voronoi_cells_packed(p, region.vertices, np.arange(p.shape[0], dtype=np.int64))
+    n = p.shape[0]
+    flat, offsets = voronoi_cells_packed(
+        p, region.kernel_vertices, np.arange(n, dtype=np.int64), spans_for(n)
+    )
     m = cell_moments_packed(flat, offsets, density, p)
     return m.total_cost, np.hypot(*(m.centroid - p).T)
 

@@ -245,8 +245,9 @@ def _build_slices(work: np.ndarray, n: int, brk: np.ndarray, sl: np.ndarray) -> 
     orientation works: the two chains from the lowest to the highest vertex are merged.
     """
     v = work[3]
-    imin = 0
-    imax = 0
+    # Run-time integers, not literals: each literal combination is a signature of _chain.
+    imin = np.int64(0)
+    imax = np.int64(0)
     for i in range(1, n):
         if v[i] < v[imin]:
             imin = i
@@ -254,8 +255,8 @@ def _build_slices(work: np.ndarray, n: int, brk: np.ndarray, sl: np.ndarray) -> 
             imax = i
     if not v[imax] > v[imin]:
         return 0
-    na = _chain(work, 4, n, imin, imax, 1)
-    nb = _chain(work, 6, n, imin, imax, -1)
+    na = _chain(work, np.int64(4), n, imin, imax, np.int64(1))
+    nb = _chain(work, np.int64(6), n, imin, imax, np.int64(-1))
     au = work[4]
     av = work[5]
     bu = work[6]

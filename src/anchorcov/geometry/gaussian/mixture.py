@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .._parallel import spans_for
 from ._common import _D_UNDERFLOW, _EPS, _upper_tail
 from .accurate import _component, _scratch
 from .cubature import _small_component
@@ -76,7 +77,8 @@ def _mixture_span(
     docs/gaussian.md, "The dispatcher".
     """
     ncomp = table.shape[0]
-    nmax = 3
+    # np.int64, not the literal 3: _scratch(nmax) would compile once for each (issue 15).
+    nmax = np.int64(3)
     for c in range(c_lo, c_hi):
         nmax = max(nmax, offsets[c + 1] - offsets[c])
     zbuf = np.empty((ncomp, 2, nmax))
@@ -259,14 +261,13 @@ def _mixture_span(
         stats[2] += ncomp - ndone
 
 
-# Spans of cells run in parallel: at most this many (a fixed number, not the thread count, so
-# that the compiled code can be cached; docs/gaussian.md, "The dispatcher"), each a span of at
-# least _SPAN_MIN cells (a span allocates its own scratch, about a microsecond).
+# Spans of cells run in parallel (a caller's ``spans``, at most; docs/gaussian.md, "The
+# dispatcher"), each a span of at least _SPAN_MIN cells (a span allocates its own scratch, about
+# a microsecond).
 _SPAN_MIN = 2
-_MAX_SPANS = 16
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, error_model="numpy")
 def _mixture_core(
     flat: np.ndarray,
     offsets: np.ndarray,
@@ -278,20 +279,48 @@ def _mixture_core(
     stats: np.ndarray,
     mode: int,
     need_cost: bool,
+    spans: int | None,
 ) -> None:
-    """:func:`_mixture_span` over every cell, contiguous spans of cells in parallel threads.
+    """:func:`_mixture_span` over every cell: in one loop (``spans`` None), or in up to
+    ``spans`` contiguous spans of cells in parallel threads (:func:`_mixture_spans`, compiled
+    only for callers that pass an integer; :mod:`anchorcov.geometry._parallel`).
+
+    ``mode`` and ``need_cost`` must reach here as run-time values, never constants: numba
+    would compile the whole tree below once more for every literal combination.
+    """
+    if spans is None:
+        _mixture_span(
+            flat, offsets, about, table, mass, first, cost, stats, mode, need_cost, np.int64(0),
+            np.int64(offsets.shape[0] - 1),
+        )  # fmt: skip
+    else:
+        _mixture_spans(
+            flat, offsets, about, table, mass, first, cost, stats, mode, need_cost, spans
+        )
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _mixture_spans(
+    flat: np.ndarray,
+    offsets: np.ndarray,
+    about: np.ndarray,
+    table: np.ndarray,
+    mass: np.ndarray,
+    first: np.ndarray,
+    cost: np.ndarray,
+    stats: np.ndarray,
+    mode: int,
+    need_cost: bool,
+    spans: int,
+) -> None:
+    """:func:`_mixture_span` over up to ``spans`` contiguous spans of cells, in threads.
 
     Each cell's moments depend on that cell alone and are written to its own slots, so the
-    result is the same bits for any number of threads (tested); ``stats`` is summed over the
-    spans (see :func:`_mixture_span` for what it counts).
+    result is the same bits for any number of threads or spans (tested); ``stats`` is summed
+    over the spans (see :func:`_mixture_span` for what it counts).
     """
     ncell = offsets.shape[0] - 1
-    nspan = min(max(ncell // _SPAN_MIN, 1), _MAX_SPANS)
-    if nspan == 1:
-        _mixture_span(
-            flat, offsets, about, table, mass, first, cost, stats, mode, need_cost, 0, ncell
-        )
-        return
+    nspan = min(max(ncell // _SPAN_MIN, 1), spans)
     part = np.zeros((nspan, stats.shape[0]), dtype=stats.dtype)
     for k in prange(nspan):
         _mixture_span(
@@ -323,6 +352,7 @@ def mixture_moments_into(
     first: np.ndarray,
     cost: np.ndarray,
     need_cost: bool = True,
+    spans: int | None = None,
 ) -> None:
     """Fill preallocated ``mass (N,)``, ``first (N, 2)``, ``cost (N,)`` for packed cells.
 
@@ -332,9 +362,17 @@ def mixture_moments_into(
     input; this does not). With ``need_cost=False`` only mass and first moment are computed
     and certified (``cost`` is filled with NaN): the centroid p + first / mass is all that
     Lloyd's controller needs, and without the cost far fewer cells need the accurate kernel.
+    ``spans``: None (the default) runs the cells in one loop, an integer in up to that many
+    parallel spans (:func:`~anchorcov.geometry._parallel.spans_for`; the same bits).
     """
     stats = np.zeros(7, dtype=np.int64)
-    _mixture_core(flat, offsets, about, table, mass, first, cost, stats, MODE_AUTO, need_cost)
+    # Run-time mode and flag, and a plain None, whatever the caller passed (a constant or an
+    # omitted default): one signature of the kernels below (see _mixture_core).
+    mode, cost_too = np.int64(MODE_AUTO), bool(need_cost)
+    if spans is None:
+        _mixture_core(flat, offsets, about, table, mass, first, cost, stats, mode, cost_too, None)
+    else:
+        _mixture_core(flat, offsets, about, table, mass, first, cost, stats, mode, cost_too, spans)
 
 
 @njit(cache=True, error_model="numpy")
@@ -345,10 +383,16 @@ def mixture_centroid_moments_into(
     table: np.ndarray,
     mass: np.ndarray,
     first: np.ndarray,
+    spans: int | None = None,
 ) -> None:
     """:func:`mixture_moments_into` with ``need_cost=False``, without a cost array."""
     cost = np.empty(mass.shape[0])
-    mixture_moments_into(flat, offsets, about, table, mass, first, cost, False)
+    stats = np.zeros(7, dtype=np.int64)
+    mode, cost_too = np.int64(MODE_AUTO), np.bool_(False)
+    if spans is None:
+        _mixture_core(flat, offsets, about, table, mass, first, cost, stats, mode, cost_too, None)
+    else:
+        _mixture_core(flat, offsets, about, table, mass, first, cost, stats, mode, cost_too, spans)
 
 
 def _check_cells(
@@ -390,7 +434,10 @@ def mixture_moments_table(
     cost = np.zeros(n)
     stats = np.zeros(7, dtype=np.int64)
     if n > 0 and table.shape[0] > 0:
-        _mixture_core(flat_a, off, p, table, mass, first, cost, stats, mode, bool(need_cost))
+        _mixture_core(
+            flat_a, off, p, table, mass, first, cost, stats, int(mode), bool(need_cost),
+            spans_for(n),
+        )  # fmt: skip
     elif not need_cost:
         cost[:] = math.nan
     return mass, first, cost, stats

@@ -1,0 +1,38 @@
+"""When a compiled kernel runs threads: by problem size, decided in Python (issue 15).
+
+A parallel kernel takes ``spans: int | None``: at most that many contiguous spans of its work
+run in threads, and ``None`` means one serial loop. The kernels test ``if spans is None``, and
+numba prunes that branch by the argument's *type* before it types the rest, so a call tree
+handed ``None`` never compiles the parallel code at all (a first run of a small team saves the
+parallel walk's half minute of compiling) and never wakes a thread (a thread pool that spins
+while the cores are busy made a 4-robot step a hundred times slower). A run on a given machine
+always takes the same path for the same problem, whatever is compiled, and both paths give the
+same bits (each cell or row is computed by the same code, whichever span or thread runs it;
+``tests/test_parallel.py``).
+
+The size where threads start to pay is measured by ``anchorcov bench`` (docs/performance.md,
+"First use"): below :data:`THREADS_FROM` items (cells, queries, rows of a team) one thread is as
+fast, and a busy machine makes threads slower still.
+"""
+
+from __future__ import annotations
+
+__all__ = ["MAX_SPANS", "THREADS_FROM", "spans_for"]
+
+#: Work items (cells, queries, rows) from which a kernel runs threads.
+THREADS_FROM = 256
+
+#: Most spans a parallel kernel splits its work into: a fixed number rather than the thread
+#: count, so that one compiled kernel serves any thread count (and caches).
+MAX_SPANS = 16
+
+
+def spans_for(items: int) -> int | None:
+    """``spans`` for a parallel kernel over ``items`` work items: ``None`` (serial) below
+    :data:`THREADS_FROM` or when this thread may use one thread only (``numba.set_num_threads``,
+    as the pool workers do), else :data:`MAX_SPANS`."""
+    if items < THREADS_FROM:
+        return None
+    import numba
+
+    return MAX_SPANS if numba.get_num_threads() > 1 else None

@@ -1,0 +1,98 @@
+"""What a first run compiles (issue 15): only the kernels it needs, each once.
+
+A run of ``small`` (4 robots, uniform density, complete graph) is started in a child process
+with an empty kernel cache, with a listener on numba's compile events. Each property below
+was, before issue 15, a measured waste of a newcomer's first minutes: a second signature of
+the same kernel for a read-only array or a literal argument, the Gaussian-mixture kernels
+compiled for a uniform density, the parallel (threaded) walk compiled for a team of four.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+# The child runs the command in-process (anchorcov.cli.main) under a compile-event listener
+# and prints one JSON list: (module, qualname, signature, parallel) per compile.
+_CHILD = """
+import json, sys
+from numba.core import event
+
+compiled = []
+
+
+class Listener(event.Listener):
+    def on_start(self, ev):
+        data = ev.data or {}
+        disp = data.get("dispatcher")
+        py = getattr(disp, "py_func", None)
+        if py is None:
+            return
+        compiled.append([
+            py.__module__, py.__qualname__, ", ".join(str(a) for a in data.get("args", ())),
+            bool(disp.targetoptions.get("parallel")),
+        ])
+
+    def on_end(self, ev):
+        pass
+
+
+event.register("numba:compile", Listener())
+from anchorcov.cli import main
+
+status = main(sys.argv[1:])
+print("COMPILED " + json.dumps(compiled))
+sys.exit(status)
+"""
+
+
+def _first_run(tmp_path: Path, *args: str) -> list[tuple[str, str, str, bool]]:
+    env = dict(os.environ)
+    env.pop("NUMBA_CACHE_DIR", None)
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")  # empty: everything compiles
+    env["NUMBA_NUM_THREADS"] = "2"  # threads available: a small team must still not use them
+    done = subprocess.run(
+        [sys.executable, "-c", _CHILD, *args],
+        capture_output=True, text=True, env=env, timeout=600, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    line = next(x for x in done.stdout.splitlines() if x.startswith("COMPILED "))
+    return [tuple(c) for c in json.loads(line.removeprefix("COMPILED "))]
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[str, str, str, bool]]:
+    # Two steps of every method: the same kernels as the full run (the paper's table), in a
+    # fraction of the time.
+    return _first_run(
+        tmp_path_factory.mktemp("first-use"), "run", "small", "--method", "all", "--trials", "1",
+        "--set", "steps=2", "--json",
+    )  # fmt: skip
+
+
+def _ours(compiled: list[tuple[str, str, str, bool]]) -> list[tuple[str, str, str, bool]]:
+    return [c for c in compiled if c[0].startswith("anchorcov.")]
+
+
+def test_a_first_run_compiles_each_kernel_once(small_run: list) -> None:
+    seen: dict[str, list[str]] = {}
+    for module, name, signature, _ in _ours(small_run):
+        seen.setdefault(f"{module}.{name}", []).append(signature)
+    assert seen, "nothing compiled: the cache was not empty"
+    twice = {k: v for k, v in seen.items() if len(v) > 1}
+    assert not twice, f"kernels compiled more than once: {twice}"
+
+
+def test_a_uniform_run_compiles_no_mixture_kernel(small_run: list) -> None:
+    mixture = sorted({f"{m}.{n}" for m, n, _, _ in _ours(small_run) if ".gaussian" in m})
+    assert not mixture, f"a uniform run compiled Gaussian-mixture kernels: {mixture}"
+
+
+def test_a_small_team_compiles_no_threaded_kernel(small_run: list) -> None:
+    threaded = sorted({f"{m}.{n}" for m, n, _, parallel in _ours(small_run) if parallel})
+    assert not threaded, f"a team of 4 compiled parallel kernels: {threaded}"
