@@ -3,27 +3,42 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from anchorcov import bench
 from anchorcov.bench import (
     CASES,
+    FIRST_RUNS,
     MAX_RUNS,
     SLOPE_TARGET,
     TARGETS,
+    BenchError,
     BenchPlan,
     _record,
+    _timed_child,
     _times,
+    anchorcov_command,
+    busy_processes,
+    child_failure,
+    compile_record,
+    empty_cache_env,
+    error_record,
     nearest_rank,
+    quiet_and_loaded,
+    run_bench,
     runtime_record,
     slopes,
     steady_step_seconds,
     table_rows,
     team_scenario,
+    under_load_record,
     write,
 )
 from anchorcov.cli import main
@@ -213,3 +228,303 @@ def test_memory_is_the_childs_own_peak_not_its_parents() -> None:
     assert ballast.sum() == ballast.size
     assert inherited > 400.0  # the control: ru_maxrss includes this process's 400 MB
     assert 10.0 < own < 300.0
+
+
+# -- issue 15's cases: first use, compile-all, under load --------------------------------------
+
+
+def test_the_new_cases_are_in_the_default_set_and_quick_keeps_them() -> None:
+    new = ("under-load", "first-run", "first-run-gauss", "compile-all")
+    assert set(new) <= set(CASES) and CASES[-len(new) :] == new  # the slow ones last
+    quick, full = BenchPlan.make(True), BenchPlan.make(False)
+    assert set(new) <= set(full.cases) and quick.cases == full.cases
+    assert (quick.first_runs, full.first_runs) == (1, 3)
+    assert BenchPlan.make(False, ["first-run", "compile-all"]).cases == ("first-run", "compile-all")
+    assert TARGETS[("first-run", None, None)] == 20.0
+    assert TARGETS[("first-run-gauss", None, None)] == 30.0
+    assert TARGETS[("compile-all", None, None)] == 60.0
+    assert TARGETS[("under-load", None, None)] == 3.0
+
+
+def test_first_run_commands_run_this_interpreter() -> None:
+    assert FIRST_RUNS["first-run"] == ("run", "small", "--method", "all", "--trials", "1")
+    assert FIRST_RUNS["first-run-gauss"][:2] == ("run", "dynamic-density")
+    assert FIRST_RUNS["first-run-gauss"][2:] == FIRST_RUNS["first-run"][2:]
+    assert anchorcov_command(["run", "small"]) == [
+        sys.executable,
+        "-m",
+        "anchorcov",
+        "run",
+        "small",
+    ]
+
+
+def test_the_empty_cache_environment(tmp_path: Path) -> None:
+    base = {"NUMBA_CACHE_DIR": "/warm", "XDG_CACHE_HOME": "/old", "PYTHONPATH": "/wt/src"}
+    env = empty_cache_env(tmp_path, base)
+    assert env == {"XDG_CACHE_HOME": str(tmp_path), "PYTHONPATH": "/wt/src"}
+    assert base["NUMBA_CACHE_DIR"] == "/warm"  # the caller's mapping is left alone
+    # By default this process's environment, PYTHONPATH (a worktree's src) included.
+    assert empty_cache_env(tmp_path)["PATH"] == os.environ["PATH"]
+
+
+def test_each_first_run_gets_a_new_empty_cache(monkeypatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "warm"))
+    monkeypatch.setenv("PYTHONPATH", "/wt/src")
+    seen: list[tuple[tuple[str, ...], str]] = []
+    seconds = iter([3.0, 1.0, 2.0])
+
+    def child(args, env, timeout=0.0):
+        cache = Path(env["XDG_CACHE_HOME"])
+        assert cache.is_dir() and not any(cache.iterdir())
+        assert "NUMBA_CACHE_DIR" not in env and env["PYTHONPATH"] == "/wt/src"
+        seen.append((tuple(args), str(cache)))
+        return next(seconds), 0, ""
+
+    monkeypatch.setattr(bench, "_timed_child", child)
+    (rec,) = bench.bench_first_run("first-run", 3)
+    assert [a for a, _ in seen] == [FIRST_RUNS["first-run"]] * 3
+    caches = [c for _, c in seen]
+    assert len(set(caches)) == 3 and not any(Path(c).exists() for c in caches)  # removed
+    assert (rec["median_s"], rec["min_s"], rec["max_s"], rec["runs"]) == (2.0, 1.0, 3.0, 3)
+    assert (rec["target_s"], rec["met"]) == (20.0, True)
+    assert rec["command"] == "anchorcov run small --method all --trials 1"
+    assert rec["scenario"] == "small"
+
+
+def test_a_failed_child_is_one_line_naming_the_command() -> None:
+    """A real child: ``anchorcov run`` of a scenario that does not exist fails at once."""
+    args = ("run", "no-such-scenario")
+    _, status, stderr = _timed_child(args, dict(os.environ), timeout=120)
+    message = child_failure(args, status, stderr)
+    assert message.startswith("`anchorcov run no-such-scenario` failed (exit 2): ")
+    assert "no-such-scenario" in message.split(": ", 1)[1] and "\n" not in message
+    assert (
+        child_failure(args, None, "") == "`anchorcov run no-such-scenario` did not finish in time"
+    )
+    assert (
+        child_failure(args, 1, "")
+        == "`anchorcov run no-such-scenario` failed (exit 1): (no output)"
+    )
+
+
+def test_a_case_that_fails_is_an_error_record_and_the_bench_goes_on(monkeypatch) -> None:
+    monkeypatch.setattr(bench, "_timed_child", lambda args, env, timeout=0.0: (1.0, 1, "a\nboom\n"))
+    report = run_bench(BenchPlan.make(True, ["first-run", "first-run-gauss"]))
+    first, gauss = report["cases"]
+    assert first == {
+        "case": "first-run",
+        "n": None,
+        "density": None,
+        "runs": 0,
+        "error": "`anchorcov run small --method all --trials 1` failed (exit 1): boom",
+        "met": False,
+    }
+    assert gauss["case"] == "first-run-gauss" and "dynamic-density" in gauss["error"]
+    row = next(r for r in table_rows(report) if r[0] == "first-run")
+    assert row[3] == "error" and row[7] == f"✗ {first['error']}" and len(row) == 8
+
+
+def _profile() -> dict:
+    """12 kernels: kernel k (k = 0 … 11) has k % 3 + 1 signatures of k + 1 ms exclusive each
+    (kernel 11: 3 signatures, 36 ms), one of them listed twice (two workers)."""
+    kernels = [
+        {
+            "kernel": f"anchorcov.geometry.k{k:02d}",
+            "signature": f"(float64[:], int{s})",
+            "inclusive_s": 10.0,  # ignored: a callee's seconds are in its callers' too
+            "exclusive_s": (k + 1) * 1e-3,
+            "worker": s % 2,
+        }
+        for k in range(12)
+        for s in range(k % 3 + 1)
+    ]
+    kernels.append(dict(kernels[-1], worker=1))  # k11's last signature again
+    return {"wall_s": 12.5, "cpu_s": 40.0, "jobs": 1, "kernels": kernels}
+
+
+def test_compile_record_ranks_kernels_by_exclusive_seconds() -> None:
+    rec = compile_record(_profile(), child_wall_s=14.0)
+    assert (rec["case"], rec["n"], rec["density"], rec["runs"]) == ("compile-all", None, None, 1)
+    assert (rec["cpu_s"], rec["wall_s"], rec["jobs"], rec["child_wall_s"]) == (40.0, 12.5, 1, 14.0)
+    assert (rec["target_cpu_s"], rec["met"]) == (60.0, True)
+    assert (rec["kernel_count"], rec["signature_count"]) == (12, 24)
+    top = rec["top_kernels"]
+    assert len(top) == 10
+    # k11: 4 entries of 12 ms (one signature twice), 3 signatures; then k10: 2 × 11 ms; k08 …
+    assert top[0] == {"kernel": "anchorcov.geometry.k11", "exclusive_s": pytest.approx(48e-3),
+                      "signatures": 3}  # fmt: skip
+    assert [t["kernel"][-3:] for t in top[:4]] == ["k11", "k08", "k10", "k05"]
+    assert [t["exclusive_s"] for t in top] == sorted((t["exclusive_s"] for t in top), reverse=True)
+    assert rec["exclusive_s"] == pytest.approx(sum(k["exclusive_s"] for k in _profile()["kernels"]))
+    assert json.loads(json.dumps(rec)) == rec  # bench.json can hold it
+    assert compile_record(dict(_profile(), cpu_s=61.0))["met"] is False
+    assert "child_wall_s" not in compile_record(_profile())
+
+
+@pytest.mark.parametrize(
+    "profile",
+    [{"wall_s": 1.0, "kernels": []}, {"wall_s": 1.0, "cpu_s": "x", "kernels": []},
+     {"wall_s": 1.0, "cpu_s": 1.0, "kernels": [{"kernel": "k"}]}],
+)  # fmt: skip
+def test_compile_record_refuses_another_format(profile) -> None:
+    with pytest.raises(BenchError, match=r"^compile-all: not a warm profile"):
+        compile_record(profile)
+
+
+def test_compile_all_runs_warm_with_one_job_and_an_empty_cache(monkeypatch) -> None:
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/warm")
+
+    def child(args, env, timeout=0.0):
+        assert list(args[:4]) == ["warm", "--jobs", "1", "--profile"]
+        cache = Path(env["XDG_CACHE_HOME"])
+        assert cache.is_dir() and not any(cache.iterdir()) and "NUMBA_CACHE_DIR" not in env
+        Path(args[4]).write_text(json.dumps(_profile()))
+        return 13.0, 0, ""
+
+    monkeypatch.setattr(bench, "_timed_child", child)
+    (rec,) = bench.bench_compile_all()
+    assert rec == compile_record(_profile(), 13.0)
+
+
+def test_compile_all_without_a_warm_command_is_one_line(monkeypatch) -> None:
+    stderr = (
+        "usage: anchorcov [-h] ...\n"
+        "anchorcov: error: argument command: invalid choice: 'warm' (choose from 'run', ...)\n"
+    )
+    monkeypatch.setattr(bench, "_timed_child", lambda args, env, timeout=0.0: (0.5, 2, stderr))
+    (rec,) = run_bench(BenchPlan.make(True, ["compile-all"]))["cases"]
+    assert rec["error"] == "compile-all: this anchorcov has no `anchorcov warm` command"
+    assert rec["met"] is False
+    monkeypatch.setattr(bench, "_timed_child", lambda args, env, timeout=0.0: (0.5, 0, ""))
+    (rec,) = run_bench(BenchPlan.make(True, ["compile-all"]))["cases"]  # no profile written
+    assert rec["error"].startswith("compile-all: no readable profile") and "\n" not in rec["error"]
+
+
+def test_under_load_record_is_the_ratio_of_the_medians() -> None:
+    threads = {"numba_threads": 2, "threading_layer": "omp"}
+    rec = under_load_record("aoc-step", 4, "gaussian_mixture", [1.0, 2.0, 9.0], [5.0, 6.0, 4.0],
+                            2, threads)  # fmt: skip
+    assert (rec["case"], rec["of"], rec["n"], rec["density"]) == (
+        "under-load", "aoc-step", 4, "gaussian_mixture"
+    )  # fmt: skip
+    assert (rec["quiet_median_s"], rec["median_s"], rec["min_s"], rec["max_s"]) == (2, 5, 4, 6)
+    assert (rec["ratio"], rec["target_ratio"], rec["met"]) == (2.5, 3.0, True)
+    assert (rec["busy"], rec["numba_threads"], rec["threading_layer"]) == (2, 2, "omp")
+    assert under_load_record("cells", 1000, "uniform", [1.0], [3.0], 2, threads)["met"] is True
+    assert under_load_record("cells", 1000, "uniform", [1.0], [3.01], 2, threads)["met"] is False
+
+
+def _gone(pid: int) -> bool:
+    """No such process, or a zombie (ended, not yet reaped by whoever adopted it)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] == "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
+def test_busy_processes_spin_while_timed_and_are_gone_after() -> None:
+    with busy_processes(2) as procs:
+        pids = [p.pid for p in procs]
+        assert len(procs) == 2 and all(p.poll() is None for p in procs)
+        quiet, loaded = quiet_and_loaded(lambda: sum(range(100)), 3, 1, 0.0, 1)
+    assert (len(quiet), len(loaded)) == (3, 3)
+    assert all(p.returncode is not None for p in procs) and all(map(_gone, pids))
+    with pytest.raises(KeyboardInterrupt), busy_processes(1) as procs:  # Ctrl-C in the body
+        raise KeyboardInterrupt
+    assert procs[0].returncode is not None and _gone(procs[0].pid)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
+def test_a_busy_process_ends_itself_once_its_parent_is_gone() -> None:
+    """A bench killed outright (no ``finally``) leaves no busy process spinning."""
+    code = (
+        "import os; from anchorcov.bench import busy_processes; "
+        "procs = busy_processes(1).__enter__(); print(procs[0].pid, flush=True); os._exit(0)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    pid = int(done.stdout.split()[-1])
+    deadline = time.monotonic() + 30.0  # a bound, not a timing: it ends within 0.1 s unloaded
+    while not _gone(pid) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    if not _gone(pid):
+        os.kill(pid, 9)
+        pytest.fail("the orphaned busy process kept spinning")
+
+
+def test_table_rows_of_the_new_cases(tmp_path: Path) -> None:
+    threads = {"numba_threads": 2, "threading_layer": "workqueue"}
+    report = _report()
+    report["cases"] += [
+        under_load_record("aoc-step", 4, "gaussian_mixture", [30e-6], [60e-6], 2, threads),
+        under_load_record("cells", 1000, "uniform", [1e-3], [4e-3], 2, threads),
+        dict(_record("first-run", None, None, [10.0, 12.0, 30.0]), scenario="small"),
+        compile_record(_profile(), 14.0),
+        error_record("first-run-gauss", "`anchorcov run dynamic-density …` failed (exit 1): x"),
+    ]
+    rows = table_rows(report)
+    assert all(len(r) == 8 for r in rows)
+    by = {r[0]: r for r in rows}
+    assert by["under-load aoc-step"] == ["under-load aoc-step", "4", "gaussian_mixture",
+                                         "60.0 µs", "60.0 µs", "60.0 µs", "1",
+                                         "×2.00 of quiet 30.0 µs, ≤ ×3 ✓"]  # fmt: skip
+    assert by["under-load cells"][7] == "×4.00 of quiet 1.00 ms, ≤ ×3 ✗"
+    assert by["under-load numba"][2] == "2 threads, workqueue"
+    assert [r[0] for r in rows].count("under-load numba") == 1
+    assert by["first-run"][2:] == ["small", "12.00 s", "10.00 s", "30.00 s", "3", "≤ 20.00 s ✓"]
+    i = next(k for k, r in enumerate(rows) if r[0] == "compile-all")
+    assert rows[i][2:4] == ["CPU", "40.00 s"] and rows[i][7] == "≤ 60.00 s CPU ✓"
+    assert rows[i + 1][0] == "compile-all wall" and rows[i + 1][3] == "12.50 s"
+    kernels = rows[i + 2 : i + 12]
+    assert [r[0] for r in kernels][:2] == ["  anchorcov.geometry.k11", "  anchorcov.geometry.k08"]
+    assert kernels[0][2:4] == ["3 signatures", "48.00 ms"]
+    assert by["first-run-gauss"][3] == "error" and by["first-run-gauss"][7].startswith("✗ `")
+    assert [s["case"] for s in report["slopes"]] == ["aoc-step"]
+    files = write(report, tmp_path)  # the plot leaves the new cases out
+    saved = json.loads(files[0].read_text())["cases"]
+    assert saved[-2]["top_kernels"][0]["kernel"] == "anchorcov.geometry.k11"
+
+
+def test_only_accepts_the_new_cases(monkeypatch, tmp_path: Path, capsys) -> None:
+    """``bench --only`` with every new name, the cases replaced by stand-ins (the real ones take
+    minutes): each is dispatched once with the plan's repetitions, in the order given."""
+    calls: list[tuple] = []
+    threads = {"numba_threads": 1, "threading_layer": None}
+
+    def under_load(runs, budget_s):
+        calls.append(("under-load", runs))
+        return [under_load_record("aoc-step", 4, "gaussian_mixture", [1.0], [2.0], 2, threads)]
+
+    def first_run(case, runs):
+        calls.append((case, runs))
+        return [dict(_record(case, None, None, [5.0] * runs), scenario=FIRST_RUNS[case][1])]
+
+    def compile_all():
+        calls.append(("compile-all",))
+        return [compile_record(_profile())]
+
+    monkeypatch.setattr(bench, "bench_under_load", under_load)
+    monkeypatch.setattr(bench, "bench_first_run", first_run)
+    monkeypatch.setattr(bench, "bench_compile_all", compile_all)
+    names = ["compile-all", "first-run-gauss", "under-load", "first-run"]
+    assert main(["bench", "--quick", "--json", "--out", str(tmp_path), "--only", *names]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert calls == [("compile-all",), ("first-run-gauss", 1), ("under-load", 5), ("first-run", 1)]
+    assert [c["case"] for c in report["cases"]] == names
+    calls.clear()
+    assert main(["bench", "--out", str(tmp_path), "--only", "first-run", "under-load"]) == 0
+    assert calls == [("first-run", 3), ("under-load", 21)]
+    out = capsys.readouterr().out
+    assert "first-run" in out and "under-load numba" in out
+
+
+def test_an_unknown_case_lists_the_new_ones(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["bench", "--only", "first_run"])
+    err = capsys.readouterr().err
+    assert "unknown case 'first_run'" in err
+    assert "under-load, first-run, first-run-gauss, compile-all" in err

@@ -27,6 +27,25 @@ repetitions):
    (:func:`~anchorcov.runtime.launch.launch`, scenario ``small``, AOC), as each robot times it;
    the steady-state steps (≥ 1) of all robots pooled, median and p99 (nearest rank). 60 steps
    (``--quick``: 20).
+8. ``under-load``: ``aoc-step`` N = 4 and 50 and ``cells`` N = 1000 (both densities), each timed
+   quietly and then while one busy pure-Python process per core (``os.cpu_count()``) competes;
+   both medians and their ratio, loaded over quiet (a threaded kernel whose idle threads spin
+   collapses here, as issue 15 measured), with the thread count and threading layer numba ran.
+9. ``first-run``: wall time of ``anchorcov run small --method all --trials 1`` in a child process
+   with an empty kernel cache (a new ``XDG_CACHE_HOME`` per repetition, ``NUMBA_CACHE_DIR``
+   unset): what a newcomer waits for the first time. Median of 3 (``--quick``: 1).
+10. ``first-run-gauss``: the same for ``dynamic-density`` (a Gaussian density, whose kernels a
+    uniform run must not need).
+11. ``compile-all``: ``anchorcov warm --jobs 1 --profile FILE`` with an empty cache: the CPU and
+    wall seconds of compiling every kernel ``reproduce`` can use, and the ten kernels that cost
+    the most (exclusive seconds summed over their signatures). One run: CPU seconds of
+    compilation vary little, and each run costs minutes.
+
+Every case is in the default set, the slow first-use ones (9–11, minutes on an empty cache) last:
+the first-use targets are measured by ``anchorcov bench`` as the issue-4 ones are, and a default
+run that skipped them would report them as never measured; ``--only`` picks a subset. A case run
+in a child process that fails (or a missing ``anchorcov warm``) becomes a record with ``"error"``
+(the command and its last line of stderr) and the other cases go on.
 
 Timings are wall-clock medians (min and max beside them) of ``time.perf_counter``; a benchmark
 never runs inside the test suite and a test never asserts a time. The table, ``bench.json`` and
@@ -35,16 +54,18 @@ never runs inside the test suite and a test never asserts a time. The table, ``b
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import platform
+import selectors
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
 from importlib import metadata
@@ -55,10 +76,23 @@ import numpy as np
 
 __all__ = ["CASES", "TARGETS", "machine_info", "peak_rss_mb", "run_bench"]
 
-CASES = ("cells", "aoc-step", "cvt-step", "reproduce", "memory", "cold-start", "runtime")
+CASES = (
+    "cells",
+    "aoc-step",
+    "cvt-step",
+    "reproduce",
+    "memory",
+    "cold-start",
+    "runtime",
+    "under-load",
+    "first-run",
+    "first-run-gauss",
+    "compile-all",
+)
 CELL_SIZES = (4, 50, 200, 1000)
 STEP_SIZES = (4, 10, 50, 200, 1000)
-#: The performance issue's targets: (case, n, density) → seconds (memory: MB).
+#: The performance issues' targets: (case, n, density) → seconds (memory: MB; compile-all: CPU
+#: seconds; under-load: the loaded/quiet ratio, for each of its sub-cases).
 TARGETS: dict[tuple[str, int | None, str | None], float] = {
     ("aoc-step", 4, "gaussian_mixture"): 50e-6,
     ("aoc-step", 50, "gaussian_mixture"): 0.5e-3,
@@ -68,6 +102,10 @@ TARGETS: dict[tuple[str, int | None, str | None], float] = {
     ("reproduce", None, None): 60.0,
     ("cold-start", None, "cached"): 3.0,
     ("runtime", 10, "uniform"): 20e-3,
+    ("under-load", None, None): 3.0,
+    ("first-run", None, None): 20.0,
+    ("first-run-gauss", None, None): 30.0,
+    ("compile-all", None, None): 60.0,
 }
 #: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
 SLOPE_TARGET = 1.2
@@ -200,8 +238,9 @@ def _lloyd_step(state: dict[str, np.ndarray], region: Any, density: Any) -> None
     state["p"] = cell_moments_packed(flat, offsets, density, p, need_cost=False).centroid
 
 
-def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES, budget_s: float = 0.0) -> list[dict]:
-    """All cells and their moments of N random points in the square [−1, 1]²."""
+def _cells_setup() -> tuple[Any, list[tuple[str, Any]]]:
+    """The ``cells`` case's region, the square [−1, 1]², and its densities by name (the
+    ``under-load`` case times the same)."""
     from .geometry import GaussianMixture, Square, Uniform
 
     region = Square((0.0, 0.0), 1.0, 0.0)
@@ -212,8 +251,14 @@ def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES, budget_s: float = 
         ),
         np.array([0.5, 0.3, 0.2]),
     )
+    return region, [("uniform", Uniform()), ("gaussian_mixture", mixture)]
+
+
+def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES, budget_s: float = 0.0) -> list[dict]:
+    """All cells and their moments of N random points in the square [−1, 1]²."""
+    region, densities = _cells_setup()
     out = []
-    for name, density in (("uniform", Uniform()), ("gaussian_mixture", mixture)):
+    for name, density in densities:
         for n in sizes:
             points = _random_square(n)
             once = partial(_all_cells, points, region, density)
@@ -454,6 +499,336 @@ def bench_runtime(steps: int, robots: int = RUNTIME_ROBOTS) -> list[dict]:
     return [runtime_record(reports, steps)]
 
 
+# -- first use and load ----------------------------------------------------------------------
+
+
+class BenchError(RuntimeError):
+    """A case that could not be measured; its message is one line naming what failed."""
+
+
+def error_record(case: str, message: str) -> dict:
+    """The record of a case that could not be measured: the bench goes on with the other cases
+    (an hour's measurements are not lost to one failed child), and a target it has is unmet."""
+    rec: dict[str, Any] = {"case": case, "n": None, "density": None, "runs": 0, "error": message}
+    if (case, None, None) in TARGETS:
+        rec["met"] = False
+    return rec
+
+
+def anchorcov_command(args: Sequence[str]) -> list[str]:
+    """``anchorcov ARGS`` run by this interpreter (``python -m anchorcov``): the child runs the
+    same anchorcov as the bench, a worktree's included, since it inherits ``PYTHONPATH``."""
+    return [sys.executable, "-m", "anchorcov", *args]
+
+
+def empty_cache_env(
+    cache_home: str | os.PathLike[str], base: Mapping[str, str] | None = None
+) -> dict[str, str]:
+    """``base`` (default: this process's environment) with ``XDG_CACHE_HOME`` at ``cache_home``
+    and no ``NUMBA_CACHE_DIR``: the kernel cache then lives in an (empty) directory below
+    ``cache_home`` (:func:`anchorcov._jitcache.configure`), as on a fresh machine."""
+    env = dict(os.environ if base is None else base)
+    env.pop("NUMBA_CACHE_DIR", None)
+    env["XDG_CACHE_HOME"] = os.fspath(cache_home)
+    return env
+
+
+def child_failure(args: Sequence[str], returncode: int | None, stderr: str) -> str:
+    """One line for a failed ``anchorcov ARGS`` child: the command, its status, the last line
+    it wrote to stderr (``returncode`` None: it ran past its time limit)."""
+    shown = " ".join(["anchorcov", *args])
+    if returncode is None:
+        return f"`{shown}` did not finish in time"
+    tail = [line.strip() for line in stderr.splitlines() if line.strip()][-1:] or ["(no output)"]
+    return f"`{shown}` failed (exit {returncode}): {tail[0]}"
+
+
+FIRST_RUN_TIMEOUT_S = 1800.0  # an empty-cache run took 525 s on a loaded 2-core machine
+
+
+def _timed_child(
+    args: Sequence[str], env: Mapping[str, str], timeout: float = FIRST_RUN_TIMEOUT_S
+) -> tuple[float, int | None, str]:
+    """Wall seconds, exit status (None: timed out, and killed) and stderr of ``anchorcov ARGS``
+    in a child process; its stdout is discarded (printing the tables is not what is timed)."""
+    t0 = time.perf_counter()
+    try:
+        done = subprocess.run(
+            anchorcov_command(args),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=dict(env),
+            timeout=timeout,
+            check=False,
+        )
+    except subprocess.TimeoutExpired:
+        return time.perf_counter() - t0, None, ""
+    return time.perf_counter() - t0, done.returncode, done.stderr
+
+
+#: The first-use cases: case → the ``anchorcov`` arguments timed with an empty kernel cache.
+FIRST_RUNS: dict[str, tuple[str, ...]] = {
+    "first-run": ("run", "small", "--method", "all", "--trials", "1"),
+    "first-run-gauss": ("run", "dynamic-density", "--method", "all", "--trials", "1"),
+}
+
+
+def bench_first_run(case: str, runs: int) -> list[dict]:
+    """``anchorcov run …`` (:data:`FIRST_RUNS`) ``runs`` times, each in a child with a new empty
+    cache directory (removed afterwards): every repetition compiles what the run needs."""
+    args = FIRST_RUNS[case]
+    times = []
+    for _ in range(runs):
+        with tempfile.TemporaryDirectory(prefix="anchorcov-cache-") as cache:
+            seconds, status, stderr = _timed_child(args, empty_cache_env(cache))
+        if status != 0:
+            raise BenchError(child_failure(args, status, stderr))
+        times.append(seconds)
+    rec = _record(case, None, None, times)
+    rec["command"] = " ".join(["anchorcov", *args])
+    rec["scenario"] = args[1]
+    return [rec]
+
+
+TOP_KERNELS = 10
+
+
+def compile_record(profile: Mapping[str, Any], child_wall_s: float | None = None) -> dict:
+    """The ``compile-all`` record from ``anchorcov warm --profile``'s JSON (``wall_s``,
+    ``cpu_s``, ``jobs``, ``kernels``: one entry per compiled signature with its ``kernel``,
+    ``signature``, ``inclusive_s``, ``exclusive_s`` and ``worker``): its CPU and wall seconds
+    against the target, and the :data:`TOP_KERNELS` kernels with the most exclusive seconds
+    summed over their signatures (exclusive, so that a kernel compiled into its callers is not
+    counted twice), with how many distinct signatures each has."""
+    try:
+        cpu_s, wall_s = float(profile["cpu_s"]), float(profile["wall_s"])
+        per: dict[str, tuple[float, set[str]]] = {}
+        for k in profile["kernels"]:
+            seconds, signatures = per.get(str(k["kernel"]), (0.0, set()))
+            signatures.add(str(k["signature"]))
+            per[str(k["kernel"])] = (seconds + float(k["exclusive_s"]), signatures)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BenchError(f"compile-all: not a warm profile ({type(exc).__name__}: {exc})") from None
+    ranked = sorted(per.items(), key=lambda kv: (-kv[1][0], kv[0]))
+    target = TARGETS[("compile-all", None, None)]
+    rec: dict[str, Any] = {
+        "case": "compile-all",
+        "n": None,
+        "density": None,
+        "runs": 1,
+        "cpu_s": cpu_s,
+        "wall_s": wall_s,
+        "jobs": profile.get("jobs"),
+        "kernel_count": len(per),
+        "signature_count": sum(len(sigs) for _, sigs in per.values()),
+        "exclusive_s": sum(seconds for seconds, _ in per.values()),
+        "top_kernels": [
+            {"kernel": name, "exclusive_s": seconds, "signatures": len(sigs)}
+            for name, (seconds, sigs) in ranked[:TOP_KERNELS]
+        ],
+        "target_cpu_s": target,
+        "met": cpu_s <= target,
+    }
+    if child_wall_s is not None:
+        rec["child_wall_s"] = child_wall_s
+    return rec
+
+
+def bench_compile_all(jobs: int = 1) -> list[dict]:
+    """``anchorcov warm --jobs 1 --profile FILE`` in a child with an empty cache; the record of
+    its profile (:func:`compile_record`). One worker, so that the CPU seconds are compilation's
+    own and the kernel seconds are not shared out between processes."""
+    with tempfile.TemporaryDirectory(prefix="anchorcov-warm-") as tmp:
+        profile = Path(tmp) / "profile.json"
+        args = ("warm", "--jobs", str(jobs), "--profile", str(profile))
+        cache = Path(tmp) / "cache"
+        cache.mkdir()
+        seconds, status, stderr = _timed_child(args, empty_cache_env(cache))
+        if status == 2 and "invalid choice: 'warm'" in stderr:
+            raise BenchError("compile-all: this anchorcov has no `anchorcov warm` command")
+        if status != 0:
+            raise BenchError(child_failure(args, status, stderr))
+        try:
+            data = json.loads(profile.read_text())
+        except (OSError, ValueError) as exc:
+            raise BenchError(
+                f"compile-all: no readable profile from `anchorcov warm`: {exc}"
+            ) from None
+    if not isinstance(data, dict):
+        raise BenchError("compile-all: not a warm profile (not a JSON object)")
+    return [compile_record(data, seconds)]
+
+
+# A pure-Python busy loop that says when it spins and ends itself once its parent is gone
+# (checked every million iterations, a few hundredths of a second): killed in a ``finally`` as
+# it is, a busy process could still outlive a bench that was itself killed with SIGKILL.
+_BUSY_CODE = """
+import os, sys
+parent = os.getppid()
+sys.stdout.write("spinning\\n")
+sys.stdout.flush()
+i = 0
+while True:
+    i += 1
+    if i == 1000000:
+        i = 0
+        if os.getppid() != parent:
+            break
+"""
+BUSY_START_S = 30.0  # the longest the busy processes may take to start (a loaded machine)
+BUSY_STOP_S = 5.0  # how long each killed busy process is waited for
+
+
+@contextlib.contextmanager
+def busy_processes(count: int, start_s: float = BUSY_START_S) -> Iterator[list[subprocess.Popen]]:
+    """``count`` child processes spinning a pure-Python loop while the ``with`` body runs:
+    started, and each seen spinning, before the body; killed and reaped when it ends, by an
+    exception or Ctrl-C too (each waited for at most :data:`BUSY_STOP_S`)."""
+    procs: list[subprocess.Popen] = []
+    try:
+        for _ in range(count):
+            procs.append(
+                subprocess.Popen(
+                    # -I -S: no site, no PYTHON* variables; the loop imports nothing.
+                    [sys.executable, "-I", "-S", "-c", _BUSY_CODE],
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        _await_spinning(procs, start_s)
+        yield procs
+    finally:
+        _stop(procs)
+
+
+def _await_spinning(procs: Sequence[subprocess.Popen], timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    with selectors.DefaultSelector() as sel:
+        for p in procs:
+            assert p.stdout is not None
+            sel.register(p.stdout, selectors.EVENT_READ)
+        pending = len(procs)
+        while pending:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise BenchError(f"under-load: busy processes not running after {timeout:.0f} s")
+            for key, _ in sel.select(left):
+                if not key.fileobj.readline():  # type: ignore[union-attr]
+                    raise BenchError("under-load: a busy process exited as it started")
+                sel.unregister(key.fileobj)
+                pending -= 1
+
+
+def _stop(procs: Sequence[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+    for p in procs:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(BUSY_STOP_S)
+        if p.stdout is not None:
+            p.stdout.close()
+
+
+def load_average() -> float | None:
+    """The 1-minute load average (None where there is none): how quiet "quiet" was. The
+    ``under-load`` ratio is against whatever else the machine runs, which a shared machine's
+    quiet timings include."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+
+
+def quiet_and_loaded(
+    fn: Callable[[], object], runs: int, warmup: int, budget_s: float, busy: int
+) -> tuple[list[float], list[float]]:
+    """:func:`_times` of ``fn``, first quietly, then while ``busy`` busy processes compete."""
+    quiet = _times(fn, runs, warmup, budget_s)
+    with busy_processes(busy):
+        loaded = _times(fn, runs, warmup, budget_s)
+    return quiet, loaded
+
+
+def numba_threads() -> dict[str, Any]:
+    """The thread count numba runs parallel kernels with and its threading layer (``None``
+    before any parallel kernel has run)."""
+    import numba
+
+    try:
+        layer: str | None = str(numba.threading_layer())
+    except ValueError:  # no threading layer started yet
+        layer = None
+    return {"numba_threads": int(numba.get_num_threads()), "threading_layer": layer}
+
+
+def under_load_record(
+    of: str,
+    n: int,
+    density: str,
+    quiet: Sequence[float],
+    loaded: Sequence[float],
+    busy: int,
+    threads: Mapping[str, Any],
+) -> dict:
+    """One ``under-load`` sub-case: both medians (the loaded min and max beside them), their
+    ratio loaded/quiet against the target, the busy processes and numba's threads."""
+    quiet_median, loaded_median = statistics.median(quiet), statistics.median(loaded)
+    ratio = loaded_median / quiet_median
+    target = TARGETS[("under-load", None, None)]
+    return {
+        "case": "under-load",
+        "of": of,
+        "n": n,
+        "density": density,
+        "quiet_median_s": quiet_median,
+        "median_s": loaded_median,
+        "min_s": min(loaded),
+        "max_s": max(loaded),
+        "runs": len(loaded),
+        "quiet_runs": len(quiet),
+        "ratio": ratio,
+        "target_ratio": target,
+        "met": ratio <= target,
+        "busy": busy,
+        **threads,
+    }
+
+
+#: The ``under-load`` sub-cases: (the quiet case, N).
+UNDER_LOAD = (("aoc-step", 4), ("aoc-step", 50), ("cells", 1000))
+
+
+def _under_load_setups() -> Iterator[tuple[str, int, str, Callable[[], object], int]]:
+    """(case, N, density, one call, warm-up calls) of each :data:`UNDER_LOAD` sub-case, set up
+    as its quiet case is (``cells``: both of its densities), one at a time."""
+    for of, n in UNDER_LOAD:
+        if of == "aoc-step":
+            yield of, n, "gaussian_mixture", _TeamStepper(n).step, 1
+            continue
+        region, densities = _cells_setup()
+        points = _random_square(n)
+        for name, density in densities:
+            yield of, n, name, partial(_all_cells, points, region, density), 2
+
+
+def bench_under_load(runs: int, budget_s: float = 0.0, busy: int | None = None) -> list[dict]:
+    """Each :data:`UNDER_LOAD` sub-case timed quietly and then against ``busy`` (default: one
+    per core) busy processes, started anew for each so that the quiet timings stay quiet."""
+    busy = busy or os.cpu_count() or 1
+    out = []
+    for of, n, density, fn, warmup in _under_load_setups():
+        load = load_average()
+        quiet, loaded = quiet_and_loaded(fn, runs, warmup, budget_s, busy)
+        rec = under_load_record(of, n, density, quiet, loaded, busy, numba_threads())
+        rec["load_before"] = load
+        out.append(rec)
+    return out
+
+
 # -- the report ------------------------------------------------------------------------------
 
 
@@ -519,12 +894,16 @@ class BenchPlan:
     reproduce_trials: int
     runtime_steps: int = 60
     budget_s: float = TIME_BUDGET_S
+    first_runs: int = 3  # empty-cache repetitions of each first-run case
 
     @classmethod
     def make(cls, quick: bool, only: Sequence[str] = ()) -> BenchPlan:
         cases = tuple(only) if only else CASES
         budget = QUICK_TIME_BUDGET_S if quick else TIME_BUDGET_S
-        return cls(cases, 5 if quick else 21, 2 if quick else 10, 20 if quick else 60, budget)
+        return cls(
+            cases, 5 if quick else 21, 2 if quick else 10, 20 if quick else 60, budget,
+            1 if quick else 3,
+        )  # fmt: skip
 
 
 def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None) -> dict:
@@ -546,9 +925,23 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += bench_cold_start(3 if plan.runs < 10 else 5)
         elif case == "runtime":
             cases += bench_runtime(plan.runtime_steps)
+        elif case == "under-load":
+            cases += _or_error(case, partial(bench_under_load, plan.runs, plan.budget_s))
+        elif case in FIRST_RUNS:
+            cases += _or_error(case, partial(bench_first_run, case, plan.first_runs))
+        elif case == "compile-all":
+            cases += _or_error(case, bench_compile_all)
         else:
             raise ValueError(f"bench: unknown case {case!r}; allowed: {', '.join(CASES)}")
     return {"machine": machine_info(), "cases": cases, "slopes": slopes(cases)}
+
+
+def _or_error(case: str, bench: Callable[[], list[dict]]) -> list[dict]:
+    """``bench()``, or the one :func:`error_record` of what stopped it."""
+    try:
+        return bench()
+    except BenchError as exc:
+        return [error_record(case, str(exc))]
 
 
 def _seconds(x: float) -> str:
@@ -562,19 +955,53 @@ def _seconds(x: float) -> str:
 def table_rows(report: dict) -> list[list[str]]:
     """Rows of the printed table: case, N, density, median, min, max, runs, target. A case
     with a p99 (``runtime``) gets a second row, ``"<case> p99"``, with the p99 in the median
-    column; slopes come last."""
+    column; ``compile-all`` gets its wall seconds and its most expensive kernels as rows below
+    (each kernel's exclusive seconds in the median column, its signatures in the density one);
+    an ``under-load`` row is the loaded timing with the ratio to the quiet median as its target,
+    and numba's threads follow its first row; a case that could not be measured shows its
+    error in the target column; slopes come last."""
     rows = []
+    threads_shown = False
     for c in report["cases"]:
+        n = "" if c.get("n") is None else str(c["n"])
+        # The first-run cases have no density; their scenario names what they ran.
+        density = c.get("density") or c.get("scenario") or ""
+        if "error" in c:
+            rows.append([c["case"], n, density, "error", "", "", str(c["runs"]), f"✗ {c['error']}"])
+            continue
+        if "cpu_s" in c:
+            rows += _compile_rows(c)
+            continue
         if "peak_mb" in c:
             med = lo = hi = f"{c['peak_mb']:.0f} MB"
             target = f"≤ {c['target_mb']:.0f} MB" if "target_mb" in c else ""
         else:
             med, lo, hi = _seconds(c["median_s"]), _seconds(c["min_s"]), _seconds(c["max_s"])
             target = f"≤ {_seconds(c['target_s'])}" if "target_s" in c else ""
+        if "ratio" in c:
+            target = (
+                f"×{c['ratio']:.2f} of quiet {_seconds(c['quiet_median_s'])}, "
+                f"≤ ×{c['target_ratio']:g}"
+            )
         if "met" in c:
             target += " ✓" if c["met"] else " ✗"
-        n = "" if c.get("n") is None else str(c["n"])
-        rows.append([c["case"], n, c.get("density") or "", med, lo, hi, str(c["runs"]), target])
+        case = f"{c['case']} {c['of']}" if "of" in c else c["case"]
+        rows.append([case, n, density, med, lo, hi, str(c["runs"]), target])
+        if "ratio" in c and not threads_shown:
+            threads_shown = True
+            layer = c.get("threading_layer") or "no threading layer started"
+            rows.append(
+                [
+                    "under-load numba",
+                    "",
+                    f"{c.get('numba_threads')} threads, {layer}",
+                    "",
+                    "",
+                    "",
+                    "",
+                    f"{c['busy']} busy processes",
+                ]
+            )
         if "p99_s" in c:
             # A second statistic of the same samples: its own row right below, its value in the
             # statistic column as the slope rows do.
@@ -604,6 +1031,22 @@ def table_rows(report: dict) -> list[list[str]]:
                 f"≤ {s['target']}{mark}",
             ]
         )
+    return rows
+
+
+def _compile_rows(c: dict) -> list[list[str]]:
+    """The ``compile-all`` record's rows: CPU seconds against the target, wall seconds, then
+    one row per expensive kernel."""
+    mark = " ✓" if c["met"] else " ✗"
+    rows = [
+        [c["case"], "", "CPU", _seconds(c["cpu_s"]), "", "", str(c["runs"]),
+         f"≤ {_seconds(c['target_cpu_s'])} CPU{mark}"],
+        [f"{c['case']} wall", "", f"{c.get('jobs')} job(s)", _seconds(c["wall_s"]), "", "",
+         str(c["runs"]), f"{c['kernel_count']} kernels, {c['signature_count']} signatures"],
+    ]  # fmt: skip
+    for k in c["top_kernels"]:
+        sigs = f"{k['signatures']} signature" + ("" if k["signatures"] == 1 else "s")
+        rows.append([f"  {k['kernel']}", "", sigs, _seconds(k["exclusive_s"]), "", "", "", ""])
     return rows
 
 
