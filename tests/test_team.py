@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from anchorcov.agent.gossip import _used_ages
+from anchorcov.agent.gossip import _used_ages, gossip_ages
 from anchorcov.agent.law import agrees
 from anchorcov.agent.team_consensus import _fsum
 from anchorcov.experiments.config import load_scenario
@@ -203,3 +203,26 @@ def test_used_ages_is_the_set_of_held_ages(n: int, cap: int, span: int) -> None:
         expected[np.minimum(row.astype(np.int64), span), np.arange(n)] = True
     for spans in (None, 16):  # serial, and blocks of columns in parallel threads
         np.testing.assert_array_equal(_used_ages(age, span, spans), expected)
+
+
+@pytest.mark.parametrize("n", [1, 5, 300])
+def test_gossip_ages_in_threads_are_the_serial_merge(n: int) -> None:
+    """The merge in spans of rows on threads (large teams) gives the serial loop's ages, which
+    are ``CoverageAgent.receive``'s rule: 0 for oneself and neighbours, else one step older
+    than the freshest of one's own and the neighbours' previous entries, capped."""
+    from anchorcov.sim.network import neighbours
+
+    rng = np.random.default_rng(n)
+    cap = 51
+    age = rng.integers(0, cap + 1, (n, n)).astype(np.uint8)
+    indptr, indices = neighbours("disk", rng.uniform(0.0, 10.0, (n, 2)), 2.0)
+    expected = np.empty_like(age)
+    for i in range(n):
+        rows = [age[i]] + [age[j] for j in indices[indptr[i] : indptr[i + 1]]]
+        expected[i] = np.minimum(np.min(rows, axis=0).astype(np.int64) + 1, cap)
+        expected[i, indices[indptr[i] : indptr[i + 1]]] = 0
+        expected[i, i] = 0
+    for spans in (None, 16):
+        out = np.empty_like(age)
+        gossip_ages(age, indptr, indices, cap, out, spans)
+        np.testing.assert_array_equal(out, expected)

@@ -604,7 +604,9 @@ def voronoi_cells_packed(
     # Scaling by a power of two is exact; unscaled inputs are used as they are (no copy).
     work_points = points * down if scaled else points
     work_region = region * down if scaled else region
-    snapped = _snap(work_points, work_region)
+    # The scaled region's extent is span·down exactly (a power of two): _snap's span, without
+    # a wrapper kernel (each one re-optimises all it calls when it is compiled).
+    snapped = snap_points(work_points, span * down)
     n = snapped.shape[0]
     bx, by, start, perm, cell = _build_grid(snapped, GRID_POINTS_PER_CELL)
     gx = np.empty(n)
@@ -631,7 +633,11 @@ def voronoi_cells_packed(
     return flat, offsets
 
 
-@njit(cache=True)
+# Inlined into its caller (the batched team's team_cells) rather than compiled as a kernel of
+# its own: a kernel's compile re-optimises every kernel it calls, and this one would add a
+# second pass over the whole walk to a first run (issue 15). Called from Python (the tests), it
+# compiles like any other.
+@njit(cache=True, inline="always")
 def cells_with_views(
     points: FloatArray,
     key: IntArray,
