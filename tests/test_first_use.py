@@ -51,28 +51,42 @@ sys.exit(status)
 """
 
 
-def _first_run(tmp_path: Path, *args: str) -> list[tuple[str, str, str, bool]]:
+Compiled = list[tuple[str, str, str, bool]]
+
+
+def _run(cache: Path, *args: str) -> tuple[Compiled, list[str]]:
+    """``anchorcov *args`` in a child with kernel cache ``cache``: what it compiled, and the
+    other lines it printed."""
     env = dict(os.environ)
     env.pop("NUMBA_CACHE_DIR", None)
-    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")  # empty: everything compiles
+    env["XDG_CACHE_HOME"] = str(cache)
     env["NUMBA_NUM_THREADS"] = "2"  # threads available: a small team must still not use them
     done = subprocess.run(
         [sys.executable, "-c", _CHILD, *args],
         capture_output=True, text=True, env=env, timeout=600, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
-    line = next(x for x in done.stdout.splitlines() if x.startswith("COMPILED "))
-    return [tuple(c) for c in json.loads(line.removeprefix("COMPILED "))]
+    lines = done.stdout.splitlines()
+    marked = next(x for x in lines if x.startswith("COMPILED "))
+    compiled = [tuple(c) for c in json.loads(marked.removeprefix("COMPILED "))]
+    return compiled, [x for x in lines if x is not marked]
+
+
+# Two steps of every method: the same kernels as the full run (the paper's table), in a
+# fraction of the time; --json prints every final position, in full precision.
+_SMALL = ("run", "small", "--method", "all", "--trials", "1", "--set", "steps=2", "--json")
 
 
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[str, str, str, bool]]:
-    # Two steps of every method: the same kernels as the full run (the paper's table), in a
-    # fraction of the time.
-    return _first_run(
-        tmp_path_factory.mktemp("first-use"), "run", "small", "--method", "all", "--trials", "1",
-        "--set", "steps=2", "--json",
-    )  # fmt: skip
+def small_cache(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Compiled, list[str]]:
+    cache = tmp_path_factory.mktemp("first-use") / "cache"  # empty: everything compiles
+    compiled, printed = _run(cache, *_SMALL)
+    return cache, compiled, printed
+
+
+@pytest.fixture(scope="module")
+def small_run(small_cache: tuple[Path, Compiled, list[str]]) -> Compiled:
+    return small_cache[1]
 
 
 def _ours(compiled: list[tuple[str, str, str, bool]]) -> list[tuple[str, str, str, bool]]:
@@ -96,3 +110,14 @@ def test_a_uniform_run_compiles_no_mixture_kernel(small_run: list) -> None:
 def test_a_small_team_compiles_no_threaded_kernel(small_run: list) -> None:
     threaded = sorted({f"{m}.{n}" for m, n, _, parallel in _ours(small_run) if parallel})
     assert not threaded, f"a team of 4 compiled parallel kernels: {threaded}"
+
+
+def test_a_warm_cache_gives_the_first_runs_bits(small_cache: tuple) -> None:
+    """The path a run takes never depends on what happens to be compiled: the same run from
+    the cache the first run filled compiles nothing and prints the same results, bit for bit
+    (``--json`` floats round-trip exactly)."""
+    cache, _, cold = small_cache
+    compiled, warm = _run(cache, *_SMALL)
+    assert not [c for c in compiled if c[0].startswith("anchorcov.")]
+    assert [json.loads(x) for x in warm] == [json.loads(x) for x in cold]
+    assert len(cold) == 3  # one summary per method
