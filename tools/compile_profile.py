@@ -22,72 +22,21 @@ import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass
+
+from anchorcov._compile_events import Compile, recording
 
 
-@dataclass
-class _Compile:
-    kernel: str
-    signature: str
-    start: float
-    end: float = 0.0
-    children: float = 0.0
-
-    @property
-    def inclusive(self) -> float:
-        return self.end - self.start
-
-    @property
-    def exclusive(self) -> float:
-        return self.inclusive - self.children
-
-
-def _kernel_name(dispatcher: object) -> str:
-    py = getattr(dispatcher, "py_func", None)
-    if py is None:
-        return repr(dispatcher)
-    return f"{py.__module__.removeprefix('anchorcov.')}.{py.__qualname__}"
-
-
-def profile(run: Callable[[], int]) -> tuple[int, float, list[_Compile]]:
+def profile(run: Callable[[], int]) -> tuple[int, float, list[Compile]]:
     """Call ``run`` (it returns an exit status) and return ``(exit status, wall seconds,
-    compiles)``: every compile numba ran meanwhile, each with its callees' time apart."""
-    from numba.core import event
-
-    done: list[_Compile] = []
-    stack: list[_Compile] = []
-
-    class Listener(event.Listener):
-        def on_start(self, ev: event.Event) -> None:
-            data = ev.data or {}
-            args = data.get("args", ())
-            stack.append(
-                _Compile(
-                    _kernel_name(data.get("dispatcher")),
-                    ", ".join(str(a) for a in args),
-                    time.perf_counter(),
-                )
-            )
-
-        def on_end(self, ev: event.Event) -> None:
-            if not stack:
-                return
-            c = stack.pop()
-            c.end = time.perf_counter()
-            if stack:
-                stack[-1].children += c.inclusive
-            done.append(c)
-
-    listener = Listener()
-    event.register("numba:compile", listener)
+    compiles)``: every compile numba ran meanwhile, each with its callees' time apart
+    (:func:`anchorcov._compile_events.recording`)."""
     start = time.perf_counter()
-    try:
-        status = run()
-    except SystemExit as exc:
-        status = int(exc.code or 0)
-    finally:
-        event.unregister("numba:compile", listener)
-    return status, time.perf_counter() - start, done
+    with recording() as compiles:
+        try:
+            status = run()
+        except SystemExit as exc:
+            status = int(exc.code or 0)
+    return status, time.perf_counter() - start, compiles
 
 
 def main() -> int:
@@ -115,19 +64,7 @@ def main() -> int:
         print(f"  {seconds_of[name]:7.2f} s  {signatures[name]:2d} sig  {name}", file=sys.stderr)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
-            json.dump(
-                [
-                    {
-                        "kernel": c.kernel,
-                        "signature": c.signature,
-                        "inclusive_s": c.inclusive,
-                        "exclusive_s": c.exclusive,
-                    }
-                    for c in compiles
-                ],
-                f,
-                indent=1,
-            )
+            json.dump([c.as_dict() for c in compiles], f, indent=1)
     return status
 
 
