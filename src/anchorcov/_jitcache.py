@@ -10,6 +10,10 @@ a silent mix of old and new code.
 A ``NUMBA_CACHE_DIR`` set by the user wins; if no user cache directory can be written, numba's
 default (``__pycache__`` beside the sources) is left in place.
 
+:func:`cache_dir` says where that is without importing numba, and :func:`is_cold` whether it
+holds any kernels yet: the command line's first-use notice (:mod:`anchorcov._terminal`) and
+``anchorcov warm`` (:mod:`anchorcov.warm`) ask them.
+
 The second job here is :func:`start_parallel_runtime`, which works around a numba caching bug
 that crashes cached kernels calling parallel ones (see its docstring).
 """
@@ -25,6 +29,16 @@ from pathlib import Path
 
 # Other versions' directories are removed once unused for this long (best effort).
 _STALE_S = 7 * 24 * 3600
+
+#: About how long a command takes to compile what it needs on an empty cache, in seconds: the
+#: "about N s" of the first-use notice. Measured by the bench's first-run case (``anchorcov
+#: bench``, an empty cache in a child process); keep it here only, and update it from there.
+FIRST_USE_S = 60
+
+# A cache with fewer index files than this is cold: numba writes one ``.nbi`` per cached
+# kernel (77 after ``anchorcov warm``; a single run of any scenario leaves dozens), so a handful
+# means that nothing, or nearly nothing, was compiled for this version of the sources yet.
+_WARM_INDEXES = 5
 
 
 def source_digest(package: Path) -> str:
@@ -60,6 +74,43 @@ def prepare() -> Path | None:
     return _PREPARED[0]
 
 
+def _user_base() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "anchorcov" / "numba"
+
+
+def cache_dir(package: Path | None = None) -> Path:
+    """Where this version of ``package`` (default: anchorcov's) keeps its compiled kernels, as
+    :func:`configure` chooses it, computed without importing numba or creating anything:
+    ``NUMBA_CACHE_DIR`` when set, else ``<user cache>/anchorcov/numba/<digest>``. (Where that
+    is not writable, numba falls back to ``__pycache__`` beside the sources; this still names
+    the user directory, which then stays empty.)"""
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    if chosen:
+        return Path(chosen)
+    return _user_base() / source_digest(package or Path(__file__).parent)
+
+
+def index_files(directory: Path) -> int:
+    """How many kernels are cached under ``directory``: its ``.nbi`` index files, one per
+    cached kernel (numba nests them in a folder per source directory); 0 when it is missing."""
+    try:
+        return sum(1 for _ in directory.rglob("*.nbi"))
+    except OSError:
+        return 0
+
+
+def is_cold(directory: Path | None = None) -> bool:
+    """Whether the kernel cache (default :func:`cache_dir`, or numba's fallback beside the
+    sources) is empty or nearly so, i.e. a command that simulates is about to compile for a
+    minute or more."""
+    if directory is not None:
+        return index_files(directory) < _WARM_INDEXES
+    found = index_files(cache_dir())
+    if found < _WARM_INDEXES and not os.environ.get("NUMBA_CACHE_DIR"):
+        found += index_files(Path(__file__).parent)  # no user cache could be written
+    return found < _WARM_INDEXES
+
+
 def configure(package: Path) -> Path | None:
     """Point numba's cache at ``<user cache>/anchorcov/numba/<digest>``; returns it, or None
     when the user chose a directory or none is writable. Call before any kernel is defined."""
@@ -67,7 +118,7 @@ def configure(package: Path) -> Path | None:
 
     if os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR:
         return None
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "anchorcov" / "numba"
+    base = _user_base()
     target = base / source_digest(package)
     try:
         target.mkdir(parents=True, exist_ok=True)

@@ -1,14 +1,17 @@
 """What every ``anchorcov`` command shares on the terminal: one-line errors, exit codes, log
-lines and the results table. :mod:`anchorcov.cli` and :mod:`anchorcov.runtime.cli` both use it."""
+lines, the results table and the first-use notice. :mod:`anchorcov.cli` and
+:mod:`anchorcov.runtime.cli` both use it."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
 import sys
 import threading
-from collections.abc import Callable, Sequence
-from typing import Any, NoReturn
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, NoReturn, TextIO
 
 from ._signals import EXIT_INTERRUPTED, EXIT_TERMINATED
 
@@ -19,9 +22,12 @@ __all__ = [
     "EXIT_TERMINATED",
     "EXIT_USAGE",
     "METHODS",
+    "Spinner",
     "check_int",
     "console",
     "fail",
+    "first_use_line",
+    "first_use_notice",
     "integer_option",
     "log",
     "number_option",
@@ -145,3 +151,145 @@ def console(min_width: int = 0, stderr: bool = False) -> Any:
 
     width = max(min_width, Console(stderr=stderr).width) if min_width else None
     return _Console(width=width, stderr=stderr)
+
+
+# -- the first-use notice ------------------------------------------------------------------------
+
+_FRAMES = "⠋⠙⠹⠸⠼⠴⠦⠧⠇⠏"
+_ASCII_FRAMES = "|/-\\"
+_FRAME_S = 0.1
+_ERASE = "\r\x1b[2K"  # to the line's start, then clear the whole line
+
+
+def first_use_line(hint: bool = True) -> str:
+    """The notice's words, with the one measured estimate (:data:`_jitcache.FIRST_USE_S`);
+    without ``hint``, the shorter form a terminal of 80 columns has room for."""
+    from ._jitcache import FIRST_USE_S
+
+    about = f"one time, about {FIRST_USE_S} s"
+    if not hint:
+        return f"anchorcov: compiling kernels for first use ({about})"
+    return f"anchorcov: compiling kernels for first use ({about}; `anchorcov warm` does it ahead)"
+
+
+class Spinner:
+    """One line on a terminal with a spinner at its end, redrawn by a daemon thread until
+    :meth:`stop`, which erases it (or, ``keep``, leaves the whole words as a finished line).
+
+    Every write, the thread's and the last one, happens under one lock after checking that the
+    spinner still runs, so nothing of it can follow the output that stopped it."""
+
+    def __init__(self, text: str, stream: TextIO, shorter: str = "") -> None:
+        self._stream = stream
+        try:
+            (_FRAMES + "…").encode(getattr(stream, "encoding", None) or "ascii")
+            self.frames, ellipsis = _FRAMES, "…"
+        except (LookupError, UnicodeEncodeError):
+            self.frames, ellipsis = _ASCII_FRAMES, "..."  # a terminal without those characters
+        width = _columns(stream)
+        # A line wider than the terminal wraps, and the carriage return of the next frame would
+        # then redraw only its last row: the shorter words where they fit, else cut to fit
+        # (spinner and its space included).
+        self.full = text  # the words a finished line keeps: it may wrap
+        if len(text) + 2 > width and shorter:
+            text = shorter
+        if len(text) + 2 > width:
+            text = text[: max(0, width - 2 - len(ellipsis))] + ellipsis
+        self.text = text
+        self._lock = threading.Lock()
+        self._stopped = threading.Event()
+        self._running = False
+        self.thread = threading.Thread(target=self._spin, name="first-use-spinner", daemon=True)
+
+    def start(self) -> None:
+        self._running = True
+        self.thread.start()
+
+    def _spin(self) -> None:
+        frame = 0
+        while True:
+            with self._lock:
+                if not self._running:
+                    return
+                self._write(f"\r{self.text} {self.frames[frame % len(self.frames)]}")
+            frame += 1
+            if self._stopped.wait(_FRAME_S):
+                return
+
+    def stop(self, keep: bool = False) -> None:
+        """Erase the line (``keep``: end it as a line of its own); later calls do nothing."""
+        with self._lock:
+            if not self._running:
+                return
+            # The last write before the flag: an interruption in between leaves the spinner
+            # running, for the next stop (the notice's own, on the way out) to finish.
+            self._write(f"{_ERASE}{self.full}\n" if keep else _ERASE)
+            self._running = False
+            self._stopped.set()
+
+    def _write(self, text: str) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self._stream.write(text)
+            self._stream.flush()
+
+
+def _columns(stream: TextIO) -> int:
+    """The terminal's width; 80 where it cannot be told (a terminal of size 0, a pipe)."""
+    try:
+        columns = os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        columns = 0
+    return columns or 80
+
+
+class _Interceptor:
+    """A text stream that calls ``before`` with the text of each write before passing it on:
+    the notice ends before the command's first output, whichever stream and thread it is on."""
+
+    def __init__(self, stream: TextIO, before: Callable[[str], None]) -> None:
+        self._stream = stream
+        self._before = before
+
+    def write(self, text: str) -> int:
+        if text:
+            self._before(text)
+        return self._stream.write(text)
+
+    def writelines(self, lines: Sequence[str]) -> None:
+        for line in lines:
+            self.write(line)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def first_use_notice(show: bool, keep_on_stderr: bool = False) -> Iterator[Spinner | None]:
+    """While the block runs, :func:`first_use_line` with a spinner on stderr (when ``show``).
+
+    It ends, erased, at the first output on stdout, at the first line of anchorcov's own on
+    stderr (an error, a warning, the interruption's line) and when the block ends however it
+    ends; other output on stderr (a progress bar, the bench's case lines), with
+    ``keep_on_stderr``, ends it as a line of its own above that output, where it can still be
+    read. Writes only to stderr: a ``--json`` stdout never sees it."""
+    if not show:
+        yield None
+        return
+    out, err = sys.stdout, sys.stderr
+    spinner = Spinner(first_use_line(), err, first_use_line(hint=False))
+
+    def on_err(text: str) -> None:
+        spinner.stop(keep=keep_on_stderr and not text.startswith("anchorcov: "))
+
+    sys.stdout = proxy_out = _Interceptor(out, lambda _: spinner.stop())  # type: ignore[assignment]
+    sys.stderr = proxy_err = _Interceptor(err, on_err)  # type: ignore[assignment]
+    spinner.start()
+    try:
+        yield spinner
+    finally:
+        spinner.stop()
+        # Unless someone replaced them meanwhile (and will put ours back).
+        if sys.stdout is proxy_out:
+            sys.stdout = out
+        if sys.stderr is proxy_err:
+            sys.stderr = err

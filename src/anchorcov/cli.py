@@ -15,6 +15,11 @@
   -o FILE.gif|.mp4 [--robot I] [--set KEY=VALUE …]``.
 - ``anchorcov bench [--quick] [--json] [--out DIR] [--only CASE …]``: medians of the hot paths
   on this machine (:mod:`anchorcov.bench`), a table, ``DIR/bench.json`` and ``DIR/bench.png``.
+- ``anchorcov warm [--jobs N] [--quiet] [--profile FILE]``: compile ahead of need, in N worker
+  processes, the kernels the commands that simulate use (:mod:`anchorcov.warm`).
+
+On a terminal, a command that simulates and finds the kernel cache cold says so in one line
+with a spinner on stderr (``--quiet`` silences it) until its own output starts.
 
 User errors (bad scenario, bad override, bad argument, unusable or damaged results directory)
 print one line on stderr and exit 2. SIGINT (Ctrl-C) and SIGTERM end any command, and every
@@ -43,6 +48,8 @@ from ._terminal import (
     METHODS,
     check_int,
     fail,
+    first_use_notice,
+    integer_option,
     print_table,
 )
 from ._terminal import console as terminal_console
@@ -86,6 +93,9 @@ def _build_parser() -> argparse.ArgumentParser:
         help="override one scenario key, e.g. sensors.anchor_sigma=0 (repeatable)",
     )
     run.add_argument("--json", action="store_true", help="print one JSON object per run to stdout")
+    run.add_argument(
+        "--quiet", action="store_true", help="no notices on stderr (the results still print)"
+    )
 
     runtime_cli.add_parsers(sub)
 
@@ -148,6 +158,22 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--only", nargs="+", default=None, metavar="CASE", help="only these cases (see --help)"
+    )
+    warm = sub.add_parser(
+        "warm", help="compile the kernels ahead of need (an empty cache costs minutes on first use)"
+    )
+    warm.add_argument(
+        "--jobs",
+        type=integer_option(1, MAX_JOBS),
+        default=None,
+        help="worker processes, one thread each (default: the cores available)",
+    )
+    warm.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    warm.add_argument(
+        "--profile",
+        default=None,
+        metavar="FILE",
+        help="write every kernel compiled, with its seconds and worker, as JSON to FILE",
     )
     return p
 
@@ -451,6 +477,57 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_warm(args: argparse.Namespace) -> int:
+    from .experiments.tasks import default_jobs
+    from .warm import WarmFailed, run_warm, write_profile
+
+    profile = None if args.profile is None else Path(args.profile)
+    # Refused now, not after minutes of compiling.
+    if profile is not None and profile.is_dir():
+        fail(f"--profile: {profile} is a directory; allowed: a file to write")
+    if profile is not None and not profile.parent.is_dir():
+        fail(f"--profile: no directory {profile.parent}; allowed: a file in an existing directory")
+    jobs = default_jobs() if args.jobs is None else args.jobs
+    try:
+        with _progress(args.quiet) as show:
+            report = run_warm(jobs, show)
+    except WarmFailed as exc:
+        print(f"anchorcov: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    if profile is not None:
+        write_profile(report, profile)
+    if not args.quiet:
+        print(report.summary())
+    return 0
+
+
+# The commands that simulate, here or in their workers, and so compile on a cold kernel cache;
+# True where other output on stderr (a progress bar, bench's case lines) follows the first-use
+# notice while compiling goes on, which then stays as a line above it rather than vanishing.
+_NOTICE_KEEPS = {"run": False, "animate": False, "sweep": True, "reproduce": True, "bench": True}
+
+
+def _first_use(args: argparse.Namespace) -> contextlib.AbstractContextManager[object]:
+    """The first-use notice (:func:`anchorcov._terminal.first_use_notice`) for this command:
+    shown on a terminal, unless ``--quiet`` or ``--dask`` (the cluster compiles), when the kernel
+    cache of this version of the sources is cold."""
+    from ._jitcache import is_cold
+
+    keep = _NOTICE_KEEPS.get(args.command)
+    try:
+        terminal = sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        terminal = False
+    show = (
+        keep is not None
+        and terminal
+        and not getattr(args, "quiet", False)
+        and getattr(args, "dask", None) is None
+        and is_cold()
+    )
+    return first_use_notice(show, keep_on_stderr=bool(keep))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``anchorcov`` console script: the command's exit status.
 
@@ -507,9 +584,11 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         "robot": runtime_cli.robot_command,
         "world": runtime_cli.world_command,
         "launch": runtime_cli.launch_command,
+        "warm": _cmd_warm,
     }
     try:
-        return handlers[args.command](args)
+        with _first_use(args):
+            return handlers[args.command](args)
     except (ConfigError, SimulationError, ResultsError) as exc:
         # ResultsError: a damaged or foreign results directory (plot, report, verify).
         fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)

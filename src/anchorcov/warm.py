@@ -1,0 +1,458 @@
+"""``anchorcov warm``: compile, ahead of need, the kernels the simulating commands use.
+
+A first run on an empty kernel cache spends a minute or more compiling (issue 15); ``make``
+runs ``anchorcov warm`` after installing so that the first ``make reproduce`` or ``make test``
+finds the cache full, and a user can run it on a new machine or container.
+
+What to compile is not a list of kernels (it would fall behind the kernels as they change) but
+a list of tiny runs, :func:`workloads`, derived from data:
+
+- every shipped scenario × every method, each cut to :data:`STEPS` steps and one trial by the
+  same ``--set`` overrides a user would type, along every path a run can take: ``engine`` (the
+  stepper the engine picks, as ``run``, ``sweep`` and ``reproduce`` do), ``replay`` (a
+  re-simulation with an observer and the own views of a robot, as ``reproduce``'s figures and
+  ``animate`` do) and ``per-agent`` (one :class:`~anchorcov.agent.agent.CoverageAgent` per
+  robot, the reference path, which the robot processes of ``launch`` run);
+- the settings a scenario's ``[sweep]`` switches on that its base configuration does not: for
+  each swept key, the grid point with each distinct value, where numbers count by their two ends
+  (the largest robot count of a sweep reaches the large-team, parallel code; an anchor noise of 0
+  the exact one);
+- the bench's set-ups at the ends of its size ranges (:mod:`anchorcov.bench`).
+
+A new scenario file or sweep key is covered without a change here; a setting that no shipped
+scenario, sweep or bench case uses (unicycle dynamics, a ring graph, a lossy network) compiles
+its own kernels on first use, as before. Two steps are enough: after a warm, full runs of every
+scenario, ``reproduce``, ``animate`` and the bench's step cases compiled nothing
+(``tools/compile_profile.py``).
+
+The workloads run in worker processes (a spawned pool, one thread each: compiling is
+single-threaded, and parallel kernels compile the same whatever the thread count), the first
+two alone (:data:`_SEEDS`: most kernels are shared, and two workers compiling them at once
+only do it twice); each records what it compiled (:mod:`anchorcov._compile_events`), which
+``--profile FILE`` writes out.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import multiprocessing
+import os
+import resource
+import signal
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import _jitcache, _signals
+from ._terminal import METHODS
+
+__all__ = [
+    "CUT",
+    "PATHS",
+    "STEPS",
+    "WarmFailed",
+    "WarmReport",
+    "Workload",
+    "bench_workloads",
+    "cache_bytes",
+    "run_warm",
+    "sweep_variants",
+    "workloads",
+    "write_profile",
+]
+
+#: Control steps of a warm run: the first step runs consensus to agreement, the second is a
+#: steady one; nothing compiles later in a run that these two have not compiled.
+STEPS = 2
+#: The overrides that cut a shipped scenario to a warm run (the plot keys only keep it valid:
+#: its frames and shown trials must lie within the steps and trials).
+CUT = (f"steps={STEPS}", "trials=1", "plot.frames=[]", "plot.trials_shown=1")
+#: How a run can be stepped (see the module docstring); "bench" marks the bench's set-ups.
+PATHS = ("engine", "replay", "per-agent")
+
+
+class WarmFailed(Exception):
+    """A workload failed (its kernels could not be compiled or run): one line, the workload's."""
+
+
+@dataclass(frozen=True)
+class Workload:
+    """One tiny run: a shipped scenario with overrides, a method and a path; or, with ``path``
+    ``"bench"``, a bench case (``scenario``) at ``sizes``."""
+
+    scenario: str
+    method: str
+    path: str
+    overrides: tuple[str, ...] = ()
+    sizes: tuple[int, ...] = ()
+
+    @property
+    def label(self) -> str:
+        if self.path == "bench":
+            return f"bench {self.scenario} N={','.join(map(str, self.sizes))}"
+        extra = [o for o in self.overrides if o not in CUT]
+        return " ".join([self.scenario, self.method, self.path, *extra])
+
+    def run(self) -> None:
+        """Run it here (in a worker): whatever it needs compiles or loads from the cache."""
+        if self.path == "bench":
+            _run_bench(self.scenario, self.method, self.sizes)
+            return
+        from .experiments.config import load_scenario
+
+        s = load_scenario(self.scenario, self.overrides)
+        if self.path == "engine":
+            from .experiments.runner import simulate
+
+            simulate(s, self.method, s.seed)
+        elif self.path == "per-agent":
+            from .experiments.runner import simulate
+
+            simulate(s, self.method, s.seed, batched=False)
+        elif self.path == "replay":
+            from .reports.figures.replay import density_grid, record_run
+
+            snaps = record_run(s, self.method, s.seed, lambda _: True, (0,), final=True)
+            for snap in snaps[:1] + snaps[-1:]:
+                box = snap.workspace.vertices
+                density_grid(snap.density, box.min(axis=0), box.max(axis=0), 4)
+        else:
+            raise ValueError(f"warm: unknown path {self.path!r}; allowed: {', '.join(PATHS)}")
+
+
+def _run_bench(case: str, method: str, sizes: tuple[int, ...]) -> None:
+    from . import bench
+
+    if case == "cells":
+        bench.bench_cells(1, sizes)
+    elif case == "aoc-step":
+        bench.bench_aoc_step(1, sizes)
+    elif case == "cvt-step":
+        bench.bench_cvt_step(1, sizes)
+    else:
+        raise ValueError(f"warm: unknown bench case {case!r}")
+
+
+# -- what to compile -----------------------------------------------------------------------------
+
+
+def _ends(values: Sequence[Any]) -> list[Any]:
+    """The distinct values of a swept list that can take different code: both ends of its
+    numbers (a robot count's largest reaches the parallel paths), every other value."""
+    numbers = [v for v in values if isinstance(v, int | float) and not isinstance(v, bool)]
+    others = [v for v in values if v not in numbers]
+    picked = [min(numbers), max(numbers)] if numbers else []
+    out: list[Any] = []
+    for v in [*picked, *others]:
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def sweep_variants(name: str) -> list[tuple[str, ...]]:
+    """The ``--set`` overrides of the grid points of scenario ``name`` that switch on what its
+    base configuration does not: for every swept key and each of its distinct values
+    (:func:`_ends`), the first grid point with that value, unless it equals the base."""
+    from .experiments.config import load_scenario, scenario_to_dict, sweep_points
+
+    base = load_scenario(name)
+    if not base.sweep:
+        return []
+    plain = {k: v for k, v in scenario_to_dict(base).items() if k != "sweep"}
+    points = sweep_points(base)
+    out: list[tuple[str, ...]] = []
+    for key, values in base.sweep:
+        for value in _ends(values):
+            point = next(p for p in points if dict(p.overrides)[key] == value)
+            if {k: v for k, v in scenario_to_dict(point.scenario).items() if k != "sweep"} == plain:
+                continue
+            sets = tuple(f"{k}={json.dumps(v)}" for k, v in point.overrides)
+            if sets not in out:
+                out.append(sets)
+    return out
+
+
+def bench_workloads() -> list[Workload]:
+    """The bench's set-ups at the two ends of its size ranges: its cells and steps call kernels
+    directly, at sizes (and on a disk graph) no scenario reaches."""
+    from . import bench
+
+    cells = (min(bench.CELL_SIZES), max(bench.CELL_SIZES))
+    steps = (min(bench.STEP_SIZES), max(bench.STEP_SIZES))
+    return [
+        Workload("cells", "", "bench", sizes=cells),
+        Workload("aoc-step", "aoc", "bench", sizes=steps),
+        Workload("cvt-step", "cvt", "bench", sizes=steps),
+        # Not the memory case: its run is the aoc-step team's through the engine, whose steps
+        # and metrics these and the scenarios' engine runs compile (measured: it compiled
+        # nothing of its own, and its H* takes half a minute at N = 1000). The other cases
+        # run commands in child processes: reproduce, cold-start and launch.
+    ]
+
+
+def workloads() -> list[Workload]:
+    """Every warm workload (see the module docstring), in the order they are handed out: the
+    bench's cells, then the first scenario's first engine run (the two seeds of
+    :func:`run_warm`), then round robin over the bench and the scenarios, so that workers
+    running at once work on different scenarios."""
+    from .experiments.config import list_scenarios
+
+    groups: list[list[Workload]] = [bench_workloads()]
+    for name in list_scenarios():
+        variants = [(*CUT, *sets) for sets in sweep_variants(name)]
+        # The engine's runs first, the sweep's larger ones among them: the longest go early.
+        group = [Workload(name, m, "engine", o) for o in [CUT, *variants] for m in METHODS]
+        group += [Workload(name, m, path, CUT) for path in PATHS[1:] for m in METHODS]
+        groups.append(group)
+    # Round robin over the groups: neighbours in the queue share the fewest kernels.
+    out: list[Workload] = []
+    for i in range(max(len(g) for g in groups)):
+        out += [g[i] for g in groups if i < len(g)]
+    return out
+
+
+# -- the workers ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Done:
+    pid: int
+    cpu_s: float  # the worker's own CPU seconds so far (user + system, all its threads)
+    compiles: list[dict[str, Any]]
+    workload: bool = True  # False: the worker only started (see _ready)
+
+
+def _init_worker() -> None:
+    # Ctrl-C in a terminal reaches the whole process group: the parent alone decides to stop.
+    # The worker started with SIGINT blocked (see _spawning), so that one arriving while it was
+    # still importing did not print a traceback; ignored from now on, it can be let through.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    from .experiments.tasks import _exit_with_parent
+
+    threading.Thread(
+        target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True
+    ).start()
+    # The parent's display is the only output: a kernel's performance warning would break it.
+    warnings.simplefilter("ignore")
+    import numba
+
+    from . import geometry  # noqa: F401  (configures the cache, starts the threading layer)
+
+    # One thread each, the pool uses the cores. Set here, after the import, not as
+    # NUMBA_NUM_THREADS=1 in the worker's environment: the worker then starts its threading
+    # layer as the commands it warms for do (with their thread count), so its parallel kernels
+    # are compiled and cached as theirs are; only its own loops run on one thread.
+    numba.set_num_threads(1)
+
+
+def _run_one(w: Workload) -> _Done:
+    from ._compile_events import recording
+
+    with recording() as compiles:
+        w.run()
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return _Done(
+        os.getpid(),
+        usage.ru_utime + usage.ru_stime,
+        [{**c.as_dict(), "workload": w.label} for c in compiles],
+    )
+
+
+# -- the command ---------------------------------------------------------------------------------
+
+
+@dataclass
+class WarmReport:
+    """What a warm did: the profile's fields, and where the cache is."""
+
+    wall_s: float
+    cpu_s: float
+    jobs: int
+    kernels: list[dict[str, Any]] = field(default_factory=list)
+    cache: Path | None = None
+
+    @property
+    def compiled(self) -> int:
+        """Distinct signatures compiled (two workers may compile the same one)."""
+        return len({(k["kernel"], k["signature"]) for k in self.kernels})
+
+    def profile(self) -> dict[str, Any]:
+        """The ``--profile`` JSON: ``{"wall_s", "cpu_s", "jobs", "kernels": [{"kernel",
+        "signature", "inclusive_s", "exclusive_s", "worker"}, …]}``."""
+        return {
+            "wall_s": self.wall_s,
+            "cpu_s": self.cpu_s,
+            "jobs": self.jobs,
+            "kernels": self.kernels,
+        }
+
+    def summary(self) -> str:
+        where = "numba's default (__pycache__ beside the sources)"
+        size = ""
+        if self.cache is not None:
+            where, size = str(self.cache), f", {_size_text(cache_bytes(self.cache))}"
+        return (
+            f"compiled {self.compiled} kernels in {self.wall_s:.1f} s ({self.cpu_s:.1f} s of CPU, "
+            f"{self.jobs} workers); cache: {where}{size}"
+        )
+
+
+def cache_bytes(directory: Path) -> int:
+    """Bytes of numba's cache files (index ``.nbi``, code ``.nbc``) under ``directory``."""
+    total = 0
+    with contextlib.suppress(OSError):
+        for path in directory.rglob("*.nb[ic]"):
+            with contextlib.suppress(OSError):
+                total += path.stat().st_size
+    return total
+
+
+def _size_text(n: int) -> str:
+    if n < 1024**2:
+        return f"{n / 1024:.0f} kB"
+    return f"{n / 1024**2:.1f} MB"
+
+
+# How often the parent looks for a deferred Ctrl-C while no workload finishes.
+_POLL_S = 0.1
+
+# The first workloads of :func:`workloads` run alone, one after the other, before the rest are
+# shared out: the bench's cells (the Voronoi walk and the moments of every density kind, which
+# every run calls) and the first engine run (the team's and the engine's step kernels, which
+# inline much of the same code again). Measured (2 cores, shared): with every workload shared
+# out from the start, both workers compiled that common trunk at once, 113 of 196 signatures
+# twice, 320 s of CPU against 182 s for one worker; once it is in the cache, the other
+# workloads compile little and only that part is worth running in parallel.
+_SEEDS = 2
+
+
+def _ready() -> _Done:
+    """A worker's first call when it gets no seed: it starts (imports, the threading layer)
+    while the seeds run elsewhere, ready for the rest."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return _Done(os.getpid(), usage.ru_utime + usage.ru_stime, [], workload=False)
+
+
+@contextlib.contextmanager
+def _spawning() -> Iterator[None]:
+    """Block SIGINT while the pool may start workers: a process inherits the blocked signal, so
+    Ctrl-C in a worker's first second (imports, before :func:`_init_worker` ignores it) cannot
+    raise there, and here it is only held back, delivered once the block ends. (The resource
+    tracker is started the same way.)"""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def run_warm(
+    jobs: int,
+    progress: Callable[[int, int], None] | None = None,
+    todo: Sequence[Workload] | None = None,
+) -> WarmReport:
+    """Run ``todo`` (default :func:`workloads`) in ``jobs`` worker processes: its first
+    :data:`_SEEDS` one after another, then the rest on every worker.
+
+    ``progress(done, total)`` is called with 0 first and after every workload. Raises
+    :class:`WarmFailed` when a workload fails, KeyboardInterrupt (or ``Terminated``) on Ctrl-C
+    or SIGTERM, after the workers have been ended either way."""
+    from .experiments.tasks import _QUIET_TRACKER, _stop_pool
+
+    todo = list(workloads() if todo is None else todo)
+    workers = max(1, min(jobs, len(todo)))
+    stages = [[w] for w in todo[:_SEEDS]] + [todo[_SEEDS:]]
+    # The pool's resource tracker warns of "leaked" semaphores after an interruption (see
+    # anchorcov.experiments.tasks); this filter reaches it through its command line.
+    if _QUIET_TRACKER not in sys.warnoptions:
+        sys.warnoptions.append(_QUIET_TRACKER)
+    start = time.perf_counter()
+    cpu: dict[int, float] = {}
+    index: dict[int, int] = {}
+    kernels: list[dict[str, Any]] = []
+    finished_workloads = 0
+    if progress is not None:
+        progress(0, len(todo))
+    with _spawning():
+        pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+        )
+    finished = False
+    # As the sweep's pool does: signals become a flag, checked between the pool's calls only
+    # (an interruption inside concurrent.futures.wait can leave its locks held).
+    with _signals.deferred() as interrupted:
+        try:
+            pending: dict[Future[_Done], Workload | None] = {}
+            for number, stage in enumerate(stages):
+                with _spawning():
+                    pending.update({pool.submit(_run_one, w): w for w in stage})
+                    if number == 0:
+                        # The pool starts a worker per call it cannot hand to an idle one.
+                        pending.update({pool.submit(_ready): None for _ in range(workers - 1)})
+                while pending:
+                    interrupted.raise_if_set()
+                    done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                    # An interruption first: it may be what ended a worker.
+                    interrupted.raise_if_set()
+                    for future in done:
+                        result = _result(future, pending.pop(future))
+                        worker = index.setdefault(result.pid, len(index))
+                        cpu[result.pid] = max(cpu.get(result.pid, 0.0), result.cpu_s)
+                        kernels += [{**k, "worker": worker} for k in result.compiles]
+                        if result.workload and progress is not None:
+                            finished_workloads += 1
+                            progress(finished_workloads, len(todo))
+            finished = True
+        finally:
+            if finished:
+                pool.shutdown(wait=True)
+            else:
+                _stop_pool(pool)
+    wall = time.perf_counter() - start
+    return WarmReport(wall, math.fsum(cpu.values()), workers, kernels, _cache_location())
+
+
+def _result(future: Future[_Done], w: Workload | None) -> _Done:
+    what = "starting" if w is None else w.label
+    try:
+        return future.result()
+    except BrokenProcessPool as exc:
+        raise WarmFailed(
+            f"warm: {what}: a worker process died ({exc}); out of memory? try fewer --jobs"
+        ) from None
+    except Exception as exc:
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        raise WarmFailed(f"warm: {what}: {type(exc).__name__}: {detail}") from exc
+
+
+def _cache_location() -> Path | None:
+    """The directory numba caches into in this process (prepared as the workers prepare it), or
+    None where it fell back to ``__pycache__`` beside the sources."""
+    target = _jitcache.prepare()
+    if target is not None:
+        return target
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(chosen) if chosen else None
+
+
+def write_profile(report: WarmReport, path: Path) -> None:
+    """The profile JSON into ``path``, whole or not at all (a temporary file, then a rename)."""
+    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    try:
+        partial.write_text(json.dumps(report.profile(), indent=1) + "\n", encoding="utf-8")
+        os.replace(partial, path)
+    finally:
+        with contextlib.suppress(OSError):
+            partial.unlink()

@@ -1,0 +1,323 @@
+"""``anchorcov warm`` and the first-use notice (issue 15): what is compiled ahead, and when the
+command line says that it is about to compile."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from anchorcov import _jitcache, _terminal, cli, warm
+from anchorcov.experiments.config import list_scenarios, loading
+
+_SCENARIOS = Path(loading.__file__).resolve().parents[1] / "scenarios"
+
+# -- what warm compiles --------------------------------------------------------------------------
+
+
+def test_every_shipped_scenario_and_method_is_warmed_on_every_path() -> None:
+    todo = warm.workloads()
+    base = {(w.scenario, w.method, w.path) for w in todo if w.overrides == warm.CUT}
+    expected = {(s, m, p) for s in list_scenarios() for m in cli.METHODS for p in warm.PATHS}
+    assert base == expected
+    assert {w.scenario for w in todo if w.path == "bench"} == {"cells", "aoc-step", "cvt-step"}
+    # Every run is cut short by the overrides a user would type, and they still validate.
+    from anchorcov.experiments.config import load_scenario
+
+    for w in todo:
+        if w.path != "bench":
+            assert w.overrides[: len(warm.CUT)] == warm.CUT
+            s = load_scenario(w.scenario, w.overrides)
+            assert s.steps == warm.STEPS and s.trials == 1
+
+
+def test_the_sweeps_reach_their_largest_team_and_their_other_settings() -> None:
+    variants = {name: warm.sweep_variants(name) for name in list_scenarios()}
+    assert ("robots.count=50",) in variants["scalability"]
+    assert ("robots.count=5",) not in variants["scalability"]  # the base configuration
+    assert ('metrics.workspace="agreed"',) in variants["small"]
+    noise = [v[0] for v in variants["noise"]]
+    assert "sensors.anchor_sigma=2.0" in noise
+    for name, sets in variants.items():
+        for v in sets:
+            assert [w for w in warm.workloads() if w.scenario == name and w.overrides[4:] == v]
+
+
+def test_a_new_scenario_file_is_warmed_without_a_change(tmp_path, monkeypatch) -> None:
+    """The workloads come from the scenario files: one more file, with a sweep over a graph
+    kind and a robot count, is covered on every path and method, and its sweep adds the ring
+    graph and the largest team (not the middle count, nor the base's)."""
+    text = (_SCENARIOS / "small.toml").read_text(encoding="utf-8")
+    text = re.sub(r'(?m)^name = "small"', 'name = "extra"', text)
+    text = re.sub(r"(?ms)^\[sweep\].*", "", text)
+    text += '[sweep]\n"network.graph" = ["complete", "ring"]\n"robots.count" = [4, 8, 12]\n'
+    extra = tmp_path / "extra.toml"
+    extra.write_text(text, encoding="utf-8")
+    shipped = loading._scenario_files()
+    monkeypatch.setattr(loading, "_scenario_files", lambda: {**shipped, "extra": extra})
+    assert "extra" in list_scenarios()
+    todo = [w for w in warm.workloads() if w.scenario == "extra"]
+    base = {(w.method, w.path) for w in todo if w.overrides == warm.CUT}
+    assert base == {(m, p) for m in cli.METHODS for p in warm.PATHS}
+    swept = {w.overrides[len(warm.CUT) :] for w in todo if w.overrides != warm.CUT}
+    assert swept == {
+        ('network.graph="ring"', "robots.count=4"),
+        ('network.graph="complete"', "robots.count=12"),
+    }
+    assert all(w.path == "engine" for w in todo if w.overrides != warm.CUT)
+
+
+def test_ends_keeps_both_ends_of_numbers_and_every_other_value() -> None:
+    assert warm._ends([5, 10, 50, 20]) == [5, 50]
+    assert warm._ends([0.0, 0.25, 2.0]) == [0.0, 2.0]
+    assert warm._ends(["nominal", "agreed", "nominal"]) == ["nominal", "agreed"]
+    assert warm._ends([True, False]) == [True, False]
+
+
+# -- the command line ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("value", ["0", "x", "-3", "1025"])
+def test_a_bad_jobs_value_is_one_line_and_exit_2(value, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["warm", "--jobs", value])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith("anchorcov: error: argument --jobs: must be an integer in [1, 1024]")
+    assert repr(value) in err
+
+
+def test_a_profile_in_no_directory_is_refused_before_anything_runs(tmp_path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["warm", "--profile", str(tmp_path / "missing" / "p.json")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("anchorcov: error: --profile:"), err
+
+
+# -- cold or warm ----------------------------------------------------------------------------------
+
+
+def test_a_missing_or_nearly_empty_cache_is_cold(tmp_path) -> None:
+    cache = tmp_path / "cache"
+    assert _jitcache.is_cold(cache)
+    cache.mkdir()
+    assert _jitcache.is_cold(cache)
+    folder = cache / "geometry_1a2b"  # numba nests its files in a folder per source folder
+    folder.mkdir()
+    (folder / "voronoi.cells-12.py311.nbi").write_bytes(b"")
+    (folder / "voronoi.cells-12.py311.1.nbc").write_bytes(b"x" * 10)
+    assert _jitcache.is_cold(cache) and _jitcache.index_files(cache) == 1
+    for i in range(_jitcache._WARM_INDEXES):
+        (folder / f"k{i}-1.py311.nbi").write_bytes(b"")
+    assert not _jitcache.is_cold(cache)
+    assert warm.cache_bytes(cache) == 10
+
+
+def test_the_cache_directory_is_the_one_numba_is_pointed_at(tmp_path, monkeypatch) -> None:
+    import anchorcov
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    digest = _jitcache.source_digest(Path(anchorcov.__file__).parent)
+    assert _jitcache.cache_dir() == tmp_path / "anchorcov" / "numba" / digest
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert _jitcache.cache_dir() == tmp_path / "mine"
+
+
+class _Tty(io.StringIO):
+    """A terminal's stderr: it says it is one, and tells the test of its first write."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.written = threading.Event()
+
+    def isatty(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        n = super().write(text)
+        self.written.set()
+        return n
+
+
+@pytest.mark.parametrize(
+    ("argv", "terminal", "cold", "shown"),
+    [
+        (["run", "small"], True, True, True),
+        (["run", "small", "--quiet"], True, True, False),
+        (["run", "small"], False, True, False),
+        (["run", "small"], True, False, False),
+        (["sweep", "small"], True, True, True),
+        (["sweep", "small", "--quiet"], True, True, False),
+        (["sweep", "small", "--dask", "tcp://127.0.0.1:8786"], True, True, False),
+        (["bench", "--quick"], True, True, True),
+        (["list"], True, True, False),
+        (["warm"], True, True, False),
+    ],
+)
+def test_the_notice_is_for_a_terminal_a_cold_cache_and_a_simulating_command(
+    argv, terminal, cold, shown, monkeypatch
+) -> None:
+    stream = _Tty() if terminal else io.StringIO()
+    monkeypatch.setattr(sys, "stderr", stream)
+    monkeypatch.setattr(_terminal, "_columns", lambda stream: 200)
+    monkeypatch.setattr(_jitcache, "is_cold", lambda directory=None: cold)
+    args = cli._build_parser().parse_args(argv)
+    with cli._first_use(args) as spinner:
+        assert (spinner is not None) == shown
+        if shown:
+            assert stream.written.wait(10)
+    text = stream.getvalue()
+    if shown:
+        assert text.startswith("\ranchorcov: compiling kernels for first use (one time, about ")
+        assert "`anchorcov warm` does it ahead)" in text
+        assert text.endswith(_terminal._ERASE)
+    else:
+        assert text == ""
+
+
+def _notice(monkeypatch) -> tuple[_Tty, io.StringIO]:
+    err, out = _Tty(), io.StringIO()
+    monkeypatch.setattr(sys, "stderr", err)
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setattr(_terminal, "_columns", lambda stream: 200)
+    return err, out
+
+
+def test_the_spinner_stops_and_erases_its_line_before_the_first_output(monkeypatch) -> None:
+    err, out = _notice(monkeypatch)
+    with _terminal.first_use_notice(True) as spinner:
+        assert spinner is not None
+        assert err.written.wait(10)
+        print('{"method": "aoc"}')  # --json's first line, on stdout
+        spinner.thread.join(10)
+        assert not spinner.thread.is_alive()
+        after = err.getvalue()
+        assert after.endswith(_terminal._ERASE)
+    assert err.getvalue() == after  # nothing more from the notice
+    assert out.getvalue() == '{"method": "aoc"}\n'  # stdout holds the output alone
+    assert sys.stdout is out and sys.stderr is err  # the streams are given back
+
+
+def test_an_error_or_interruption_leaves_no_half_line(monkeypatch) -> None:
+    err, _ = _notice(monkeypatch)
+    with _terminal.first_use_notice(True, keep_on_stderr=True):
+        assert err.written.wait(10)
+        print("anchorcov: error: small: steps: must be ≥ 1", file=sys.stderr)
+    assert err.getvalue().endswith(
+        _terminal._ERASE + "anchorcov: error: small: steps: must be ≥ 1\n"
+    )
+    err, _ = _notice(monkeypatch)
+    with pytest.raises(KeyboardInterrupt), _terminal.first_use_notice(True) as spinner:
+        assert err.written.wait(10)
+        raise KeyboardInterrupt
+    assert spinner is not None
+    spinner.thread.join(10)
+    assert not spinner.thread.is_alive() and err.getvalue().endswith(_terminal._ERASE)
+    assert sys.stderr is err
+
+
+def test_other_output_on_stderr_keeps_the_notice_as_a_line_above_it(monkeypatch) -> None:
+    """bench's case lines and a sweep's progress bar come while compiling goes on: the notice
+    stays, finished as a line of its own, spinner gone."""
+    err, _ = _notice(monkeypatch)
+    with _terminal.first_use_notice(True, keep_on_stderr=True):
+        assert err.written.wait(10)
+        print("bench: cells …", file=sys.stderr)
+    lines = err.getvalue().split("\n")
+    assert lines[-2:] == ["bench: cells …", ""]
+    assert lines[-3].endswith(_terminal._ERASE + _terminal.first_use_line())
+    # On a narrow terminal the spinning line is the short form; the line it leaves is whole.
+    err, _ = _notice(monkeypatch)
+    monkeypatch.setattr(_terminal, "_columns", lambda stream: 80)
+    with _terminal.first_use_notice(True, keep_on_stderr=True):
+        assert err.written.wait(10)
+        print("tasks 0/6", file=sys.stderr)
+    text = err.getvalue()
+    assert _terminal.first_use_line(hint=False) + " " in text
+    assert text.endswith(_terminal._ERASE + _terminal.first_use_line() + "\ntasks 0/6\n")
+
+
+@pytest.mark.parametrize("columns", [200, 80, 40])
+def test_the_notice_fits_the_terminal_on_one_line(columns, monkeypatch) -> None:
+    """A wrapped line cannot be redrawn in place: 80 columns get the words without the hint,
+    fewer a cut."""
+    monkeypatch.setattr(_terminal, "_columns", lambda stream: columns)
+    full, short = _terminal.first_use_line(), _terminal.first_use_line(hint=False)
+    spinner = _terminal.Spinner(full, io.StringIO(), short)
+    assert len(spinner.text) + 2 <= columns
+    assert spinner.text == {200: full, 80: short}.get(columns, spinner.text)
+    assert spinner.text.startswith("anchorcov: compiling kernels")
+
+
+# -- end to end ------------------------------------------------------------------------------------
+
+
+def _warm(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "anchorcov", "warm", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_warm_writes_its_profile_and_a_second_warm_compiles_nothing(tmp_path) -> None:
+    """Into the cache the rest of the suite uses (the Makefile fills it; on an empty one the
+    first warm costs the one cold compile), then again: everything is found there."""
+    first = tmp_path / "first.json"
+    done = _warm("--jobs", "2", "--profile", str(first), timeout=1500)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    line = done.stdout.strip()
+    assert re.fullmatch(
+        r"compiled \d+ kernels in [\d.]+ s \([\d.]+ s of CPU, 2 workers\); cache: .+, [\d.]+ [kM]B",
+        line,
+    ), line
+    profile = json.loads(first.read_text())
+    assert set(profile) == {"wall_s", "cpu_s", "jobs", "kernels"}
+    assert profile["jobs"] == 2 and profile["wall_s"] > 0 and profile["cpu_s"] > 0
+    for k in profile["kernels"]:
+        assert {"kernel", "signature", "inclusive_s", "exclusive_s", "worker"} <= set(k)
+        assert 0 <= k["exclusive_s"] <= k["inclusive_s"] and k["worker"] in (0, 1)
+    second = tmp_path / "second.json"
+    done = _warm("--jobs", "2", "--quiet", "--profile", str(second), timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "" and done.stderr == ""
+    again = json.loads(second.read_text())
+    assert len(again["kernels"]) <= 2, [k["kernel"] for k in again["kernels"]]
+
+
+def test_ctrl_c_ends_warm_and_its_workers_with_one_line() -> None:
+    psutil = pytest.importorskip("psutil")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "anchorcov", "warm", "--jobs", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    parent = psutil.Process(proc.pid)
+    workers: list[psutil.Process] = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(workers) < 2 and proc.poll() is None:
+        workers = [c for c in parent.children() if "spawn_main" in " ".join(c.cmdline())]
+        time.sleep(0.05)
+    assert len(workers) == 2, "the pool never started"
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole group
+    _, err = proc.communicate(timeout=60)
+    _, alive = psutil.wait_procs(workers, timeout=30)
+    assert not alive, alive
+    assert proc.returncode == 130, err
+    assert err.strip() == "anchorcov: interrupted", err
