@@ -25,11 +25,13 @@ _SCENARIOS = Path(loading.__file__).resolve().parents[1] / "scenarios"
 
 
 def test_every_shipped_scenario_and_method_is_warmed_on_every_path() -> None:
-    todo = warm.workloads()
+    todo = warm.workloads(bench=True)
     base = {(w.scenario, w.method, w.path) for w in todo if w.overrides == warm.CUT}
     expected = {(s, m, p) for s in list_scenarios() for m in cli.METHODS for p in warm.PATHS}
     assert base == expected
     assert {w.scenario for w in todo if w.path == "bench"} == {"cells", "aoc-step", "cvt-step"}
+    # Without --bench: what reproduce can use, the same runs without the bench's set-ups.
+    assert warm.workloads() == [w for w in todo if w.path != "bench"]
     # Every run is cut short by the overrides a user would type, and they still validate.
     from anchorcov.experiments.config import load_scenario
 

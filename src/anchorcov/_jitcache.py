@@ -27,6 +27,9 @@ import shutil
 import time
 from pathlib import Path
 
+# What a file with kernels contains (numba's decorator, spelled so that this file does not).
+_MARK = b"n" + b"jit"
+
 # Other versions' directories are removed once unused for this long (best effort).
 _STALE_S = 7 * 24 * 3600
 
@@ -43,13 +46,14 @@ _WARM_INDEXES = 5
 
 def source_digest(package: Path) -> str:
     """16 hex digits over the relative path and bytes of every ``.py`` file under ``package``
-    that defines compiled kernels (contains ``njit``): only those can end up in the cache, so
-    editing the CLI or the network runtime does not recompile anything. (A constant a kernel
-    reads is frozen into it: keep such constants in a file with kernels.)"""
+    that defines compiled kernels (mentions numba's ``_MARK`` decorator): only those can end up
+    in the cache, so editing the CLI, the network runtime or this file does not recompile
+    anything. (A constant a kernel reads is frozen into it: keep such constants in a file with
+    kernels.)"""
     h = hashlib.blake2b(digest_size=8)
     for path in sorted(package.rglob("*.py")):
         data = path.read_bytes()
-        if b"njit" not in data:
+        if _MARK not in data:
             continue
         h.update(path.relative_to(package).as_posix().encode())
         h.update(b"\0")
@@ -146,7 +150,16 @@ def start_parallel_runtime() -> int:
     safe, hook or not, at the cost of about 20 ms once per process that imports anchorcov.
     ``NUMBA_NUM_THREADS`` and ``NUMBA_THREADING_LAYER`` still choose what is started; setting
     ``numba.config`` after importing anchorcov is too late for them.
+
+    Threads that wait for work sleep (``OMP_WAIT_POLICY=PASSIVE``, unless the user set it):
+    by default the OpenMP layer's idle threads spin, and on a busy machine a spinning master
+    waits a whole scheduler slice for a worker that cannot run. Measured on 2 cores with two
+    busy processes (issue 15): the threaded cells of N = 1000 took 24 ms a call with spinning
+    threads and 1.1 ms with sleeping ones (serial: 1.4 ms). Only large teams use threads at all
+    (:mod:`anchorcov.geometry._parallel`), where a thread's wake-up is small beside the work.
     """
+    # Read by the OpenMP runtime when numba loads it, i.e. below: set it first.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     import numba
 
     # get_num_threads() is the public call that launches the threading layer (idempotent).

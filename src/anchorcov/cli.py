@@ -166,9 +166,14 @@ def _build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=integer_option(1, MAX_JOBS),
         default=None,
-        help="worker processes, one thread each (default: the cores available)",
+        help="worker processes (default: the cores available)",
     )
     warm.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    warm.add_argument(
+        "--bench",
+        action="store_true",
+        help="also the bench's set-ups (large teams, threads, a disk graph)",
+    )
     warm.add_argument(
         "--profile",
         default=None,
@@ -479,7 +484,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_warm(args: argparse.Namespace) -> int:
     from .experiments.tasks import default_jobs
-    from .warm import WarmFailed, run_warm, write_profile
+    from .warm import WarmFailed, run_warm, workloads, write_profile
 
     profile = None if args.profile is None else Path(args.profile)
     # Refused now, not after minutes of compiling.
@@ -490,7 +495,7 @@ def _cmd_warm(args: argparse.Namespace) -> int:
     jobs = default_jobs() if args.jobs is None else args.jobs
     try:
         with _progress(args.quiet) as show:
-            report = run_warm(jobs, show)
+            report = run_warm(jobs, show, workloads(bench=args.bench))
     except WarmFailed as exc:
         print(f"anchorcov: error: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -17,7 +17,9 @@ a list of tiny runs, :func:`workloads`, derived from data:
   each swept key, the grid point with each distinct value, where numbers count by their two ends
   (the largest robot count of a sweep reaches the large-team, parallel code; an anchor noise of 0
   the exact one);
-- the bench's set-ups at the ends of its size ranges (:mod:`anchorcov.bench`).
+- with ``--bench``, the bench's set-ups at the ends of its size ranges (:mod:`anchorcov.bench`):
+  sizes and a disk graph no scenario reaches, and the threaded (large-team) kernels. Without it,
+  ``warm`` compiles what ``reproduce`` can use (the bench's ``compile-all`` case measures that).
 
 A new scenario file or sweep key is covered without a change here; a setting that no shipped
 scenario, sweep or bench case uses (unicycle dynamics, a ring graph, a lossy network) compiles
@@ -25,11 +27,10 @@ its own kernels on first use, as before. Two steps are enough: after a warm, ful
 scenario, ``reproduce``, ``animate`` and the bench's step cases compiled nothing
 (``tools/compile_profile.py``).
 
-The workloads run in worker processes (a spawned pool, one thread each: compiling is
-single-threaded, and parallel kernels compile the same whatever the thread count), the first
-two alone (:data:`_SEEDS`: most kernels are shared, and two workers compiling them at once
-only do it twice); each records what it compiled (:mod:`anchorcov._compile_events`), which
-``--profile FILE`` writes out.
+The workloads run in worker processes (a spawned pool, each with numba's thread count: which
+kernels a run compiles depends on it), the first two alone (:data:`_SEEDS`: most kernels are
+shared, and two workers compiling them at once only do it twice); each records what it compiled
+(:mod:`anchorcov._compile_events`), which ``--profile FILE`` writes out.
 """
 
 from __future__ import annotations
@@ -199,14 +200,14 @@ def bench_workloads() -> list[Workload]:
     ]
 
 
-def workloads() -> list[Workload]:
-    """Every warm workload (see the module docstring), in the order they are handed out: the
-    bench's cells, then the first scenario's first engine run (the two seeds of
-    :func:`run_warm`), then round robin over the bench and the scenarios, so that workers
-    running at once work on different scenarios."""
+def workloads(bench: bool = False) -> list[Workload]:
+    """Every warm workload (see the module docstring; the bench's set-ups with ``bench``), in
+    the order they are handed out: the bench's cells or the first scenario's first engine run,
+    then the next (the two seeds of :func:`run_warm`), then round robin over the bench and the
+    scenarios, so that workers running at once work on different scenarios."""
     from .experiments.config import list_scenarios
 
-    groups: list[list[Workload]] = [bench_workloads()]
+    groups: list[list[Workload]] = [bench_workloads()] if bench else []
     for name in list_scenarios():
         variants = [(*CUT, *sets) for sets in sweep_variants(name)]
         # The engine's runs first, the sweep's larger ones among them: the longest go early.
@@ -244,15 +245,11 @@ def _init_worker() -> None:
     ).start()
     # The parent's display is the only output: a kernel's performance warning would break it.
     warnings.simplefilter("ignore")
-    import numba
-
+    # numba's own thread count is kept, as the commands warmed for run with it: which kernels a
+    # run compiles depends on it (a large team on one thread takes the serial paths,
+    # geometry._parallel.spans_for), and a warm run is too short for two workers' threads to
+    # contend for long.
     from . import geometry  # noqa: F401  (configures the cache, starts the threading layer)
-
-    # One thread each, the pool uses the cores. Set here, after the import, not as
-    # NUMBA_NUM_THREADS=1 in the worker's environment: the worker then starts its threading
-    # layer as the commands it warms for do (with their thread count), so its parallel kernels
-    # are compiled and cached as theirs are; only its own loops run on one thread.
-    numba.set_num_threads(1)
 
 
 def _run_one(w: Workload) -> _Done:
@@ -361,7 +358,8 @@ def run_warm(
     progress: Callable[[int, int], None] | None = None,
     todo: Sequence[Workload] | None = None,
 ) -> WarmReport:
-    """Run ``todo`` (default :func:`workloads`) in ``jobs`` worker processes: its first
+    """Run ``todo`` (default :func:`workloads`, without the bench) in ``jobs`` worker
+    processes: its first
     :data:`_SEEDS` one after another, then the rest on every worker.
 
     ``progress(done, total)`` is called with 0 first and after every workload. Raises
