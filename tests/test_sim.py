@@ -262,7 +262,8 @@ def test_moving_anchor_carries_the_workspace():
     ],
 )
 def test_disk_graph_equals_all_pairs(n: int, side: float, reach: float) -> None:
-    """The binned disk graph links exactly the pairs within range (ties included)."""
+    """The binned disk graph links exactly the pairs within range (ties included), serially
+    and on threads."""
     rng = np.random.default_rng(n)
     pts = rng.uniform(0.0, side, (n, 2))
     if n >= 50:
@@ -272,3 +273,10 @@ def test_disk_graph_equals_all_pairs(n: int, side: float, reach: float) -> None:
     expected = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] <= reach * reach
     np.fill_diagonal(expected, False)
     np.testing.assert_array_equal(adjacency("disk", pts, reach), expected)
+    # Rows counted and filled serially and in spans of rows on threads: the same CSR rows.
+    from anchorcov.sim.network import _disk_neighbours
+
+    serial = _disk_neighbours(np.ascontiguousarray(pts), float(reach), None)
+    threaded = _disk_neighbours(np.ascontiguousarray(pts), float(reach), 16)
+    for a, b in zip(serial, threaded, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -9,6 +9,7 @@ from numba import njit, prange
 
 from ..agent.consensus import graph_diameter, is_connected
 from ..agent.messages import AgentMessage
+from ..geometry._parallel import spans_for
 from ..geometry.polygon import FloatArray
 
 __all__ = [
@@ -58,7 +59,7 @@ def neighbours(
     if kind == "disk":
         if comm_range is None or not comm_range > 0:
             raise ValueError("network.range: a disk graph needs range > 0")
-        return _disk_neighbours(p, float(comm_range))
+        return _disk_neighbours(p, float(comm_range), spans_for(n))
     raise ValueError(f"network.graph: unknown {kind!r}; allowed: {', '.join(GRAPHS)}")
 
 
@@ -76,8 +77,10 @@ def links_matrix(indptr: np.ndarray, indices: np.ndarray) -> np.ndarray:
     return a
 
 
-@njit(cache=True, parallel=True)
-def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+@njit(cache=True)
+def _disk_neighbours(
+    p: FloatArray, reach: float, spans: int | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Disk-graph CSR rows with a grid of bins of side ≥ ``reach``: each robot is compared only
     with the robots of the 3 × 3 bins around its own, O(N + pairs) for a spread-out team.
 
@@ -85,8 +88,9 @@ def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarra
     three bins of one bin row are one contiguous run of coordinates: the in-range test over a
     run is a branch-free, stride-1 loop that vectorises. Every row is built on its own (a pair
     is tested from both ends; ``Δx² + Δy²`` is the same bits either way), counted in one pass
-    and filled in a second, so rows run in parallel threads and the result does not depend on
-    their number; a last serial pass puts each row in ascending order.
+    and filled in a second (:func:`_count_rows`, :func:`_fill_rows`), so rows may run in
+    parallel threads (``spans`` an integer, :mod:`anchorcov.geometry._parallel`) and the result
+    does not depend on their number; a last serial pass puts each row in ascending order.
     """
     n = p.shape[0]
     indptr = np.zeros(n + 1, dtype=np.int64)
@@ -120,8 +124,44 @@ def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarra
         sy[m] = p[i, 1]
         fill[b] += 1
     reach2 = reach * reach
+    # Bins and binned robots as one tuple, the row passes' shared input.
+    grid = (bx, by, start, sid, sx, sy)
     count = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
+    if spans is None:
+        _count_rows(p, grid, cols, rows, reach2, count, np.int64(0), np.int64(n))
+    else:
+        _count_rows_parallel(p, grid, cols, rows, reach2, count, spans)
+    for i in range(n):
+        indptr[i + 1] = indptr[i] + count[i]
+    found = np.empty(indptr[n], dtype=np.int64)
+    if spans is None:
+        _fill_rows(p, grid, cols, rows, reach2, indptr, found, np.int64(0), np.int64(n))
+    else:
+        _fill_rows_parallel(p, grid, cols, rows, reach2, indptr, found, spans)
+    # Ascending rows without sorting: the graph is symmetric, so its transpose is itself, and
+    # transposing row by row in ascending i appends to each row j its neighbours i in order.
+    fill = indptr[:-1].copy()
+    indices = np.empty(indptr[n], dtype=np.int64)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = found[k]
+            indices[fill[j]] = i
+            fill[j] += 1
+    return indptr, indices
+
+
+# A span of rows run in a thread has at least this many.
+_ROWS_MIN = 64
+
+
+@njit(cache=True)
+def _count_rows(
+    p: FloatArray, grid: tuple, cols: int, rows: int, reach2: float, count: np.ndarray,
+    i0: int, i1: int,
+) -> None:  # fmt: skip
+    """``count[i]``: robot *i*'s neighbours, for rows ``i0 … i1 − 1``."""
+    bx, by, start, sid, sx, sy = grid
+    for i in range(i0, i1):
         xi = p[i, 0]
         yi = p[i, 1]
         c = 0
@@ -133,11 +173,16 @@ def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarra
                 dy = yi - sy[m]
                 c += int(dx * dx + dy * dy <= reach2) & int(sid[m] != i)
         count[i] = c
-    for i in range(n):
-        indptr[i + 1] = indptr[i] + count[i]
-    # Each row's neighbours in bin order, one row per thread.
-    found = np.empty(indptr[n], dtype=np.int64)
-    for i in prange(n):
+
+
+@njit(cache=True)
+def _fill_rows(
+    p: FloatArray, grid: tuple, cols: int, rows: int, reach2: float, indptr: np.ndarray,
+    found: np.ndarray, i0: int, i1: int,
+) -> None:  # fmt: skip
+    """Rows ``i0 … i1 − 1`` of ``found``: each robot's neighbours in bin order."""
+    bx, by, start, sid, sx, sy = grid
+    for i in range(i0, i1):
         xi = p[i, 0]
         yi = p[i, 1]
         k = indptr[i]
@@ -155,16 +200,32 @@ def _disk_neighbours(p: FloatArray, reach: float) -> tuple[np.ndarray, np.ndarra
                 if k < last:
                     found[k] = sid[m]
                 k += ok
-    # Ascending rows without sorting: the graph is symmetric, so its transpose is itself, and
-    # transposing row by row in ascending i appends to each row j its neighbours i in order.
-    fill = indptr[:-1].copy()
-    indices = np.empty(indptr[n], dtype=np.int64)
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            j = found[k]
-            indices[fill[j]] = i
-            fill[j] += 1
-    return indptr, indices
+
+
+@njit(cache=True, parallel=True)
+def _count_rows_parallel(
+    p: FloatArray, grid: tuple, cols: int, rows: int, reach2: float, count: np.ndarray,
+    spans: int,
+) -> None:  # fmt: skip
+    """:func:`_count_rows` over up to ``spans`` spans of rows, in threads."""
+    n = p.shape[0]
+    nspan = min(max(n // _ROWS_MIN, 1), spans)
+    for k in prange(nspan):
+        _count_rows(p, grid, cols, rows, reach2, count, k * n // nspan, (k + 1) * n // nspan)
+
+
+@njit(cache=True, parallel=True)
+def _fill_rows_parallel(
+    p: FloatArray, grid: tuple, cols: int, rows: int, reach2: float, indptr: np.ndarray,
+    found: np.ndarray, spans: int,
+) -> None:  # fmt: skip
+    """:func:`_fill_rows` over up to ``spans`` spans of rows, in threads."""
+    n = p.shape[0]
+    nspan = min(max(n // _ROWS_MIN, 1), spans)
+    for k in prange(nspan):
+        _fill_rows(
+            p, grid, cols, rows, reach2, indptr, found, k * n // nspan, (k + 1) * n // nspan
+        )
 
 
 class InProcessBus:
