@@ -34,9 +34,11 @@ _MARK = b"n" + b"jit"
 _STALE_S = 7 * 24 * 3600
 
 #: About how long a command takes to compile what it needs on an empty cache, in seconds: the
-#: "about N s" of the first-use notice. Measured by the bench's first-run case (``anchorcov
-#: bench``, an empty cache in a child process); keep it here only, and update it from there.
-FIRST_USE_S = 60
+#: "about N s" of the first-use notice. Measured by the bench's first-run cases (an empty cache
+#: in a child process; 2-core VM, issue 15): ``run small`` 19 s, ``run dynamic-density`` 25 s;
+#: a sweep of every scenario compiles about a minute of CPU over its workers. Keep it here
+#: only, and update it from there.
+FIRST_USE_S = 30
 
 # A cache with fewer index files than this is cold: numba writes one ``.nbi`` per cached
 # kernel (77 after ``anchorcov warm``; a single run of any scenario leaves dozens), so a handful
