@@ -100,10 +100,28 @@ def test_set_override_changes_the_run(capsys):
         ),
     ],
 )
-def test_bad_input_is_one_line_exit_2(argv, needle):
-    proc = subprocess.run(
-        [sys.executable, "-m", "anchorcov", *argv], capture_output=True, text=True, timeout=120
-    )
+def test_bad_input_is_one_line_exit_2(argv, needle, cli_here):
+    _one_line_exit_2(cli_here(*argv), needle)
+
+
+def test_bad_input_is_one_line_exit_2_in_a_process_of_its_own():
+    """The refusals above run in this process (``cli_here``); two here run as ``python -m
+    anchorcov`` does, one refused by the argument parser and one by the run itself (a graph
+    found disconnected once the robots are placed): exit status 2, nothing else printed."""
+    for argv, needle in (
+        (["run", "small", "--method", "gps"], "--method"),
+        (
+            ["run", "small", "--set", "network.graph=disk", "--set", "network.range=0.001"],
+            "disconnected",
+        ),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "anchorcov", *argv], capture_output=True, text=True, timeout=120
+        )
+        _one_line_exit_2(proc, needle)
+
+
+def _one_line_exit_2(proc: subprocess.CompletedProcess[str], needle: str) -> None:
     assert proc.returncode == 2, proc.stderr
     err = proc.stderr.strip()
     assert len(err.splitlines()) == 1, err

@@ -56,12 +56,14 @@ def _same_run(launched: dict, overrides: list[str], seed: int | None = None) -> 
     assert launched["team_path"] == "runtime"
 
 
-def test_launch_equals_run_on_a_complete_graph() -> None:
-    overrides = ["steps=30"]
-    out = _launch(overrides)
-    _same_run(out, overrides)
+def test_launch_equals_run_on_a_complete_graph_and_drop_on_the_command_line_wins() -> None:
+    # The scenario asks for 50 % loss; the launcher's --drop 0 overrides it, and the run is the
+    # simulator's without loss (one launch for both: a launch costs seconds of start-up).
+    out = _launch(["steps=30", "network.drop=0.5"], drop=0.0)
+    _same_run(out, ["steps=30"])
     assert len(out["robots"]) == 4
     for report in out["robots"]:
+        assert report["drop"] == 0.0 and report["dropped_at_sender"] == 0
         # D = 1: one round beyond the team's stopping round at every step, rolled back.
         assert report["rounds"] == out["total_rounds"] + out["steps"]
         assert report["rejected_total"] == 0 and report["round_timeouts"] == 0
@@ -81,14 +83,6 @@ def test_launch_equals_run_when_the_round_cap_stops_consensus() -> None:
     out = _launch(overrides)
     assert out["consensus_rounds"] == 3
     _same_run(out, overrides)
-
-
-def test_launch_with_a_team_key_gives_the_same_run(tmp_path: Path) -> None:
-    key = tmp_path / "team.key"
-    key.write_bytes(b"0123456789abcdef-a-shared-team-key\n")
-    overrides = ["steps=10"]
-    out = _launch(overrides, key_file=str(key), seed=3)
-    _same_run(out, overrides, seed=3)
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -118,8 +112,8 @@ def test_cli_launch_prints_the_run_summary() -> None:
         (["--team", "a/b"], "team: 'a/b' is not allowed"),
     ],
 )
-def test_cli_launch_refuses_bad_input_in_one_line(args: list[str], needle: str) -> None:
-    out = _cli("launch", "small", *args)
+def test_cli_launch_refuses_bad_input_in_one_line(args: list[str], needle: str, cli_here) -> None:
+    out = cli_here("launch", "small", *args)
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], out.stderr
@@ -128,14 +122,30 @@ def test_cli_launch_refuses_bad_input_in_one_line(args: list[str], needle: str) 
 
 @pytest.mark.parametrize("command", ["robot", "world"])
 @pytest.mark.parametrize("run_id", ["two words", "", "a" * 65, "run/1"])
-def test_cli_nodes_refuse_a_bad_run_id_in_one_line(command: str, run_id: str) -> None:
+def test_cli_nodes_refuse_a_bad_run_id_in_one_line(command: str, run_id: str, cli_here) -> None:
     extra = ["--id", "0"] if command == "robot" else []
-    out = _cli(command, "--scenario", "small", *extra, "--run-id", run_id)
+    out = cli_here(command, "--scenario", "small", *extra, "--run-id", run_id)
+    _refused_run_id(out)
+
+
+def _refused_run_id(out: subprocess.CompletedProcess[str]) -> None:
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
     assert lines[0].startswith("anchorcov: error: --run-id: ")
     assert "use 1 to 64 letters, digits, '_' or '-'" in lines[0]
+
+
+def test_each_command_refuses_in_one_line_in_a_process_of_its_own() -> None:
+    """The refusals above run in this process (``cli_here``); one of each command here runs
+    as ``python -m anchorcov`` does: the exit status is 2 and nothing else reaches stderr."""
+    out = _cli("launch", "small", "--key-file", "/nonexistent/key")
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "/nonexistent/key" in lines[0], out.stderr
+    assert "Traceback" not in out.stderr
+    _refused_run_id(_cli("robot", "--scenario", "small", "--id", "0", "--run-id", "two words"))
+    _refused_run_id(_cli("world", "--scenario", "small", "--run-id", "run/1"))
 
 
 def test_parse_kill() -> None:
@@ -187,7 +197,9 @@ def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
 @pytest.mark.parametrize(("drop", "source"), [(0.1, "--drop"), (0.3, "network.drop")])
 def test_the_team_converges_under_message_loss(drop: float, source: str) -> None:
     # The loss comes from the launcher's --drop, or from the scenario's own network.drop.
-    overrides = [*_CONVERGING, "steps=400"]
+    # The team converges by about step 90 with either loss (its own test, and agreement):
+    # 200 steps leave twice that, and some 450 round messages a robot for the loss rate.
+    overrides = [*_CONVERGING, "steps=200"]
     if source == "--drop":
         out = _launch(overrides, drop=drop)
     else:
@@ -202,19 +214,11 @@ def test_the_team_converges_under_message_loss(drop: float, source: str) -> None
     assert out["consensus_error"] <= 1e-3
     assert out["converged_step"] is not None
     for report in out["robots"]:
-        assert report["steps"] == 400 and report["round_timeouts"] == 0
+        assert report["steps"] == 200 and report["round_timeouts"] == 0
     # On this complete graph a robot keeps its stop notice and sends it only to a neighbour
     # still asking (one that missed the robot's last round message resends its own while it
     # waits): with loss that happens, and the asking robots still stopped with the team.
     assert sum(r["notices_on_demand"] for r in out["robots"]) > 0
-
-
-def test_drop_on_the_command_line_overrides_the_scenario() -> None:
-    out = _launch(["steps=8", "network.drop=0.5"], drop=0.0)
-    for report in out["robots"]:
-        assert report["drop"] == 0.0 and report["dropped_at_sender"] == 0
-    # Without loss the run is the simulator's without loss.
-    _same_run(out, ["steps=8"])
 
 
 # -- who may speak -------------------------------------------------------------------------
@@ -372,7 +376,8 @@ def test_a_recording_of_an_earlier_run_under_the_same_key_is_dropped(tmp_path: P
     """Steps restart at 0 in every run: without the run id in the tag, an earlier run's state
     messages (another seed here, so other proposals) would pass for this run's, and replayed
     one step ahead of the team they would be the first copies and replace the genuine ones.
-    Each launch draws a fresh run id, so they fail as ``bad-tag``."""
+    Each launch draws a fresh run id, so they fail as ``bad-tag``. Both launches use the team
+    key: each equals the simulator's run of its seed."""
     import zenoh
 
     from anchorcov.runtime import wire
@@ -407,6 +412,9 @@ def test_a_recording_of_an_earlier_run_under_the_same_key_is_dropped(tmp_path: P
 
     first = _launch_beside(earlier, record)
     assert len(recorded) == 30
+    # A launch with a team key and a seed of its own is the simulator's run of that seed (the
+    # recorder only listens).
+    _same_run(first, overrides, seed=1)
 
     replayed = [0]
     step = [-1]
@@ -464,45 +472,57 @@ def test_malformed_messages_are_dropped_and_counted_without_a_key() -> None:
 # -- the ROS 2 view ----------------------------------------------------------------------------
 
 
-def test_each_robot_publishes_its_pose_as_ros2_pose_stamped() -> None:
-    """A ROS 2 node on rmw_zenoh would read these bytes: decoded here by rosbags (an
-    independent ROS 2 message library), they are each robot's anchor-relative pose at each
-    step, equal to the simulator's truth when the anchor is seen exactly."""
+def test_each_robot_publishes_its_pose_and_declares_its_ros2_liveliness_tokens() -> None:
+    """What a ROS 2 node on rmw_zenoh would see of the team, from one launch with a listener
+    beside it (a launch costs seconds of start-up; the two checks share one):
+
+    - the pose topics: decoded here by rosbags (an independent ROS 2 message library), each
+      robot's samples are its anchor-relative pose at each step, equal to the simulator's truth
+      when the anchor is seen exactly;
+    - the graph: ``ros2 node list`` / ``ros2 topic list`` under rmw_zenoh build it from
+      ``@ros2_lv/**`` liveliness tokens; every robot declares one for its node and one for its
+      pose publisher, each parsed here field by field as rmw_zenoh's ``Entity::make`` splits it.
+    """
+    import zenoh
     from rosbags.typesys import Stores, get_typestore
 
     from anchorcov.runtime import ros
-    from anchorcov.runtime.launch import free_port
-    from anchorcov.runtime.session import open_session, session_config
 
     overrides = ["steps=15", "sensors.anchor_sigma=0"]
     s = load_scenario("small", overrides)
-    port = free_port()
+    opts = _options(overrides)
     samples: dict[int, list[tuple[bytes, bytes]]] = {i: [] for i in range(4)}
-    opts = LaunchOptions(
-        scenario="small", overrides=overrides, robots=4, timeout=LIMIT_S, port=port
-    )
-    result: dict = {}
-    runner = threading.Thread(target=lambda: result.update(out=launch(opts)))
-    runner.start()
-    # The world's router comes up first and the robots publish only once all of them are up,
-    # so a listener connecting now hears (nearly) every step.
-    listener = open_session(
-        session_config("client", connect=[f"tcp/127.0.0.1:{port}"], connect_timeout=60)
-    )
-    subs = [
-        listener.declare_subscriber(
-            ros.ros_topic_key(f"/anchorcov/team/robot_{i}/pose"),
-            lambda smp, i=i: samples[i].append((smp.payload.to_bytes(), smp.attachment.to_bytes())),
-        )
-        for i in range(4)
-    ]
-    try:
-        runner.join(timeout=LIMIT_S)
-    finally:
-        for sub in subs:
-            sub.undeclare()
-        listener.close()
-    assert "out" in result
+    seen: set[str] = set()
+
+    def listen(done: threading.Event) -> None:
+        # The world's router comes up first and the robots publish only once all of them are
+        # up, so a listener connecting now hears (nearly) every step.
+        client = _client(opts.port or 0)
+
+        def on_token(sample: Any) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                seen.add(str(sample.key_expr))
+
+        subs = [
+            client.declare_subscriber(
+                ros.ros_topic_key(f"/anchorcov/team/robot_{i}/pose"),
+                lambda smp, i=i: samples[i].append(
+                    (smp.payload.to_bytes(), smp.attachment.to_bytes())
+                ),
+            )
+            for i in range(4)
+        ]
+        subs.append(client.liveliness().declare_subscriber("@ros2_lv/**", on_token, history=True))
+        try:
+            done.wait(LIMIT_S)
+        finally:
+            for sub in subs:
+                sub.undeclare()
+            client.close()
+
+    _launch_beside(opts, listen)
+
+    # The pose samples.
     truth = simulate(s, "aoc", None)
     typestore = get_typestore(Stores.ROS2_JAZZY)
     for i in range(4):
@@ -524,33 +544,7 @@ def test_each_robot_publishes_its_pose_as_ros2_pose_stamped() -> None:
             seq, _, gid = ros.decode_rmw_attachment(attachment)
             assert seq == k + 1 and len(gid) == ros.RMW_GID_SIZE
 
-
-def test_each_robot_declares_the_ros2_liveliness_tokens_rmw_zenoh_declares() -> None:
-    """``ros2 node list`` / ``ros2 topic list`` under rmw_zenoh build the ROS graph from
-    ``@ros2_lv/**`` liveliness tokens: every robot declares one for its node and one for its
-    pose publisher, each parsed here field by field as rmw_zenoh's ``Entity::make`` splits it."""
-    import zenoh
-
-    from anchorcov.runtime import ros
-
-    opts = _options(["steps=20"])
-    seen: set[str] = set()
-
-    def watch(done: threading.Event) -> None:
-        client = _client(opts.port or 0)
-
-        def on_token(sample: Any) -> None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                seen.add(str(sample.key_expr))
-
-        sub = client.liveliness().declare_subscriber("@ros2_lv/**", on_token, history=True)
-        try:
-            done.wait(LIMIT_S)
-        finally:
-            sub.undeclare()
-            client.close()
-
-    _launch_beside(opts, watch)
+    # The liveliness tokens.
     nodes: dict[str, list[str]] = {}
     publishers: dict[str, list[str]] = {}
     for key in seen:

@@ -453,7 +453,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_a_key_file_readable_by_others_is_warned_about(tmp_path: Path) -> None:
+def test_a_key_file_readable_by_others_is_warned_about(tmp_path: Path, cli_here) -> None:
     key = tmp_path / "team.key"
     key.write_bytes(KEY)
     key.chmod(0o644)
@@ -465,24 +465,31 @@ def test_a_key_file_readable_by_others_is_warned_about(tmp_path: Path) -> None:
         "be readable by its owner only (chmod 600)"
     )
     key.chmod(0o600)
-    out = _cli("launch", "small", "--key-file", str(key), "--kill", "9@5")
+    # The same refusal without the warning (in this process: the child above showed the rest).
+    out = cli_here("launch", "small", "--key-file", str(key), "--kill", "9@5")
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
 
 
 @pytest.mark.parametrize("content", [b"", b"\n", b"short-key\n"])
 @pytest.mark.parametrize("command", ["launch", "world", "robot"])
 def test_an_empty_or_short_key_is_refused_in_one_line(
-    tmp_path: Path, content: bytes, command: str
+    tmp_path: Path, content: bytes, command: str, cli_here
 ) -> None:
-    key = tmp_path / "team.key"
+    _short_key_refused(cli_here, tmp_path, content, command)
+
+
+_KEYED = {
+    "launch": ["launch", "small"],
+    "world": ["world", "--scenario", "small", "--listen", "tcp/127.0.0.1:9"],
+    "robot": ["robot", "--scenario", "small", "--id", "0", "--mode", "client"],
+}
+
+
+def _short_key_refused(run: Any, tmp_path: Path, content: bytes, command: str) -> None:
+    key = tmp_path / f"{command}.key"
     key.write_bytes(content)
     key.chmod(0o600)
-    args = {
-        "launch": ["launch", "small"],
-        "world": ["world", "--scenario", "small", "--listen", "tcp/127.0.0.1:9"],
-        "robot": ["robot", "--scenario", "small", "--id", "0", "--mode", "client"],
-    }[command]
-    out = _cli(*args, "--key-file", str(key))
+    out = run(*_KEYED[command], "--key-file", str(key))
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1, out.stderr
     assert "MIN_KEY_BYTES = 16" in lines[0] and str(key) in lines[0]
@@ -508,12 +515,35 @@ def test_an_empty_or_short_key_is_refused_in_one_line(
         (["world", "--scenario", "small", "--seed", "x"], "--seed: must be an integer in [0, "),
     ],
 )
-def test_numeric_options_are_refused_before_anything_starts(args: list[str], needle: str) -> None:
-    out = _cli(*args)
+def test_numeric_options_are_refused_before_anything_starts(
+    args: list[str], needle: str, cli_here
+) -> None:
+    _refused_before_start(cli_here(*args), needle)
+
+
+def _refused_before_start(out: subprocess.CompletedProcess[str], needle: str) -> None:
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2 and len(lines) == 1, out.stderr
     assert needle in lines[0], lines[0]
     assert "router listens" not in out.stderr and "Traceback" not in out.stderr
+
+
+def test_refusals_in_a_process_of_their_own(tmp_path: Path) -> None:
+    """The key and option refusals above run in this process (``cli_here``); one of each kind
+    for each command here runs as ``python -m anchorcov`` does: exit status 2, and nothing else
+    on stderr."""
+    _short_key_refused(_cli, tmp_path, b"", "world")
+    _short_key_refused(_cli, tmp_path, b"\n", "robot")
+    _short_key_refused(_cli, tmp_path, b"short-key\n", "launch")
+    _refused_before_start(
+        _cli("launch", "small", "--timeout", "nan"), "--timeout: must be a number of seconds in (0,"
+    )
+    _refused_before_start(
+        _cli("robot", "--scenario", "small", "--id", "4"), "--id: must be in [0, 3]"
+    )
+    _refused_before_start(
+        _cli("world", "--scenario", "small", "--seed", "x"), "--seed: must be an integer in [0, "
+    )
 
 
 def test_launch_refuses_bad_options_before_it_starts_anything() -> None:

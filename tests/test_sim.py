@@ -210,7 +210,10 @@ def test_moving_gaussian_follows_its_path():
             "density.weights=[1.0]",
             "density.velocity=[0.02, -0.02]",
         ],
-        ["boundary.consensus=literal", "sensors.anchor_sigma=[0.05, 0.1, 0.2, 0.3]"],
+        # The literal form never settles: every aoc step runs boundary.max_rounds (1000) rounds
+        # from the same proposals to the same boundary (identical at each of 40 steps), so 10
+        # steps take the same paths at a quarter of the cost.
+        ["boundary.consensus=literal", "sensors.anchor_sigma=[0.05, 0.1, 0.2, 0.3]", "steps=10"],
     ],
     ids=[
         "disk-drop",
