@@ -179,14 +179,19 @@ def test_a_killed_robot_is_noticed_and_the_survivors_re_cover() -> None:
 def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
     # ε = 5 cm: Lloyd's last centimetres take hundreds of steps (also in `run`); σ_AP = 1 cm:
     # with the scenario's 10 cm, re-drawn every step, each robot's own test flickers near ε.
-    overrides = [*_CONVERGING, "steps=1500"]
+    # 3000 steps: the world does not wait for the new process, and the other three step on at
+    # about 3 ms a step while it starts (4-5 s on a quiet 2-core machine, with them busy beside
+    # it; under load it joined at step 1311 of 1500, or never, which failed the test).
+    steps = 3000
+    overrides = [*_CONVERGING, f"steps={steps}"]
     out = _launch(overrides, kills=[(1, 30)], restarts=[(1, 40)])
     assert "survivors" not in out  # everyone is back at the end
     # The killed process reports nothing (SIGKILL). The new one joins once it is up (the
     # world does not wait for it: a few seconds of start-up, a few hundred steps here, more
-    # on a loaded machine) and then takes part in every step.
+    # on a loaded machine) and then takes part in every step (never in the 40 before its
+    # restart).
     (report,) = [r for r in out["robots"] if r["robot"] == 1]
-    assert 200 <= report["steps"] <= 1460, report["steps"]
+    assert 200 <= report["steps"] <= steps - 40, report["steps"]
     # It entered consensus with its own proposal again: the team agrees anew (on a boundary
     # that is no longer the original proposals' mean, so truth's centroid distances on that
     # square do not apply) and every robot's own convergence test passes again after it.
