@@ -10,17 +10,22 @@ always takes the same path for the same problem, whatever is compiled, and both 
 same bits (each cell or row is computed by the same code, whichever span or thread runs it;
 ``tests/test_parallel.py``).
 
-The size where threads start to pay is measured by ``anchorcov bench`` (docs/performance.md,
-"First use"): below :data:`THREADS_FROM` items (cells, queries, rows of a team) one thread is as
-fast, and a busy machine makes threads slower still.
+The size where threads start to pay was measured with the threads' wait policy the project
+sets (idle threads sleep, ``_jitcache.start_parallel_runtime``; docs/performance.md, "First
+use: Threads"): below :data:`THREADS_FROM` items (cells, queries, rows of a team) one thread is
+as fast or faster on the 2-core VM (waking a sleeping thread costs a few hundred microseconds
+there), and a busy machine makes threads slower still.
 """
 
 from __future__ import annotations
 
 __all__ = ["MAX_SPANS", "THREADS_FROM", "spans_for"]
 
-#: Work items (cells, queries, rows) from which a kernel runs threads.
-THREADS_FROM = 256
+#: Work items (cells, queries, rows) from which a kernel runs threads. Measured (2 threads,
+#: sleeping when idle): the Voronoi cells of 500 points took 257 µs serial and 490 µs on
+#: threads, of 1000 points 969 and 931 µs, of 2000 points 2037 and 1223 µs; the mixture moments
+#: of 500 cells 1211 and 1066 µs, of 1000 cells 2462 and 1300 µs.
+THREADS_FROM = 1000
 
 #: Most spans a parallel kernel splits its work into: a fixed number rather than the thread
 #: count, so that one compiled kernel serves any thread count (and caches).
