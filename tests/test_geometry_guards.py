@@ -120,9 +120,13 @@ def test_lloyd_is_similarity_equivariant(u, scale, t_exp, t_dir):
     assume(len(u) >= 2 and _separated(u))
     t = _translation(scale, t_exp, t_dir)
     region = Square(center=t, half_width=scale)
-    # tol far below anything reachable: both runs make exactly max_iter steps.
+    # tol far below anything reachable but an exact fixed point: both runs make max_iter steps.
     scaled = lloyd(u * scale + t, region, tol=1e-300 * scale, max_iter=15)
     unit = lloyd(u, Square(), tol=1e-300, max_iter=15)
+    # A symmetric start can land exactly on a fixed point (u = (0, ½), (½, 0) does after one
+    # step: a later step moves nothing, 0 ≤ tol), which one frame's rounding may reach and the
+    # other's not; this property compares whole 15-step runs (fixed points: the CVT oracles).
+    assume(not unit.converged and not scaled.converged)
     assert scaled.iterations == unit.iterations == 15
     np.testing.assert_allclose((scaled.positions - t) / scale, unit.positions, rtol=0, atol=1e-6)
     # H_V scales like scale⁴ (a mass scale² times a squared distance scale²) and descends.
