@@ -15,8 +15,8 @@
   -o FILE.gif|.mp4 [--robot I] [--set KEY=VALUE …]``.
 - ``anchorcov bench [--quick] [--json] [--out DIR] [--only CASE …]``: medians of the hot paths
   on this machine (:mod:`anchorcov.bench`), a table, ``DIR/bench.json`` and ``DIR/bench.png``.
-- ``anchorcov warm [--jobs N] [--quiet] [--profile FILE]``: compile ahead of need, in N worker
-  processes, the kernels the commands that simulate use (:mod:`anchorcov.warm`).
+- ``anchorcov warm [--jobs N] [--bench] [--quiet] [--profile FILE]``: compile ahead of need,
+  in N worker processes, the kernels the commands that simulate use (:mod:`anchorcov.warm`).
 
 On a terminal, a command that simulates and finds the kernel cache cold says so in one line
 with a spinner on stderr (``--quiet`` silences it) until its own output starts.
@@ -166,7 +166,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=integer_option(1, MAX_JOBS),
         default=None,
-        help="worker processes (default: the cores available)",
+        help="worker processes (default 1: the kernels overlap, so more compile the same twice)",
     )
     warm.add_argument("--quiet", action="store_true", help="print nothing but errors")
     warm.add_argument(
@@ -483,7 +483,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_warm(args: argparse.Namespace) -> int:
-    from .experiments.tasks import default_jobs
     from .warm import WarmFailed, run_warm, workloads, write_profile
 
     profile = None if args.profile is None else Path(args.profile)
@@ -492,7 +491,10 @@ def _cmd_warm(args: argparse.Namespace) -> int:
         fail(f"--profile: {profile} is a directory; allowed: a file to write")
     if profile is not None and not profile.parent.is_dir():
         fail(f"--profile: no directory {profile.parent}; allowed: a file in an existing directory")
-    jobs = default_jobs() if args.jobs is None else args.jobs
+    # One worker by default: measured on 2 cores (issue 15), --jobs 2 took 76 s and 58.6 s of
+    # CPU where --jobs 1 took 32 s and 31 s, as most workloads need the same kernels and two
+    # workers compile them both.
+    jobs = 1 if args.jobs is None else args.jobs
     try:
         with _progress(args.quiet) as show:
             report = run_warm(jobs, show, workloads(bench=args.bench))
