@@ -26,7 +26,7 @@ import math
 import mpmath as mp
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from mpmath.calculus.quadrature import GaussLegendre
 from scipy.spatial import ConvexHull
@@ -719,21 +719,30 @@ def test_empty_and_degenerate_cells_are_exactly_zero() -> None:
     st.floats(-4.0, 4.0),
     st.floats(-3.0, 3.0),
 )
+# A raw clockwise 7-gon next to a mean: its signed mass is −0.034 (found in a fresh clone).
+@example(sizes=[3, 7, 1, 0], seed=129, log_scale=0.0, log_sigma=0.0)
 def test_never_nan_or_inf(sizes: list[int], seed: int, log_scale: float, log_sigma: float) -> None:
     rng = np.random.default_rng(seed)
     scale = 10**log_scale
     cells = []
+    # Cells that meet the kernels' contract (convex, counter-clockwise, or fewer than 3
+    # vertices); the others are raw point sequences, often clockwise or self-intersecting, whose
+    # signed moments may be negative but must still be finite.
+    convex = []
     for k in sizes:
         pts = (
             rng.normal(size=(k, 2)) * scale * rng.uniform(0.001, 1.0)
             + rng.normal(size=2) * scale * 3
         )
+        valid = k < 3
         if k >= 3 and rng.random() < 0.8:
             try:
                 pts = pts[ConvexHull(pts).vertices]
+                valid = True
             except Exception:  # keep the degenerate (collinear) cell as it is
                 pass
         cells.append(pts)
+        convex.append(valid)
     flat = np.concatenate(cells) if cells else np.zeros((0, 2))
     offsets = np.cumsum([0] + [len(c) for c in cells])
     about = rng.normal(size=(len(cells), 2)) * scale
@@ -752,8 +761,9 @@ def test_never_nan_or_inf(sizes: list[int], seed: int, log_scale: float, log_sig
     mass, first, cost = gaussian_mixture_moments(flat, offsets, about, means, covs, weights)
     for a in (mass, first, cost):
         assert np.all(np.isfinite(a))
-    assert np.all(mass >= 0.0) and np.all(cost >= 0.0)
-    assert np.all(mass <= weights.sum() * (1 + 1e-12))
+    ok = np.array(convex, dtype=bool)
+    assert np.all(mass[ok] >= 0.0) and np.all(cost[ok] >= 0.0)
+    assert np.all(mass[ok] <= weights.sum() * (1 + 1e-12))
     small = np.diff(offsets) < 3
     assert not mass[small].any() and not first[small].any() and not cost[small].any()
 
