@@ -719,7 +719,8 @@ def test_empty_and_degenerate_cells_are_exactly_zero() -> None:
     st.floats(-4.0, 4.0),
     st.floats(-3.0, 3.0),
 )
-# A raw clockwise 7-gon next to a mean: its signed mass is −0.034 (found in a fresh clone).
+# A raw 7-point sequence (no hull) next to a mean: its signed mass is −0.034 (found by a fresh
+# clone's run).
 @example(sizes=[3, 7, 1, 0], seed=129, log_scale=0.0, log_sigma=0.0)
 def test_never_nan_or_inf(sizes: list[int], seed: int, log_scale: float, log_sigma: float) -> None:
     rng = np.random.default_rng(seed)
