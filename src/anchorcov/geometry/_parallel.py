@@ -8,7 +8,8 @@ parallel walk's half minute of compiling) and never wakes a thread (a thread poo
 while the cores are busy made a 4-robot step a hundred times slower). A run on a given machine
 always takes the same path for the same problem, whatever is compiled, and both paths give the
 same bits (each cell or row is computed by the same code, whichever span or thread runs it;
-``tests/test_parallel.py``).
+tested per kernel: ``tests/test_voronoi_index.py``, ``test_gaussian.py``, ``test_team.py``,
+``test_sim.py``).
 
 The size where threads start to pay was measured with the threads' wait policy the project
 sets (idle threads sleep, ``_jitcache.start_parallel_runtime``; docs/performance.md, "First
