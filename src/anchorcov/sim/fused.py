@@ -183,7 +183,8 @@ def _engine_step(
             fx.state, fx.weight, fx.previous, fx.previous_count, fx.weight_sum, indptr, indices,
             fx.alpha, fx.tol, fx.settled, fx.rounds, fx.boundary, max_rounds,
         )  # fmt: skip
-    # BatchedTeam.act (two calls for the cells: the views' dtypes differ).
+    # BatchedTeam.act: the cells among the gossiped positions still in use, or, on a complete
+    # graph, among the current ones (BatchedTeam.cell_inputs).
     boundary, radius_min = fx.boundary, fx.radius_min
     if known is not None and known_next is not None:
         points, key, stamp = fresh_points(known_next, history, step, fx.max_age, fx.spans)
