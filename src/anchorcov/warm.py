@@ -38,16 +38,13 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import multiprocessing
 import os
 import resource
 import signal
-import sys
-import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -233,16 +230,12 @@ class _Done:
 
 
 def _init_worker() -> None:
-    # Ctrl-C in a terminal reaches the whole process group: the parent alone decides to stop.
+    from .experiments.tasks import start_worker
+
     # The worker started with SIGINT blocked (see _spawning), so that one arriving while it was
     # still importing did not print a traceback; ignored from now on, it can be let through.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    start_worker()
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    from .experiments.tasks import _exit_with_parent
-
-    threading.Thread(
-        target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True
-    ).start()
     # The parent's display is the only output: a kernel's performance warning would break it.
     warnings.simplefilter("ignore")
     # numba's own thread count is kept, as the commands warmed for run with it: which kernels a
@@ -359,21 +352,16 @@ def run_warm(
     todo: Sequence[Workload] | None = None,
 ) -> WarmReport:
     """Run ``todo`` (default :func:`workloads`, without the bench) in ``jobs`` worker
-    processes: its first
-    :data:`_SEEDS` one after another, then the rest on every worker.
+    processes: its first :data:`_SEEDS` one after another, then the rest on every worker.
 
     ``progress(done, total)`` is called with 0 first and after every workload. Raises
     :class:`WarmFailed` when a workload fails, KeyboardInterrupt (or ``Terminated``) on Ctrl-C
     or SIGTERM, after the workers have been ended either way."""
-    from .experiments.tasks import _QUIET_TRACKER, _stop_pool
+    from .experiments.tasks import pool_closing, spawn_pool
 
     todo = list(workloads() if todo is None else todo)
     workers = max(1, min(jobs, len(todo)))
     stages = [[w] for w in todo[:_SEEDS]] + [todo[_SEEDS:]]
-    # The pool's resource tracker warns of "leaked" semaphores after an interruption (see
-    # anchorcov.experiments.tasks); this filter reaches it through its command line.
-    if _QUIET_TRACKER not in sys.warnoptions:
-        sys.warnoptions.append(_QUIET_TRACKER)
     start = time.perf_counter()
     cpu: dict[int, float] = {}
     index: dict[int, int] = {}
@@ -382,42 +370,30 @@ def run_warm(
     if progress is not None:
         progress(0, len(todo))
     with _spawning():
-        pool = ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_worker,
-        )
-    finished = False
+        pool = spawn_pool(workers, _init_worker)
     # As the sweep's pool does: signals become a flag, checked between the pool's calls only
     # (an interruption inside concurrent.futures.wait can leave its locks held).
-    with _signals.deferred() as interrupted:
-        try:
-            pending: dict[Future[_Done], Workload | None] = {}
-            for number, stage in enumerate(stages):
-                with _spawning():
-                    pending.update({pool.submit(_run_one, w): w for w in stage})
-                    if number == 0:
-                        # The pool starts a worker per call it cannot hand to an idle one.
-                        pending.update({pool.submit(_ready): None for _ in range(workers - 1)})
-                while pending:
-                    interrupted.raise_if_set()
-                    done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
-                    # An interruption first: it may be what ended a worker.
-                    interrupted.raise_if_set()
-                    for future in done:
-                        result = _result(future, pending.pop(future))
-                        worker = index.setdefault(result.pid, len(index))
-                        cpu[result.pid] = max(cpu.get(result.pid, 0.0), result.cpu_s)
-                        kernels += [{**k, "worker": worker} for k in result.compiles]
-                        if result.workload and progress is not None:
-                            finished_workloads += 1
-                            progress(finished_workloads, len(todo))
-            finished = True
-        finally:
-            if finished:
-                pool.shutdown(wait=True)
-            else:
-                _stop_pool(pool)
+    with _signals.deferred() as interrupted, pool_closing(pool):
+        pending: dict[Future[_Done], Workload | None] = {}
+        for number, stage in enumerate(stages):
+            with _spawning():
+                pending.update({pool.submit(_run_one, w): w for w in stage})
+                if number == 0:
+                    # The pool starts a worker per call it cannot hand to an idle one.
+                    pending.update({pool.submit(_ready): None for _ in range(workers - 1)})
+            while pending:
+                interrupted.raise_if_set()
+                done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
+                # An interruption first: it may be what ended a worker.
+                interrupted.raise_if_set()
+                for future in done:
+                    result = _result(future, pending.pop(future))
+                    worker = index.setdefault(result.pid, len(index))
+                    cpu[result.pid] = max(cpu.get(result.pid, 0.0), result.cpu_s)
+                    kernels += [{**k, "worker": worker} for k in result.compiles]
+                    if result.workload and progress is not None:
+                        finished_workloads += 1
+                        progress(finished_workloads, len(todo))
     wall = time.perf_counter() - start
     return WarmReport(wall, math.fsum(cpu.values()), workers, kernels, _cache_location())
 

@@ -212,10 +212,7 @@ def centroids_and_commands(
     if table is not None:
         own_flat = to_own_frames(flat, offsets, anchor, delta)
         world_flat, about = own_to_world(own_flat, offsets, own_from_world, odometry[:, :2])
-        if spans is None:
-            mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first, None)
-        else:
-            mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first, spans)
+        mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first, spans)
         world_c = centroids_packed(world_flat, offsets, about, mass, first)
         _copy_points(world_to_own(world_c, own_from_world), centroid)
     else:

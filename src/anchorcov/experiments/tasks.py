@@ -218,12 +218,49 @@ def _exit_with_parent(parent: int) -> None:
             os._exit(1)
 
 
-def _init_worker(threads: int) -> None:
-    # Ctrl-C in a terminal reaches the whole process group; the parent alone decides what stops.
+def start_worker() -> None:
+    """What every pool worker of anchorcov's (a sweep's, ``warm``'s) does first: ignore Ctrl-C,
+    which in a terminal reaches the whole process group while the parent alone decides what
+    stops, and end itself once its parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(
         target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True
     ).start()
+
+
+def spawn_pool(
+    workers: int, initializer: Callable[..., None], initargs: tuple = ()
+) -> ProcessPoolExecutor:
+    """A pool of ``workers`` spawned processes that start with ``initializer(*initargs)``
+    (which calls :func:`start_worker`); the resource tracker's leak warnings are filtered (see
+    ``_QUIET_TRACKER``)."""
+    if _QUIET_TRACKER not in sys.warnoptions:
+        sys.warnoptions.append(_QUIET_TRACKER)
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=initializer,
+        initargs=initargs,
+    )
+
+
+@contextlib.contextmanager
+def pool_closing(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
+    """Shut ``pool`` down when the block ends normally; on anything else (an exception,
+    Ctrl-C, a generator closed early) end its workers now (:func:`_stop_pool`)."""
+    finished = False
+    try:
+        yield pool
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool)
+
+
+def _init_worker(threads: int) -> None:
+    start_worker()
     # A pool of workers already uses the cores: each worker runs its kernels on `threads`
     # threads (one, unless the user set NUMBA_NUM_THREADS), so that two workers on two cores
     # do not start four threads that contend (issue 15 measured a 100x slower step). With one
@@ -291,48 +328,32 @@ _QUIET_TRACKER = "ignore:resource_tracker:UserWarning"
 
 
 def _local_pool(tasks: Sequence[Task], jobs: int) -> Iterator[tuple[Task, TaskOutput]]:
-    if _QUIET_TRACKER not in sys.warnoptions:
-        sys.warnoptions.append(_QUIET_TRACKER)
-    workers = min(jobs, len(tasks))
-    pool = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=_init_worker,
-        initargs=(worker_threads(),),
-    )
-    finished = False
+    pool = spawn_pool(min(jobs, len(tasks)), _init_worker, (worker_threads(),))
     # Ctrl-C and SIGTERM become a flag here: ``concurrent.futures.wait`` takes every pending
     # future's lock in a loop, and an interruption raised inside it leaves the locks it took
     # held; at exit the pool's manager thread then blocks on one forever (seen: one sweep in
     # ten hung after Ctrl-C under Python 3.11). The stop below runs under the same guard: a
     # second signal must not break into the pool's own locks either.
-    with _signals.deferred() as interrupted:
-        try:
-            pending: dict[Future[TaskOutput], Task] = {pool.submit(run_task, t): t for t in tasks}
-            while pending:
-                # Checked here only: between the pool's calls, and after the caller has written
-                # what the last yield handed it.
-                interrupted.raise_if_set()
-                done, _ = wait(pending, timeout=_INTERRUPT_POLL_S, return_when=FIRST_COMPLETED)
-                for future in done:
-                    task = pending.pop(future)
-                    try:
-                        output = future.result()
-                    except BrokenProcessPool as exc:
-                        raise TaskFailed(
-                            f"task {task.task_id}: a worker process died ({exc}); "
-                            "out of memory? try fewer --jobs",
-                            None,
-                        ) from None
-                    except Exception as exc:
-                        raise _failed(task, exc) from exc
-                    yield task, output
-            finished = True
-        finally:
-            if finished:
-                pool.shutdown(wait=True)
-            else:
-                _stop_pool(pool)
+    with _signals.deferred() as interrupted, pool_closing(pool):
+        pending: dict[Future[TaskOutput], Task] = {pool.submit(run_task, t): t for t in tasks}
+        while pending:
+            # Checked here only: between the pool's calls, and after the caller has written
+            # what the last yield handed it.
+            interrupted.raise_if_set()
+            done, _ = wait(pending, timeout=_INTERRUPT_POLL_S, return_when=FIRST_COMPLETED)
+            for future in done:
+                task = pending.pop(future)
+                try:
+                    output = future.result()
+                except BrokenProcessPool as exc:
+                    raise TaskFailed(
+                        f"task {task.task_id}: a worker process died ({exc}); "
+                        "out of memory? try fewer --jobs",
+                        None,
+                    ) from None
+                except Exception as exc:
+                    raise _failed(task, exc) from exc
+                yield task, output
 
 
 def _dask(tasks: Sequence[Task], address: str) -> Iterator[tuple[Task, TaskOutput]]:
