@@ -21,6 +21,7 @@ def handlers():
     yield
     for signum, handler in saved.items():
         signal.signal(signum, handler)
+    _signals._RAISED.clear()  # the signals it sent itself are not a later test's
 
 
 def _wait_for(flag: _signals.Deferred) -> None:
@@ -81,6 +82,7 @@ def test_interruption_is_found_in_an_exception_chain():
     except SystemError as outer:
         found = _signals.interruption(outer)
     assert isinstance(found, _signals.Terminated)
+    assert not _signals._RAISED  # no signal in this process: nothing to fall back on
     assert _signals.interruption(ValueError("x")) is None
     assert _signals.interruption(None) is None
     # A cycle in the chain ends the walk.
@@ -105,6 +107,36 @@ def test_the_cli_turns_a_wrapped_interruption_into_its_exit_status(monkeypatch, 
     monkeypatch.setattr(cli, "_dispatch", lambda argv: (_ for _ in ()).throw(SystemError("x")))
     with pytest.raises(SystemError):
         cli.main(["list"])
+
+
+def test_an_interruption_lost_in_the_compiler_still_ends_with_one_line(monkeypatch, capsys):
+    """A signal whose interruption numba's compiler swallowed, after which the compiler fails
+    in its own state (seen: RuntimeError "no compiled object yet" while saving a kernel to the
+    cache, its chain without the interruption): one line and 143, not a traceback. The same
+    error with no signal before it is a crash, and stays one."""
+    from anchorcov import cli
+
+    def lost_then_failed(argv):
+        try:
+            _signals._raise_interruption(signal.SIGTERM, None)  # what the handler does
+        except KeyboardInterrupt:
+            pass  # swallowed, as in a ctypes callback
+        _signals.disarm()  # no backstop timer in this test
+        raise RuntimeError("no compiled object yet for <Library '_engine_step'>")
+
+    monkeypatch.setattr(cli, "_BACKSTOP_S", None)
+    monkeypatch.setattr(cli, "_dispatch", lost_then_failed)
+    try:
+        assert cli.main(["list"]) == 143
+        assert capsys.readouterr().err == "anchorcov: terminated\n"
+        # The next command starts afresh (install clears the record).
+        monkeypatch.setattr(
+            cli, "_dispatch", lambda argv: (_ for _ in ()).throw(RuntimeError("crash"))
+        )
+        with pytest.raises(RuntimeError, match="crash"):
+            cli.main(["list"])
+    finally:
+        _signals._RAISED.clear()
 
 
 def _anchorcov(*args: str) -> subprocess.Popen[str]:

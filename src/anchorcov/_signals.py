@@ -10,7 +10,11 @@ already has for Ctrl-C serves both, and only the exit status differs (130 or 143
 A signal that arrives while a compiled kernel's dispatcher is in C code raises there, and the
 interpreter reports it as ``SystemError: … returned a result with an exception set`` with the
 interruption as its cause; :func:`interruption` finds it in such a chain, so that the command
-still ends as an interruption, not as a crash.
+still ends as an interruption, not as a crash. One raised inside numba's compiler can also be
+lost there (see below) and leave the compiler in a half-finished state, which then fails with
+an error of its own (seen: ``RuntimeError: no compiled object yet`` while saving the kernel to
+the cache) whose chain no longer holds the interruption: :func:`interruption` then returns the
+interruption the signal raised, as any error after it is its consequence.
 
 :func:`deferred` turns both signals into a flag for a block that must not be broken into
 (a process pool's bookkeeping); the caller raises it at a safe point.
@@ -56,6 +60,8 @@ class Terminated(KeyboardInterrupt):
 
 _BACKSTOP: list[float | None] = [None]
 _TIMER: list[threading.Timer] = []
+# The interruption the first signal raised in this process, if one did (see interruption()).
+_RAISED: list[KeyboardInterrupt] = []
 # Held while the interruption's one line is written: by the command, or by the backstop timer,
 # which then ends the process (so only one of them ever writes it).
 _ENDING = threading.Lock()
@@ -68,7 +74,10 @@ def _raise_interruption(signum: int, frame: object) -> None:
         timer.daemon = True
         _TIMER.append(timer)
         timer.start()
-    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+    exc = Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+    if not _RAISED:
+        _RAISED.append(exc)
+    raise exc
 
 
 def _expire(signum: int) -> None:
@@ -107,6 +116,7 @@ def install(backstop: float | None = None) -> None:
     if threading.current_thread() is not threading.main_thread():
         return
     _BACKSTOP[0] = backstop
+    _RAISED.clear()  # a new command: an earlier one's interruption is not its own
     if sys.unraisablehook is not _unraisable:
         _PREVIOUS_HOOK[0] = sys.unraisablehook
         sys.unraisablehook = _unraisable
@@ -130,14 +140,17 @@ def say_interrupted(line: str) -> None:
 
 
 def interruption(exc: BaseException | None) -> KeyboardInterrupt | None:
-    """The ``KeyboardInterrupt`` (or :class:`Terminated`) that ``exc`` is or was caused by."""
+    """The ``KeyboardInterrupt`` (or :class:`Terminated`) that ``exc`` is or was caused by; for
+    an ``exc`` whose chain holds none, the one a signal already raised in this process, if any
+    (it was lost where it was raised, and ``exc`` is its consequence: module docstring)."""
+    first = exc
     seen: set[int] = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, KeyboardInterrupt):
             return exc
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
-    return None
+    return _RAISED[0] if first is not None and _RAISED else None
 
 
 def exit_status(exc: KeyboardInterrupt) -> int:

@@ -546,18 +546,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _dispatch(argv)
     except KeyboardInterrupt as exc:
         return _interrupted(exc)
-    except SystemError as exc:
-        # A signal caught while a compiled kernel's dispatcher was in C code (see _signals).
-        cause = _signals.interruption(exc)
-        if cause is None:
-            raise
-        return _interrupted(cause)
     except BrokenPipeError:
         # Nothing more can reach the reader; flushing at exit would only fail again.
         with contextlib.suppress(OSError):
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except Exception as exc:
+        # A signal caught while a compiled kernel's dispatcher was in C code, or lost in
+        # numba's compiler, which then failed (see _signals): an interruption all the same.
+        cause = _signals.interruption(exc)
+        if cause is None:
+            raise
+        return _interrupted(cause)
 
 
 # After a signal, the longest a command may take to end by itself (a pool's workers, a
