@@ -17,6 +17,10 @@ from pathlib import Path
 
 import pytest
 
+# One xdist worker runs this file: its module fixture (a first run with an empty cache, which
+# compiles every kernel the run needs: about 24 s of CPU) is then computed once, not per worker.
+pytestmark = pytest.mark.xdist_group("first-use")
+
 # The child runs the command in-process (anchorcov.cli.main) under a compile-event listener
 # and prints one JSON list: (module, qualname, signature, parallel) per compile.
 _CHILD = """

@@ -9,6 +9,7 @@ import json
 import re
 import subprocess
 import sys
+import textwrap
 import types
 from pathlib import Path
 
@@ -62,6 +63,37 @@ def test_importing_the_package_loads_no_numba_until_a_name_needs_it():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
+
+
+# What reading a scenario, and the command line before its command runs, must not import: the
+# compiled geometry (numba), SciPy's spatial package, the results' columnar format. Each is
+# tenths of a second of every `anchorcov show`, every refusal, every robot process's start.
+_HEAVY = ("numba", "scipy.spatial", "pyarrow")
+
+
+@pytest.mark.parametrize(
+    ("code", "absent"),
+    [
+        # Every shipped scenario, Gaussian mixtures included (their covariances are checked).
+        ("from anchorcov.experiments.config import list_scenarios, load_scenario\n"
+         "for name in list_scenarios(): load_scenario(name)", _HEAVY),
+        ("from anchorcov.cli import main\nmain(['--version'])", _HEAVY),
+        ("from anchorcov.cli import main\nmain(['show', 'dynamic-density'])", _HEAVY),
+        # A robot process needs the kernels, never truth's k-d tree or the results' files.
+        ("import anchorcov.runtime.robot, anchorcov.runtime.cli", ("scipy.spatial", "pyarrow")),
+    ],
+    ids=["load-every-scenario", "version", "show", "robot-process"],
+)  # fmt: skip
+def test_what_a_command_does_not_need_it_does_not_import(code: str, absent: tuple) -> None:
+    check = (
+        f"import sys\ntry:\n{textwrap.indent(code, '    ')}\nexcept SystemExit:\n    pass\n"
+        f"print(sorted(m for m in {list(absent)!r} if m in sys.modules))"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", check], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout
 
 
 # --- simulate's arguments -----------------------------------------------------------------------

@@ -64,6 +64,7 @@ from ._terminal import (
     progress_bar,
 )
 from ._terminal import console as terminal_console
+from .errors import ConfigError, ResultsError, SimulationError
 from .limits import MAX_JOBS, MAX_SEED, MAX_STEPS, MAX_TRIALS
 from .runtime import cli as runtime_cli
 
@@ -524,10 +525,7 @@ def _progress(quiet: bool) -> contextlib.AbstractContextManager[Callable[[int, i
 
 def _sweep(args: argparse.Namespace, scenarios: Sequence[Scenario]) -> int:
     """Run the sweeps; one-line errors (exit 2), Ctrl-C → one line, exit 130."""
-    from .experiments.config import ConfigError
-    from .experiments.results import ResultsError
     from .experiments.tasks import SweepError, TaskFailed, run_sweeps
-    from .sim import SimulationError
 
     finished = [0]
     try:
@@ -898,10 +896,6 @@ def _interrupted(exc: KeyboardInterrupt) -> int:
 
 
 def _dispatch(argv: Sequence[str] | None) -> int:
-    from .experiments.config import ConfigError
-    from .experiments.results import ResultsError
-    from .sim import SimulationError
-
     args = _build_parser().parse_args(argv)
     handlers = {
         "run": _cmd_run,

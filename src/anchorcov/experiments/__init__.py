@@ -1,27 +1,39 @@
-"""Experiment scenarios (TOML, validated on load); see :mod:`anchorcov.experiments.config`."""
+"""Experiment scenarios (TOML, validated on load); see :mod:`anchorcov.experiments.config`.
 
-from .config import (
-    Anchor,
-    Boundary,
-    ConfigError,
-    Convergence,
-    Density,
-    Metrics,
-    Network,
-    Robots,
-    Scenario,
-    Sensors,
-    SweepPoint,
-    Workspace,
-    list_scenarios,
-    load_scenario,
-    parse_override,
-    scenario_from_dict,
-    scenario_hash,
-    scenario_to_dict,
-    sweep_points,
+The names below load on first use (PEP 562), as the top-level package's do: a scenario is read
+and validated (``anchorcov show``, a robot process) without importing the simulator, its
+compiled kernels and SciPy, which ``simulate`` and the runner need.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+_CONFIG = (
+    "Anchor",
+    "Boundary",
+    "ConfigError",
+    "Convergence",
+    "Density",
+    "Metrics",
+    "Network",
+    "Robots",
+    "Scenario",
+    "Sensors",
+    "SweepPoint",
+    "Workspace",
+    "list_scenarios",
+    "load_scenario",
+    "parse_override",
+    "scenario_from_dict",
+    "scenario_hash",
+    "scenario_to_dict",
+    "sweep_points",
 )
-from .runner import METHODS, build_density, preflight, simulate, trial_start
+_RUNNER = ("METHODS", "build_density", "preflight", "simulate", "trial_start")
+# Where each public name lives: its module, relative to this package.
+_HOMES = {**dict.fromkeys(_CONFIG, ".config"), **dict.fromkeys(_RUNNER, ".runner")}
 
 __all__ = [
     "METHODS",
@@ -49,3 +61,40 @@ __all__ = [
     "sweep_points",
     "trial_start",
 ]
+
+if TYPE_CHECKING:
+    from .config import (
+        Anchor,
+        Boundary,
+        ConfigError,
+        Convergence,
+        Density,
+        Metrics,
+        Network,
+        Robots,
+        Scenario,
+        Sensors,
+        SweepPoint,
+        Workspace,
+        list_scenarios,
+        load_scenario,
+        parse_override,
+        scenario_from_dict,
+        scenario_hash,
+        scenario_to_dict,
+        sweep_points,
+    )
+    from .runner import METHODS, build_density, preflight, simulate, trial_start
+
+
+def __getattr__(name: str) -> object:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home, __name__), name)
+    globals()[name] = value  # the next look-up is an ordinary attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOMES})

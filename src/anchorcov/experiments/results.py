@@ -56,6 +56,7 @@ import pyarrow.parquet as pq
 
 from .. import __version__
 from .._files import read_regular
+from ..errors import ResultsError
 from ..sim.engine import RunResult
 from ..sim.result_views import state_columns
 from .config import Scenario, scenario_hash, scenario_to_dict
@@ -144,13 +145,6 @@ _CSV_TAIL = ("overrides", "config_hash", "wall_s")
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 # The file name (without suffix) of a task, exactly as task_stem writes it.
 _MARKER_NAME = re.compile(r"p(?P<point>0|[1-9][0-9]*)-s(?P<seed>0|[1-9][0-9]*)")
-
-
-class ResultsError(Exception):
-    """A results directory that cannot be used: unwritable, full, made by another config, or
-    with a damaged manifest (see :class:`ResultsFileError`).
-
-    The message is one line and says what to do (usually: choose another ``--out``)."""
 
 
 class ResultsFileError(ResultsError, OSError):

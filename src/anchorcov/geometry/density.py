@@ -88,19 +88,6 @@ class Uniform(Density):
         return np.full(np.asarray(points).shape[:-1], self.level)
 
 
-def covariance_problem(sigma: ArrayLike) -> str | None:
-    """Why a 2×2 matrix is not a covariance (``None`` when it is): it must be finite, symmetric
-    (to 1e-9 relative, so values computed numerically pass) and positive definite."""
-    s = np.asarray(sigma, dtype=np.float64)
-    if s.shape != (2, 2) or not np.isfinite(s).all():
-        return "must be a finite 2×2 matrix"
-    if abs(s[0, 1] - s[1, 0]) > 1e-9 * max(abs(s[0, 0]), abs(s[1, 1]), abs(s[0, 1]), 1e-300):
-        return "is not symmetric"
-    if not (s[0, 0] > 0 and s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0] > 0):
-        return "is not positive definite"
-    return None
-
-
 #: A mixture's total weight is at most this: the mass of a cell is at most the total weight, and
 #: its first moment and cost the mass times the cell's distances, which must stay finite.
 MAX_TOTAL_WEIGHT = 1e300

@@ -19,6 +19,7 @@ import numpy as np
 from ..agent.agent import CoverageAgent
 from ..agent.observation import Command
 from ..agent.team import BatchedTeam, batch_problem
+from ..errors import SimulationError
 from ..geometry import wrap_angle
 from ..geometry.polygon import FloatArray, IntArray
 from .fused import FusedStep, fused_problem
@@ -44,10 +45,6 @@ __all__ = [
     "run",
     "stepper_for",
 ]
-
-
-class SimulationError(ValueError):
-    """A set-up that validates but cannot run (e.g. a disconnected initial graph)."""
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..geometry import ConvexPolygon, Density, cell_moments_packed, lloyd, voronoi_cells_packed
 from ..geometry._checks import density_argument
@@ -105,6 +104,10 @@ def separation(positions: FloatArray, radius: float) -> tuple[float, IntArray]:
     none = np.zeros((0, 2), dtype=np.int64)
     if p.shape[0] < 2:
         return math.inf, none
+    # Imported here, not with the module: a robot process imports the engine for its types
+    # and never measures truth; SciPy's spatial package is a fifth of a second to import.
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(p)
     _, nearest = tree.query(p, k=2)
     # Column 0 is each robot itself (or a robot on the same spot, at distance 0 either way).

@@ -17,19 +17,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-
-class ConfigError(ValueError):
-    """An invalid scenario: ``"<source>: <dotted.key>: <what is wrong>; allowed: <allowed>"``.
-
-    The parts are also kept as attributes (``source``, ``key``, ``problem``, ``allowed``) for
-    callers that want to format them differently.
-    """
-
-    def __init__(self, source: str, key: str, problem: str, allowed: str) -> None:
-        self.source, self.key, self.problem, self.allowed = source, key, problem, allowed
-        text = f"{source}: {key}: {problem}; allowed: {allowed}"
-        # Callers print this as one line (log files, CLI); never let a value break it.
-        super().__init__(text.replace("\r", " ").replace("\n", " "))
+from ...errors import ConfigError
 
 
 class _Problem(ValueError):

@@ -31,7 +31,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
 
-from ...geometry.density import covariance_problem
+from ..._matrices import covariance_problem
 from ...limits import MAX_RESTARTS, MAX_ROBOTS
 from .errors import _Problem
 from .grid_file import read_grid_file
