@@ -23,6 +23,7 @@ from anchorcov.experiments.config import (
     scenario_to_dict,
     sweep_points,
 )
+from anchorcov.experiments.runner import PAPER_METHODS
 
 EXPERIMENTS = (
     "small",
@@ -96,8 +97,10 @@ def test_shipped_scenario_and_every_sweep_point_validate(name: str) -> None:
 
 
 def test_methods_default_is_the_runners() -> None:
-    assert DEFAULT_METHODS == METHODS
-    assert load_scenario("small", NO_SWEEP).methods == METHODS
+    # The paper's three; the filtered aoc-kf (docs/estimator.md) runs only where asked for.
+    assert DEFAULT_METHODS == PAPER_METHODS
+    assert METHODS == (*PAPER_METHODS, "aoc-kf")
+    assert load_scenario("small", NO_SWEEP).methods == PAPER_METHODS
 
 
 def test_scalability_grid() -> None:
@@ -353,4 +356,4 @@ def test_methods_keep_their_order() -> None:
     s = load_scenario("small", ['methods=["aoc-nc", "cvt"]'])
     assert s.methods == ("aoc-nc", "cvt")
     assert scenario_hash(s) != scenario_hash(load_scenario("small", NO_SWEEP))
-    assert Scenario.model_fields["methods"].default == METHODS
+    assert Scenario.model_fields["methods"].default == PAPER_METHODS

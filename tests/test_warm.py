@@ -27,7 +27,7 @@ _SCENARIOS = Path(loading.__file__).resolve().parents[1] / "scenarios"
 def test_every_shipped_scenario_and_method_is_warmed_on_every_path() -> None:
     todo = warm.workloads(bench=True)
     base = {(w.scenario, w.method, w.path) for w in todo if w.overrides == warm.CUT}
-    expected = {(s, m, p) for s in list_scenarios() for m in cli.METHODS for p in warm.PATHS}
+    expected = {(s, m, p) for s in list_scenarios() for m in warm.METHODS for p in warm.PATHS}
     assert base == expected
     assert {w.scenario for w in todo if w.path == "bench"} == {"cells", "aoc-step", "cvt-step"}
     # Without --bench: what reproduce can use, the same runs without the bench's set-ups.
@@ -69,7 +69,7 @@ def test_a_new_scenario_file_is_warmed_without_a_change(tmp_path, monkeypatch) -
     assert "extra" in list_scenarios()
     todo = [w for w in warm.workloads() if w.scenario == "extra"]
     base = {(w.method, w.path) for w in todo if w.overrides == warm.CUT}
-    assert base == {(m, p) for m in cli.METHODS for p in warm.PATHS}
+    assert base == {(m, p) for m in warm.METHODS for p in warm.PATHS}
     swept = {w.overrides[len(warm.CUT) :] for w in todo if w.overrides != warm.CUT}
     assert swept == {
         ('network.graph="ring"', "robots.count=4"),

@@ -23,6 +23,7 @@ __all__ = [
     "EXIT_USAGE",
     "METHODS",
     "NOT_APPLICABLE",
+    "PAPER_METHODS",
     "TABLE_COLUMNS",
     "TABLE_LEGEND",
     "ProgressBar",
@@ -44,7 +45,10 @@ __all__ = [
 EXIT_USAGE = 2
 EXIT_FAILED = 1
 EXIT_BROKEN_PIPE = 128 + 13  # SIGPIPE
-METHODS = ("cvt", "aoc", "aoc-nc")
+# The runner's (experiments.runner.METHODS and PAPER_METHODS), spelled out here so that the
+# command line parses its options without importing the experiments.
+METHODS = ("cvt", "aoc", "aoc-nc", "aoc-kf")
+PAPER_METHODS = ("cvt", "aoc", "aoc-nc")
 
 
 def fail(message: str) -> NoReturn:

@@ -114,9 +114,10 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--method",
         default="all",
-        choices=["cvt", "aoc", "aoc-nc", "all"],
+        choices=[*METHODS, "all"],
         help="cvt (GPS baseline), aoc (anchor-oriented, boundary consensus), aoc-nc (no "
-        "consensus), or all three",
+        "consensus), aoc-kf (aoc with a Kalman-filtered anchor, beyond the paper), or all: the "
+        "paper's three (cvt, aoc, aoc-nc)",
     )
     run.add_argument(
         "--seed",
@@ -317,12 +318,13 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .experiments import METHODS, load_scenario, preflight, simulate
+    from .experiments import load_scenario, preflight, simulate
+    from .experiments.runner import PAPER_METHODS
 
     check_int("--trials", args.trials, 1, MAX_TRIALS)
     check_int("--seed", args.seed, 0, MAX_SEED)
     scenario = load_scenario(args.scenario, args.overrides)
-    methods = list(METHODS) if args.method == "all" else [args.method]
+    methods = list(PAPER_METHODS) if args.method == "all" else [args.method]
     seeds = _run_seeds(scenario.seed, scenario.trials, args.seed, args.trials)
     preflight(scenario, methods, seeds)
     summaries: list[dict[str, Any]] = []

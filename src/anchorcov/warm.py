@@ -51,7 +51,9 @@ from pathlib import Path
 from typing import Any
 
 from . import _jitcache, _signals
-from ._terminal import METHODS
+
+# aoc-kf runs aoc's kernels (its anchor filter is compiled into every method's step).
+from ._terminal import PAPER_METHODS as METHODS
 
 __all__ = [
     "CUT",

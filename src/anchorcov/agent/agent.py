@@ -5,8 +5,10 @@ DESIGN invariant 1: this module sees only what the robot could know (its
 runs in the simulator, in a process of its own over the network, and on a robot.
 
 Per control step (Algorithm 1):
-1. ``observe(obs)``: odometry pose, anchor estimate ``ⁱp_AP`` (σ_AP), heading in the common
-   reference, density in its own frame.
+1. ``observe(obs)``: odometry pose, anchor detection (σ_AP), heading in the common reference,
+   density in its own frame. The detection goes through the robot's anchor estimator
+   (:mod:`anchorcov.agent.anchor_estimate`; ``none``, the paper's, keeps it as it is), and the
+   estimate ``ⁱp̂_AP`` stands for ``ⁱp_AP`` in everything below.
 2. For each consensus round: ``message(round)`` → transport → ``receive(messages)``. The boundary
    ``b_i = (r_i, θ_i)`` is updated by the chosen consensus (paper-notes §1–2); every message also
    carries the robot's anchor-relative position ``o_i``.
@@ -25,6 +27,13 @@ import numpy as np
 
 from ..geometry import Square, cell_moments_packed, voronoi_cells_packed
 from ..geometry.polygon import EMPTY, FloatArray
+from .anchor_estimate import (
+    SIGMA_FLOOR,
+    AnchorEstimator,
+    new_estimate_state,
+    update_anchor_estimate,
+    variance_weight,
+)
 from .consensus import BoundaryConsensus, ConsensusDomainError, ConsensusMethod
 from .law import ControlLaw, lloyd_command
 from .messages import AgentMessage
@@ -32,21 +41,20 @@ from .observation import Command, Observation
 from .partition import anchor_offset, heading_offset, local_workspace, rebuild_team
 from .safety import SafetyConfig, SafetyStats, safe_command
 
-__all__ = ["AgentConfig", "CoverageAgent", "anchor_weight"]
-
-#: σ floor (m) in the consensus weight ``w = 1/(σ² + σ₀²)``, so an exact sensor (σ = 0) has a
-#: large but finite weight.
-SIGMA_FLOOR = 1e-3
+__all__ = ["SIGMA_FLOOR", "AgentConfig", "CoverageAgent", "anchor_weight"]
 
 _NEVER = (-1, (0.0, 0.0))
 
 # The law's Python body (agent.law): a robot compiles nothing for it, and keeps CPython's math.
 _command = lloyd_command.py_func
+# The anchor estimator's Python body, for the same reason.
+_estimate = update_anchor_estimate.py_func
 
 
 def anchor_weight(anchor_sigma: float) -> float:
-    """Consensus weight ``w_i ∝ 1/σ²_AP,i`` (eq. (6)), floored at ``SIGMA_FLOOR``."""
-    return 1.0 / (anchor_sigma * anchor_sigma + SIGMA_FLOOR * SIGMA_FLOOR)
+    """Consensus weight ``w_i ∝ 1/σ²_AP,i`` (eq. (6)), floored at ``SIGMA_FLOOR``: the
+    :func:`~anchorcov.agent.anchor_estimate.variance_weight` of a detection's variance."""
+    return variance_weight(anchor_sigma * anchor_sigma)
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,9 @@ class AgentConfig:
     #: The collision-avoidance filter of its command (:mod:`anchorcov.agent.safety`); None:
     #: none (robots are points that pass through each other, the paper's setting).
     safety: SafetyConfig | None = None
+    #: How it filters its anchor detections (:mod:`anchorcov.agent.anchor_estimate`); the
+    #: default, ``none``, is the paper: each step's detection as it comes.
+    estimator: AnchorEstimator = field(default_factory=AnchorEstimator)
 
 
 class CoverageAgent:
@@ -88,6 +99,12 @@ class CoverageAgent:
         self._obs: Observation | None = None
         self._delta = 0.0
         self._offset = np.zeros(2)
+        self._estimator = config.estimator.packed()
+        #: The anchor estimator's state (:data:`~anchorcov.agent.anchor_estimate.STATE_SIZE`).
+        self._anchor_state = new_estimate_state()
+        #: ``ⁱp̂_AP``: this step's anchor estimate in its own frame, and its per-axis variance.
+        self._anchor = np.zeros(2)
+        self._anchor_variance = 0.0
         #: Latest known anchor-relative position of every other robot, with the step at which
         #: that robot measured it: heard directly or relayed by neighbours (multi-hop gossip).
         self._known: dict[int, tuple[int, tuple[float, float]]] = {}
@@ -105,16 +122,25 @@ class CoverageAgent:
     def observe(self, obs: Observation) -> None:
         """Take this step's observation (own frame only) and start a new exchange."""
         self._obs = obs
+        state = self._anchor_state
+        _estimate(
+            self._estimator, state, float(obs.anchor[0]), float(obs.anchor[1]),
+            obs.anchor_sigma, obs.time,
+        )  # fmt: skip
+        self._anchor = np.array([state[0], state[1]])
+        self._anchor_variance = float(state[4])
         self._delta = heading_offset(obs.heading, obs.pose.theta)
-        self._offset = anchor_offset(obs.position, obs.anchor, self._delta)
+        self._offset = anchor_offset(obs.position, self._anchor, self._delta)
         self._relayed = False
         if self._consensus is None and self.config.consensus is not None:
+            # The weight is fixed at the first observation (eq. (6)): its estimate's variance,
+            # which every estimator starts at the first detection's σ² (docs/estimator.md).
             c = self.config
             self._consensus = BoundaryConsensus(
                 c.robot_id,
                 c.radius,
                 c.angle,
-                anchor_weight(obs.anchor_sigma),
+                variance_weight(self._anchor_variance),
                 c.consensus,
                 c.alpha,
                 c.tolerance,
@@ -130,7 +156,7 @@ class CoverageAgent:
             fields = {
                 "radius": self.config.radius,
                 "angle": self.config.angle,
-                "weight": anchor_weight(obs.anchor_sigma),
+                "weight": variance_weight(self._anchor_variance),
             }
         return AgentMessage(
             robot_id=self.config.robot_id,
@@ -186,6 +212,13 @@ class CoverageAgent:
         obs = self._require_obs()
         return float(self._offset[0]), float(self._offset[1]), float(obs.heading)
 
+    @property
+    def anchor_estimate(self) -> tuple[FloatArray, float]:
+        """``(ⁱp̂_AP, σ̂²)``: this step's anchor estimate in its own frame (a copy) and its
+        per-axis variance (the detection and its σ² without an estimator)."""
+        self._require_obs()
+        return self._anchor.copy(), self._anchor_variance
+
     def exchange_state(self) -> object:
         """An opaque copy of everything :meth:`receive` changes (consensus state, known
         positions), for :meth:`restore_exchange_state`: a distributed robot runs rounds ahead
@@ -224,7 +257,7 @@ class CoverageAgent:
         own = self.config.robot_id
         ids = sorted([*fresh, own])
         offsets = np.array([fresh[j] if j != own else self._offset for j in ids])
-        points = rebuild_team(obs.anchor, self._delta, offsets)
+        points = rebuild_team(self._anchor, self._delta, offsets)
         own = ids.index(self.config.robot_id)
         # The robot knows its own position directly; do not round-trip it through the offset.
         points[own] = obs.position
@@ -232,9 +265,9 @@ class CoverageAgent:
 
     def workspace(self) -> Square:
         """``ⁱQ`` for the current boundary, in the robot's own frame."""
-        obs = self._require_obs()
+        self._require_obs()
         r, theta = self.boundary
-        return local_workspace(obs.anchor, self._delta, max(r, self.config.radius_min), theta)
+        return local_workspace(self._anchor, self._delta, max(r, self.config.radius_min), theta)
 
     def act(self) -> Command:
         """Compute the own cell and centroid and return the body-frame velocity command."""
@@ -256,7 +289,7 @@ class CoverageAgent:
         cx, cy = moments.centroid[0] if offsets[1] > 0 else (0.0, 0.0)
         tx, ty, converged, vx, vy, omega = _command(
             self._law, float(p[0]), float(p[1]), obs.pose.theta, float(cx), float(cy),
-            bool(offsets[1] == 0), float(obs.anchor[0]), float(obs.anchor[1]),
+            bool(offsets[1] == 0), float(self._anchor[0]), float(self._anchor[1]),
             max(r, c.radius_min), theta - self._delta,
         )  # fmt: skip
         self.centroid = np.array([tx, ty])

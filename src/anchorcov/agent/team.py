@@ -25,7 +25,8 @@ from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wr
 from ..geometry._parallel import spans_for
 from ..geometry.polygon import FloatArray, IntArray
 from ..geometry.regions import square_geometry
-from .agent import AgentConfig, anchor_weight
+from .agent import AgentConfig
+from .anchor_estimate import estimate_anchors, new_estimate_state, variance_weight
 from .consensus import ConsensusMethod
 from .gossip import fresh_points, gossip_ages
 from .observation import TeamObservation
@@ -47,7 +48,9 @@ __all__ = ["BatchedTeam", "Gossip", "RobotView", "TeamArrays", "batch_problem"]
 BATCHED_CONSENSUS = (None, ConsensusMethod.LINEAR)
 
 #: AgentConfig fields that must be equal across the team for the batched path.
-_SHARED = ("consensus", "alpha", "tolerance", "law", "radius_min", "max_age", "safety")
+_SHARED = (
+    "consensus", "alpha", "tolerance", "law", "radius_min", "max_age", "safety", "estimator",
+)  # fmt: skip
 
 
 def batch_problem(configs: Sequence[AgentConfig], drop: float) -> str | None:
@@ -78,10 +81,13 @@ class TeamArrays:
     place, and the constants it reads. The team never rebinds them after construction, so a
     compiled caller may hold them (:mod:`anchorcov.sim.fused` packs them once, by field name).
 
-    Per robot *i* (row *i*): ``delta`` δ_i, ``offset`` the anchor-relative position o_i it
-    sends, ``state`` its consensus state ``(r, cos θ, sin θ)``, ``boundary`` the ``(r, θ)`` it
-    reports, ``weight`` its consensus weight ``w_i`` (set once, from the first observation's
-    σ_AP), ``previous``/``previous_count``/``weight_sum`` the neighbourhood of its last round
+    Per robot *i* (row *i*): ``anchor_estimate`` its anchor estimate ``ⁱp̂_AP`` (own frame;
+    the detection without an estimator), ``estimator_state`` its anchor estimator's state
+    (:func:`~anchorcov.agent.anchor_estimate.update_anchor_estimate`), ``delta`` δ_i,
+    ``offset`` the anchor-relative position o_i it sends, ``state`` its consensus state
+    ``(r, cos θ, sin θ)``, ``boundary`` the ``(r, θ)`` it reports, ``weight`` its consensus
+    weight ``w_i`` (set once, from the first estimate's variance: the first detection's
+    σ²_AP), ``previous``/``previous_count``/``weight_sum`` the neighbourhood of its last round
     (the admission lag), ``settled`` its stopping rule, ``rounds`` its rounds so far,
     ``centroid`` the point it heads for and ``converged`` its ε test. ``history`` (max_age + 1,
     N, 2) the offsets of the last steps (gossiped positions are read from it by age); ``ids``,
@@ -89,9 +95,13 @@ class TeamArrays:
     with no columns: every robot sees every robot). ``law`` the packed
     :class:`~anchorcov.agent.law.ControlLaw`; ``spans`` the kernels' threads for this team's
     size (:func:`~anchorcov.geometry._parallel.spans_for`: None runs them serially); the rest
-    are the shared configuration.
+    are the shared configuration (``estimator`` the packed
+    :class:`~anchorcov.agent.anchor_estimate.AnchorEstimator`).
     """
 
+    anchor_estimate: FloatArray
+    estimator_state: FloatArray
+    estimator: FloatArray
     delta: FloatArray
     offset: FloatArray
     history: FloatArray
@@ -154,6 +164,9 @@ class BatchedTeam:
         linear = c.consensus is ConsensusMethod.LINEAR
         wrapped = np.asarray(wrap_angle(angle), dtype=np.float64).reshape(n)
         self.arrays = a = TeamArrays(
+            anchor_estimate=np.zeros((n, 2)),
+            estimator_state=new_estimate_state(n),
+            estimator=c.estimator.packed(),
             delta=np.zeros(n),
             offset=np.zeros((n, 2)),
             history=np.zeros((c.max_age + 1, n, 2)),
@@ -191,23 +204,30 @@ class BatchedTeam:
         self.safety_stats = [SafetyStats() for _ in range(n)]
 
     # -- observe ---------------------------------------------------------------------------
-    def weigh(self, anchor_sigma: FloatArray) -> None:
-        """Set each robot's consensus weight ``w_i = 1/(σ_i² + σ₀²)`` from its σ_AP, once (the
-        first observation's; later calls change nothing, as the agents' weights are fixed)."""
+    def weigh(self, variance: FloatArray) -> None:
+        """Set each robot's consensus weight ``w_i = 1/(σ̂_i² + σ₀²)`` from the per-axis variance
+        of its anchor estimate, once (the first observation's, which every estimator starts at
+        the first detection's σ²_AP; later calls change nothing, as the agents' weights are
+        fixed)."""
         if not self._weighted:
-            self.arrays.weight[:] = [anchor_weight(float(x)) for x in anchor_sigma]
+            self.arrays.weight[:] = [variance_weight(float(x)) for x in variance]
             self._weighted = True
 
     def observe(self, obs: TeamObservation) -> None:
-        """This step's observations: heading offsets ``δ_i`` and the offsets ``o_i`` each robot
-        will send (``agent.partition.anchor_offset``, row-wise)."""
+        """This step's observations: each robot's anchor estimate ``ⁱp̂_AP`` from its detection
+        (:func:`~anchorcov.agent.anchor_estimate.estimate_anchors`), heading offsets ``δ_i`` and
+        the offsets ``o_i`` each robot will send (``agent.partition.anchor_offset``, row-wise)."""
         if obs.odometry.shape[0] != self.n:
             raise ValueError(f"BatchedTeam.observe: {obs.odometry.shape[0]} rows for {self.n}")
         a = self.arrays
         self._obs = obs
-        observe_offsets(obs.heading, obs.odometry, obs.anchor, a.delta, a.offset)
+        estimate_anchors(
+            a.estimator, a.estimator_state, obs.anchor, obs.anchor_sigma, obs.time,
+            a.anchor_estimate,
+        )  # fmt: skip
+        observe_offsets(obs.heading, obs.odometry, a.anchor_estimate, a.delta, a.offset)
         a.history[obs.step % a.history.shape[0]] = a.offset
-        self.weigh(obs.anchor_sigma)
+        self.weigh(a.estimator_state[:, 4])
 
     # -- exchange --------------------------------------------------------------------------
     def exchange(self, graph: tuple[IntArray, IntArray], max_rounds: int) -> int:
@@ -265,19 +285,20 @@ class BatchedTeam:
         if isinstance(density, Uniform | GaussianMixture):
             table = density.table if isinstance(density, GaussianMixture) else None
             centroids_and_commands(
-                flat, offsets, half, a.boundary, a.offset, obs.anchor, a.delta, obs.odometry,
+                flat, offsets, half, a.boundary, a.offset, a.anchor_estimate, a.delta, obs.odometry,
                 obs.own_from_world, table, a.spans, a.law, a.centroid, a.converged, commands,
             )  # fmt: skip
         else:
             # Any other density: its own moments code, on the cells mapped to the world frame.
-            own_flat = to_own_frames(flat, offsets, obs.anchor, a.delta)
+            own_flat = to_own_frames(flat, offsets, a.anchor_estimate, a.delta)
             world_flat, about = own_to_world(
                 own_flat, offsets, obs.own_from_world, obs.odometry[:, :2]
             )
             moments = cell_moments_packed(world_flat, offsets, density, about, need_cost=False)
             a.centroid[:] = world_to_own(moments.centroid, obs.own_from_world)
             team_commands(
-                a.law, a.centroid, offsets, half, a.boundary, obs.anchor, a.delta, obs.odometry,
+                a.law, a.centroid, offsets, half, a.boundary, a.anchor_estimate, a.delta,
+                obs.odometry,
                 a.converged, commands,
             )  # fmt: skip
         self._cells = (flat, offsets)
@@ -302,7 +323,7 @@ class BatchedTeam:
                 r, theta = a.boundary[i]
                 half = max(float(r), a.radius_min)
                 angle = float(wrap_angle(float(theta) - a.delta[i]))
-                _, normals, offsets = square_geometry(obs.anchor[i], half, angle)
+                _, normals, offsets = square_geometry(a.anchor_estimate[i], half, angle)
                 sides = (normals, offsets)
             pose = obs.odometry[i]
             command, status = safe_command(
@@ -346,9 +367,10 @@ class BatchedTeam:
 
     def cells_in_own_frames(self) -> list[FloatArray]:
         """Each robot's last cell in its own frame (for inspection and tests)."""
-        obs = self._require_obs()
+        self._require_obs()
         flat, offsets = self.cells
-        own = to_own_frames(flat, offsets, obs.anchor, self.arrays.delta)
+        a = self.arrays
+        own = to_own_frames(flat, offsets, a.anchor_estimate, a.delta)
         return [own[offsets[i] : offsets[i + 1]].copy() for i in range(self.n)]
 
     def team_of(self, i: int) -> tuple[FloatArray, int, list[int]]:
@@ -369,7 +391,7 @@ class BatchedTeam:
         points = to_own_frames(
             np.ascontiguousarray(offsets, dtype=np.float64),
             np.array([0, known.shape[0]]),
-            obs.anchor[i : i + 1],
+            a.anchor_estimate[i : i + 1],
             a.delta[i : i + 1],
         )
         own = int(np.searchsorted(known, i))  # ids are increasing, and i is among them
@@ -378,11 +400,11 @@ class BatchedTeam:
 
     def workspace_of(self, i: int) -> Square:
         """Robot *i*'s ``ⁱQ`` in its own frame."""
-        obs = self._require_obs()
+        self._require_obs()
         a = self.arrays
         r, theta = a.boundary[i]
         half = max(float(r), a.radius_min)
-        return Square(obs.anchor[i], half, float(wrap_angle(float(theta) - a.delta[i])))
+        return Square(a.anchor_estimate[i], half, float(wrap_angle(float(theta) - a.delta[i])))
 
     def views(self) -> list[RobotView]:
         """Every robot's own view after :meth:`act`, read like a :class:`CoverageAgent`'s

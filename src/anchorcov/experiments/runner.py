@@ -5,8 +5,13 @@ Methods (paper, section "Experiments and Results"):
 - ``cvt``: the GPS baseline: world frame, true positions, exact anchor, nominal workspace.
 - ``aoc``: anchor-oriented coverage with boundary consensus.
 - ``aoc-nc``: anchor-oriented coverage without consensus (each robot keeps its own ``r_i, θ_i``).
+- ``aoc-kf``: ``aoc`` with each robot's anchor detections Kalman-filtered in its odometry frame
+  (docs/estimator.md; beyond the paper, so not among a scenario's default methods nor ``run
+  --method all``).
 
-All three run the same agent code over the same network, so they differ only in what the robots
+The scenario's ``[estimator]`` sets how ``aoc`` and ``aoc-nc`` robots filter their detections
+(default ``none``, the paper); ``aoc-kf`` always filters with ``kalman``, ``cvt`` never (GPS).
+All run the same agent code over the same network, so they differ only in what the robots
 know. Random streams are spawned from ``SeedSequence(seed)``, one per purpose (initial positions,
 initial headings, radius proposals, angle proposals, sensors, network, metrics): every method
 sees the same trial start and the same proposals, and turning one noise source on does not
@@ -26,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..agent.agent import AgentConfig, CoverageAgent, anchor_weight
+from ..agent.anchor_estimate import AnchorEstimator
 from ..agent.consensus import ConsensusMethod, weighted_circular_mean
 from ..agent.law import ControlLaw
 from ..agent.safety import SafetyConfig
@@ -45,9 +51,12 @@ from ..sim.world import World, WorldParams
 from .config import Scenario
 
 __all__ = [
+    "CONSENSUS_METHODS",
     "METHODS",
+    "PAPER_METHODS",
     "Trial",
     "TrialStart",
+    "anchor_estimator",
     "available_memory",
     "build_density",
     "check_memory",
@@ -59,7 +68,11 @@ __all__ = [
     "trial_start",
 ]
 
-METHODS = ("cvt", "aoc", "aoc-nc")
+METHODS = ("cvt", "aoc", "aoc-nc", "aoc-kf")
+#: The paper's methods (``run --method all``, a scenario's default ``methods``).
+PAPER_METHODS = ("cvt", "aoc", "aoc-nc")
+#: The methods that run boundary consensus.
+CONSENSUS_METHODS = ("aoc", "aoc-kf")
 _STREAMS = ("positions", "headings", "radius", "angle", "sensors", "network", "metrics")
 
 
@@ -169,8 +182,26 @@ def safety_config(s: Scenario) -> SafetyConfig | None:
     return SafetyConfig(v.radius, v.distance, v.gain, projection, v.boundary)
 
 
+def anchor_estimator(s: Scenario, method: str) -> AnchorEstimator:
+    """How ``method``'s robots filter their anchor detections (docs/estimator.md): ``none`` for
+    ``cvt`` (exact), ``kalman`` for ``aoc-kf``, else ``estimator.kind``. The Kalman filter's
+    process noise is what the scenario tells a robot of the anchor and of its own odometry:
+    white acceleration ``q_a = anchor.speed² / estimator.maneuver_time``, a velocity prior of
+    std ``anchor.speed`` per axis, and the odometry random walk ``q_d = sensors.odometry_drift²``.
+    """
+    kind = {"cvt": "none", "aoc-kf": "kalman"}.get(method, s.estimator.kind)
+    speed = float(s.anchor.speed) if not s.anchor.is_static else 0.0
+    return AnchorEstimator(
+        kind=kind,
+        acceleration=speed * speed / s.estimator.maneuver_time,
+        drift=s.sensors.odometry_drift**2,
+        velocity=speed,
+    )
+
+
 def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
-    consensus = ConsensusMethod(s.boundary.consensus) if method == "aoc" else None
+    consensus = ConsensusMethod(s.boundary.consensus) if method in CONSENSUS_METHODS else None
+    estimator = anchor_estimator(s, method)
     r_star = s.workspace.radius
     reference = reference_boundary(s, start)
     law = control_law(s)
@@ -189,6 +220,7 @@ def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
             radius_min=s.boundary.radius_floor(r_star),
             max_age=s.network.max_age,
             safety=safety,
+            estimator=estimator,
         )
         agents.append(CoverageAgent(config))
     return agents
@@ -259,7 +291,7 @@ def preflight(s: Scenario, methods: Iterable[str], seeds: Iterable[int]) -> None
         if m not in METHODS:
             raise SimulationError(f"method: unknown {m!r}; allowed: {', '.join(METHODS)}")
     check_memory(s)
-    if "aoc" not in methods:
+    if not set(methods) & set(CONSENSUS_METHODS):
         return
     for seed in seeds:
         start = trial_start(s, seed)
@@ -299,7 +331,7 @@ def prepare(s: Scenario, method: str, seed: int | None = None, *, batched: bool 
         restarts=s.metrics.restarts,
         collision_radius=robot_radius(s),
         exact_global=method == "cvt",
-        require_connected=method == "aoc",
+        require_connected=method in CONSENSUS_METHODS,
         stop_on_convergence=s.convergence.stop,
         batched=batched,
     )

@@ -31,6 +31,7 @@ from numba.core.extending import intrinsic
 from numba.experimental import structref
 from numba.experimental.structref import _Utils
 
+from ..agent.anchor_estimate import estimate_anchors
 from ..agent.gossip import fresh_points, gossip_ages
 from ..agent.observation import TeamObservation
 from ..agent.team import BatchedTeam
@@ -133,6 +134,7 @@ def _engine_step(
     heading_base: FloatArray,
     initial: bool,
     step: int,
+    time: float,
     known: np.ndarray | None,
     known_next: np.ndarray | None,
     indptr: IntArray,
@@ -165,9 +167,13 @@ def _engine_step(
             poses, fx.to_odom, fx.drift, anchor, fx.sigmas, noise, heading_base, initial,
             odom, own_from_world, anchor_own, heading,
         )  # fmt: skip
-    # BatchedTeam.observe.
+    # BatchedTeam.observe (its weights were set by the caller: BatchedTeam.weigh).
     delta, offset, history = fx.delta, fx.offset, fx.history
-    observe_offsets(heading, odom, anchor_own, delta, offset)
+    estimate = fx.anchor_estimate
+    estimate_anchors(
+        fx.estimator, fx.estimator_state, anchor_own, fx.detection_sigma, time, estimate
+    )
+    observe_offsets(heading, odom, estimate, delta, offset)
     # Element by element, as below: slice assignments would compile numba's shape-mismatch
     # error formatting (about a second of a first run; issue 15).
     slot = history[step % history.shape[0]]
@@ -197,7 +203,7 @@ def _engine_step(
             boundary, radius_min, offset, fx.ids, fx.zeros, fx.ids, fx.all_visible, fx.spans
         )
     centroids_and_commands(
-        flat, offsets, half, boundary, offset, anchor_own, delta, odom, own_from_world,
+        flat, offsets, half, boundary, offset, estimate, delta, odom, own_from_world,
         fx.table, fx.spans, fx.law, fx.centroid, fx.converged, fx.commands,
     )  # fmt: skip
     nv = flat.shape[0]
@@ -270,6 +276,7 @@ class FusedStep:
             "odom": self._odom,
             "own_from_world": self._own_from_world,
             "anchor_own": self._anchor_own,
+            "detection_sigma": self._sigmas,
             "heading": self._heading,
             "table": self._table,
             "commands": self._commands,
@@ -291,15 +298,17 @@ class FusedStep:
             noise, heading_base, initial = world.sensor_draws()
         sensing = world.sensing
         anchor = sensing.anchor_start if sensing.static_anchor else world.anchor
-        team.weigh(self._sigmas)
+        # The weights come from the first estimate's variance, which every estimator starts at
+        # the first detection's σ² (agent.anchor_estimate): known before the call runs it.
+        team.weigh(self._sigmas * self._sigmas)
         gossip = team.gossip
         known = None if gossip is None else gossip.ages
         spare = None if gossip is None else gossip.spare
         indptr, indices = graph
         poses_out = np.empty_like(world.poses)
         used, nv = _engine_step(
-            world.poses, anchor, noise, heading_base, initial, world.step_index, known, spare,
-            indptr, indices, max_rounds, poses_out, self._fixed,
+            world.poses, anchor, noise, heading_base, initial, world.step_index, world.time,
+            known, spare, indptr, indices, max_rounds, poses_out, self._fixed,
         )  # fmt: skip
         if gossip is not None:
             gossip.swap()

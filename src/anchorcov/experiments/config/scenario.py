@@ -36,6 +36,7 @@ from .schema import (
     Boundary,
     Convergence,
     Density,
+    Estimator,
     Int,
     Metrics,
     Network,
@@ -58,10 +59,11 @@ __all__ = [
     "scenario_to_dict",
 ]
 
-# The methods an experiment can compare (the runner's METHODS; see runner.py).
-Method = Literal["cvt", "aoc", "aoc-nc"]
+# The methods an experiment can compare (the runner's METHODS; see runner.py). The default, the
+# paper's three, leaves out "aoc-kf" (the filtered anchor of docs/estimator.md, beyond the paper).
+Method = Literal["cvt", "aoc", "aoc-nc", "aoc-kf"]
 DEFAULT_METHODS: tuple[Method, ...] = ("cvt", "aoc", "aoc-nc")
-_METHODS_TEXT = ", ".join(json.dumps(m) for m in DEFAULT_METHODS)
+_METHODS_TEXT = ", ".join(json.dumps(m) for m in (*DEFAULT_METHODS, "aoc-kf"))
 
 
 def _freeze(value: object) -> object:
@@ -108,7 +110,8 @@ class Scenario(BaseModel):
     methods: tuple[Method, ...] = Field(
         default=DEFAULT_METHODS,
         description="the methods compared, in order, distinct: 'cvt' (GPS), 'aoc' (with "
-        "consensus), 'aoc-nc' (without)",
+        "consensus), 'aoc-nc' (without), 'aoc-kf' (with consensus and a Kalman-filtered "
+        "anchor, docs/estimator.md)",
     )
     workspace: Workspace = Field(default=Workspace(), description="the nominal workspace")
     anchor: Anchor = Field(default=Anchor(), description="the anchor and how it moves")
@@ -118,6 +121,7 @@ class Scenario(BaseModel):
     network: Network = Field(default=Network(), description="communication graph")
     density: Density = Field(default=Density(), description="the importance density φ")
     safety: Safety = Field(default=Safety(), description="collision avoidance")
+    estimator: Estimator = Field(default=Estimator(), description="anchor estimate")
     convergence: Convergence = Field(default=Convergence(), description="convergence test")
     metrics: Metrics = Field(default=Metrics(), description="cost and regret")
     plot: Plot = Field(default=Plot(), description="what figures show")
@@ -282,6 +286,9 @@ def scenario_hash(s: Scenario) -> str:
         # A scenario without a [safety] table hashes as it did before the table existed, so
         # results recorded then still match it.
         del data["safety"]
+    if s.estimator == Estimator():
+        # Likewise [estimator]: the paper's setting hashes as before the table existed.
+        del data["estimator"]
     data["sweep"] = [[key, values] for key, values in data["sweep"].items()]
     canonical = json.dumps(
         data,

@@ -18,6 +18,7 @@ its ``[sweep]`` are :mod:`.scenario`):
 - :class:`Network` ``[network]``: communication graph and message loss;
 - :class:`Density` ``[density]``: the importance density φ;
 - :class:`Safety` ``[safety]``: the robots' bodies and their collision-avoidance filter;
+- :class:`Estimator` ``[estimator]``: how each robot filters its anchor detections;
 - :class:`Convergence` ``[convergence]``, :class:`Metrics` ``[metrics]``, :class:`Plot`
   ``[plot]``: when a run has converged, how cost and regret are measured, what figures show.
 """
@@ -41,6 +42,7 @@ __all__ = [
     "Boundary",
     "Convergence",
     "Density",
+    "Estimator",
     "Metrics",
     "Network",
     "Plot",
@@ -679,6 +681,27 @@ class Safety(BaseModel):
                 "distance ≥ 2 · radius (bodies must not overlap)",
             )
         return self
+
+
+class Estimator(BaseModel):
+    """How each robot filters its own anchor detections in its odometry frame
+    (docs/estimator.md); the estimate's variance is its consensus weight's σ²."""
+
+    model_config = _FROZEN
+
+    kind: Literal["none", "mean", "kalman"] = Field(
+        default="none",
+        description="'none': each step's detection as it comes (the paper); 'mean': their "
+        "recursive mean (a static anchor, exact odometry); 'kalman': a constant-velocity "
+        "Kalman filter with process noise from anchor.speed and sensors.odometry_drift. The "
+        "methods 'cvt' and 'aoc-kf' ignore it ('none' and 'kalman')",
+    )
+    maneuver_time: Length = Field(
+        default=10.0,
+        description="kalman: the time in which the anchor's velocity may change by its whole "
+        "speed; its white acceleration noise is q_a = anchor.speed² / maneuver_time per axis",
+        json_schema_extra=unit("s"),
+    )
 
 
 class Convergence(BaseModel):
