@@ -35,6 +35,10 @@ CASES = [
     ("small", "aoc", ["sensors.heading_reference=initial", "sensors.heading_sigma_deg=3"]),
     ("small", "aoc", ["sensors.odometry_drift=0.05"]),
     ("dynamic-anchor", "aoc", ["plot.frames=[]"]),
+    # The anchor estimator on (docs/estimator.md).
+    ("dynamic-anchor", "aoc-kf", ["plot.frames=[]"]),
+    ("small", "aoc-kf", [*MIXTURE, "sensors.odometry_drift=0.05"]),
+    ("small", "aoc-nc", ["estimator.kind=mean", "network.graph=ring", "robots.count=7"]),
 ]
 
 
@@ -59,6 +63,9 @@ def _assert_same_state(a, b) -> None:  # type: ignore[no-untyped-def]
     np.testing.assert_array_equal(wa.poses, wb.poses)
     np.testing.assert_array_equal(wa.sensing.drift, wb.sensing.drift)
     np.testing.assert_array_equal(team_a.arrays.state, team_b.arrays.state)
+    np.testing.assert_array_equal(team_a.arrays.estimator_state, team_b.arrays.estimator_state)
+    np.testing.assert_array_equal(team_a.arrays.anchor_estimate, team_b.arrays.anchor_estimate)
+    np.testing.assert_array_equal(team_a.arrays.weight, team_b.arrays.weight)
     np.testing.assert_array_equal(team_a.boundary, team_b.boundary)
     np.testing.assert_array_equal(team_a.rounds, team_b.rounds)
     np.testing.assert_array_equal(team_a.centroid, team_b.centroid)
@@ -119,6 +126,7 @@ def test_cells_that_overflow_the_buffer_are_recomputed() -> None:
         ("small", "aoc", MIXTURE),
         ("small", "cvt", []),
         ("small", "aoc", [*MIXTURE, "network.graph=disk", "network.range=1.6", "robots.count=9"]),
+        ("dynamic-anchor", "aoc-kf", ["plot.frames=[]"]),
     ],
 )
 def test_engine_records_the_same_bits_either_way(

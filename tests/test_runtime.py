@@ -43,9 +43,11 @@ def _launch(overrides: list[str], **kw: object) -> dict:
     return launch(opts)
 
 
-def _same_run(launched: dict, overrides: list[str], seed: int | None = None) -> None:
+def _same_run(
+    launched: dict, overrides: list[str], seed: int | None = None, method: str = "aoc"
+) -> None:
     s = load_scenario("small", overrides)
-    ref = simulate(s, "aoc", seed).summary()
+    ref = simulate(s, method, seed).summary()
     got = np.array(launched["final_positions"])
     want = np.array(ref["final_positions"])
     scale = np.abs(want).max()
@@ -72,6 +74,14 @@ def test_launch_with_the_safety_filter_equals_run() -> None:
     _same_run(out, packed)
     assert all(r["safety_failures"] == 0 for r in out["robots"])
     assert sum(r["safety_filtered"] for r in out["robots"]) > 0
+
+
+def test_launch_with_the_anchor_filter_equals_run() -> None:
+    """Each robot process filters its own detections (CoverageAgent's anchor estimator,
+    docs/estimator.md) from nothing but its observations' anchor, σ and time: the launched
+    aoc-kf team is the simulator's aoc-kf run to rounding."""
+    overrides = ["steps=20", "sensors.anchor_sigma=0.3", "sensors.odometry_drift=0.02"]
+    _same_run(_launch(overrides, method="aoc-kf"), overrides, method="aoc-kf")
 
 
 def test_launch_equals_run_on_a_complete_graph_and_drop_on_the_command_line_wins() -> None:

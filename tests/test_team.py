@@ -67,6 +67,32 @@ def test_batched_equals_per_agent(name: str, overrides: list[str], method: str) 
         _assert_same(reference, batched, scale)
 
 
+# The anchor estimator on (docs/estimator.md): the filtered method, the mean for aoc and aoc-nc,
+# a drifting frame, a moving anchor, a sparse graph with gossip.
+ESTIMATOR_CASES = [
+    ("small", "aoc-kf", ["sensors.anchor_sigma=0.3"]),
+    ("small", "aoc", ["estimator.kind=mean", "sensors.anchor_sigma=[0.05, 0.4, 0.2, 0.1]"]),
+    ("small", "aoc-nc", ["estimator.kind=kalman", "sensors.odometry_drift=0.05"]),
+    ("small", "aoc-kf", ["network.graph=line", "robots.count=6", "network.max_age=3"]),
+    ("large", "aoc-kf", ["robots.dynamics=unicycle", "sensors.odometry_drift=0.02"]),
+    ("dynamic-anchor", "aoc-kf", ["plot.frames=[]", "sensors.anchor_sigma=0.2"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("name", "method", "overrides"),
+    ESTIMATOR_CASES,
+    ids=[f"{n}-{m}-{len(o)}" for n, m, o in ESTIMATOR_CASES],
+)
+def test_batched_equals_per_agent_with_the_estimator(
+    name: str, method: str, overrides: list[str]
+) -> None:
+    s = load_scenario(name, [*overrides, "steps=25"])
+    scale = 2 * s.workspace.radius
+    for seed in (0, 7):
+        _assert_same(simulate(s, method, seed, batched=False), simulate(s, method, seed), scale)
+
+
 @settings(max_examples=12, deadline=None)
 @given(
     count=st.integers(1, 10),
@@ -74,7 +100,7 @@ def test_batched_equals_per_agent(name: str, overrides: list[str], method: str) 
     heading=st.sampled_from(["compass", "initial"]),
     heading_sigma=st.sampled_from([0.0, 3.0]),
     anchor_sigma=st.sampled_from([0.0, 0.05, 0.3]),
-    method=st.sampled_from(["cvt", "aoc", "aoc-nc"]),
+    method=st.sampled_from(["cvt", "aoc", "aoc-nc", "aoc-kf"]),
     seed=st.integers(0, 2**20),
 )
 def test_random_teams_agree(

@@ -48,13 +48,18 @@ __all__ = [
 METHOD_ORDER = PAPER_ORDER
 
 
-METHOD_COLORS = {"cvt": "#1f77b4", "aoc-nc": "#ff7f0e", "aoc": "#2ca02c"}
+METHOD_COLORS = {"cvt": "#1f77b4", "aoc-nc": "#ff7f0e", "aoc": "#2ca02c", "aoc-kf": "#9467bd"}
 
 
-METHOD_LABELS = {"cvt": "CVT (GPS)", "aoc-nc": "AOC (no consensus)", "aoc": "AOC (consensus)"}
+METHOD_LABELS = {
+    "cvt": "CVT (GPS)",
+    "aoc-nc": "AOC (no consensus)",
+    "aoc": "AOC (consensus)",
+    "aoc-kf": "AOC (filtered anchor)",
+}
 
 
-METHOD_STYLE = {"aoc": "-", "cvt": "--", "aoc-nc": ":"}
+METHOD_STYLE = {"aoc": "-", "cvt": "--", "aoc-nc": ":", "aoc-kf": "-."}
 
 
 _UNKNOWN_COLOR = "#7f7f7f"
