@@ -168,6 +168,9 @@ def test_agent_layer_never_imports_the_simulator():
     experiments/, in any spelling (``from ..sim import``, ``from .. import sim``, absolute)."""
     forbidden = {"sim", "experiments", "cli", "runtime", "reports"}
     root = pathlib.Path(__file__).resolve().parents[1] / "src" / "anchorcov" / "agent"
+    # The anchor estimator (docs/estimator.md) is among them: it filters the robot's own
+    # detections and must never read the true anchor.
+    assert (root / "anchor_estimate.py").is_file()
     for path in root.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):

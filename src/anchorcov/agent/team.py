@@ -221,10 +221,12 @@ class BatchedTeam:
             raise ValueError(f"BatchedTeam.observe: {obs.odometry.shape[0]} rows for {self.n}")
         a = self.arrays
         self._obs = obs
+        # A writable copy of σ: the world's is read-only, an exact observation's (CVT) is not,
+        # and numba would compile the estimator once for each.
+        sigmas = np.array(obs.anchor_sigma, dtype=np.float64)
         estimate_anchors(
-            a.estimator, a.estimator_state, obs.anchor, obs.anchor_sigma, obs.time,
-            a.anchor_estimate,
-        )  # fmt: skip
+            a.estimator, a.estimator_state, obs.anchor, sigmas, obs.time, a.anchor_estimate
+        )
         observe_offsets(obs.heading, obs.odometry, a.anchor_estimate, a.delta, a.offset)
         a.history[obs.step % a.history.shape[0]] = a.offset
         self.weigh(a.estimator_state[:, 4])

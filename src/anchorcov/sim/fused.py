@@ -276,7 +276,9 @@ class FusedStep:
             "odom": self._odom,
             "own_from_world": self._own_from_world,
             "anchor_own": self._anchor_own,
-            "detection_sigma": self._sigmas,
+            # Writable for every method (the world's σ are read-only, CVT's zeros are not):
+            # one compiled step serves both.
+            "detection_sigma": np.array(self._sigmas, dtype=np.float64),
             "heading": self._heading,
             "table": self._table,
             "commands": self._commands,
