@@ -58,38 +58,36 @@ def _same_run(
     assert launched["team_path"] == "runtime"
 
 
-def test_launch_with_the_safety_filter_equals_run() -> None:
-    """The robot processes run CoverageAgent, whose act filters its command (agent.safety):
-    with the filter on, and a density that packs the team so that it acts, the launched team
-    is the simulator's run to rounding, and every robot reports its filter's counts."""
+def test_launch_with_the_robots_own_filters_equals_run() -> None:
+    """The robot processes run CoverageAgent, which filters its anchor detections (its anchor
+    estimator, docs/estimator.md: aoc-kf, from nothing but its observations' anchor, σ and
+    time) and its command (agent.safety). With both on, noisy detections and odometry, and a
+    density that packs the team so that the safety filter acts, the launched team is the
+    simulator's run to rounding, and every robot reports its filter's counts. (One launch for
+    both: a launch costs seconds of start-up.)"""
     packed = [
-        "steps=30",
+        "steps=60",  # the team closes in on the density's peak, and the filter acts, by ~40
+        "robots.count=3",
         "density.kind='gaussian_mixture'",
         "density.means=[[0.0, 0.0]]",
         "density.covs=[[[0.001, 0.0], [0.0, 0.001]]]",
         "density.weights=[1.0]",
         "safety.enabled=true",
+        "sensors.anchor_sigma=0.3",
+        "sensors.odometry_drift=0.02",
     ]
-    out = _launch(packed)
-    _same_run(out, packed)
+    out = _launch(packed, method="aoc-kf")
+    _same_run(out, packed, method="aoc-kf")
     assert all(r["safety_failures"] == 0 for r in out["robots"])
     assert sum(r["safety_filtered"] for r in out["robots"]) > 0
-
-
-def test_launch_with_the_anchor_filter_equals_run() -> None:
-    """Each robot process filters its own detections (CoverageAgent's anchor estimator,
-    docs/estimator.md) from nothing but its observations' anchor, σ and time: the launched
-    aoc-kf team is the simulator's aoc-kf run to rounding."""
-    overrides = ["steps=20", "sensors.anchor_sigma=0.3", "sensors.odometry_drift=0.02"]
-    _same_run(_launch(overrides, method="aoc-kf"), overrides, method="aoc-kf")
 
 
 def test_launch_equals_run_on_a_complete_graph_and_drop_on_the_command_line_wins() -> None:
     # The scenario asks for 50 % loss; the launcher's --drop 0 overrides it, and the run is the
     # simulator's without loss (one launch for both: a launch costs seconds of start-up).
-    out = _launch(["steps=30", "network.drop=0.5"], drop=0.0)
-    _same_run(out, ["steps=30"])
-    assert len(out["robots"]) == 4
+    out = _launch(["steps=30", "robots.count=3", "network.drop=0.5"], drop=0.0)
+    _same_run(out, ["steps=30", "robots.count=3"])
+    assert len(out["robots"]) == 3
     for report in out["robots"]:
         assert report["drop"] == 0.0 and report["dropped_at_sender"] == 0
         # D = 1: one round beyond the team's stopping round at every step, rolled back.
@@ -107,7 +105,7 @@ def test_launch_equals_run_on_a_ring_many_hops_to_agree() -> None:
 
 def test_launch_equals_run_when_the_round_cap_stops_consensus() -> None:
     # With at most 3 rounds per step the team stops at the cap, unsettled, every step early on.
-    overrides = ["steps=12", "boundary.max_rounds=3"]
+    overrides = ["steps=12", "robots.count=3", "boundary.max_rounds=3"]
     out = _launch(overrides)
     assert out["consensus_rounds"] == 3
     _same_run(out, overrides)
