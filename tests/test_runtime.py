@@ -190,13 +190,13 @@ def test_a_killed_robot_is_noticed_and_the_survivors_re_cover() -> None:
     # The agreed workspace: the survivors cover the square they agreed on, and a fresh CVT of
     # the survivors is computed on that same square (the nominal one would charge both the
     # proposals' boundary error, see the issue-3 finding).
-    overrides = ["steps=150", "metrics.workspace=agreed"]
+    overrides = ["steps=150", "robots.count=3", "metrics.workspace=agreed"]
     out = _launch(overrides, kills=[(2, 40)])
-    assert out["survivors"] == 3 and out["lost_robots"] == 1
+    assert out["survivors"] == 2 and out["lost_robots"] == 1
     assert out["survivor_cost"] <= 1.05 * out["survivor_optimal"]
     (kill,) = out["killed"]
     survivors = [r for r in out["robots"] if r["robot"] != 2]
-    assert len(survivors) == 3
+    assert len(survivors) == 2
     for report in survivors:
         assert report["steps"] == 150
         assert report["gone_at"]["2"] - kill["time"] <= 1.0
@@ -209,7 +209,7 @@ def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
     # about 3 ms a step while it starts (4-5 s on a quiet 2-core machine, with them busy beside
     # it; under load it joined at step 1311 of 1500, or never, which failed the test).
     steps = 3000
-    overrides = [*_CONVERGING, f"steps={steps}"]
+    overrides = [*_CONVERGING, f"steps={steps}", "robots.count=3"]
     out = _launch(overrides, kills=[(1, 30)], restarts=[(1, 40)])
     assert "survivors" not in out  # everyone is back at the end
     # The killed process reports nothing (SIGKILL). The new one joins once it is up (the
@@ -233,7 +233,7 @@ def test_the_team_converges_under_message_loss(drop: float, source: str) -> None
     # lost messages); 200 steps leave twice that, and some 200 round messages a robot for the
     # loss rate.
     steps = 200
-    overrides = [*_CONVERGING, f"steps={steps}", "convergence.stop=true"]
+    overrides = [*_CONVERGING, f"steps={steps}", "robots.count=3", "convergence.stop=true"]
     if source == "--drop":
         out = _launch(overrides, drop=drop)
     else:
@@ -310,6 +310,7 @@ class _Rogue:
 
     def run(self, until: threading.Event) -> None:
         while not until.is_set():
+            # The team's robots 0 … 2, and a robot 3 that is not on it.
             for robot in range(4):
                 for packet in self._garbage():
                     self.session.put(self.keys.state(robot), packet)
@@ -392,7 +393,7 @@ def _launch_with_rogue(overrides: list[str], key_file: str | None) -> tuple[dict
 def test_a_rogue_without_the_team_key_changes_nothing(tmp_path: Path) -> None:
     key = tmp_path / "team.key"
     key.write_bytes(b"a-shared-team-key-of-some-length\n")
-    overrides = ["steps=60"]
+    overrides = ["steps=60", "robots.count=3"]
     out, rogue = _launch_with_rogue(overrides, str(key))
     assert rogue.sent > 100 and rogue.recorded
     _same_run(out, overrides)  # positions, rounds and convergence as without the rogue
@@ -420,7 +421,7 @@ def test_a_recording_of_an_earlier_run_under_the_same_key_is_dropped(tmp_path: P
 
     key = tmp_path / "team.key"
     key.write_bytes(b"one-key-for-every-run-of-the-team\n")
-    overrides = ["steps=30"]
+    overrides = ["steps=30", "robots.count=3"]
     keys = TeamKeys("team")
     # step → the first copy of each (sender, round, kind of message) recorded in that step.
     recorded: dict[int, dict[tuple[int, int, bool], tuple[str, bytes]]] = {}
@@ -491,7 +492,7 @@ def test_a_recording_of_an_earlier_run_under_the_same_key_is_dropped(tmp_path: P
 
 
 def test_malformed_messages_are_dropped_and_counted_without_a_key() -> None:
-    overrides = ["steps=40"]
+    overrides = ["steps=40", "robots.count=3"]
     out, _ = _launch_with_rogue(overrides, None)
     _same_run(out, overrides)
     rejected: dict[str, int] = {}
@@ -523,10 +524,11 @@ def test_each_robot_publishes_its_pose_and_declares_its_ros2_liveliness_tokens()
 
     from anchorcov.runtime import ros
 
-    overrides = ["steps=15", "sensors.anchor_sigma=0"]
+    overrides = ["steps=15", "robots.count=3", "sensors.anchor_sigma=0"]
     s = load_scenario("small", overrides)
+    n = s.robots.count
     opts = _options(overrides)
-    samples: dict[int, list[tuple[bytes, bytes]]] = {i: [] for i in range(4)}
+    samples: dict[int, list[tuple[bytes, bytes]]] = {i: [] for i in range(n)}
     seen: set[str] = set()
 
     def listen(done: threading.Event) -> None:
@@ -545,7 +547,7 @@ def test_each_robot_publishes_its_pose_and_declares_its_ros2_liveliness_tokens()
                     (smp.payload.to_bytes(), smp.attachment.to_bytes())
                 ),
             )
-            for i in range(4)
+            for i in range(n)
         ]
         subs.append(client.liveliness().declare_subscriber("@ros2_lv/**", on_token, history=True))
         try:
@@ -560,7 +562,7 @@ def test_each_robot_publishes_its_pose_and_declares_its_ros2_liveliness_tokens()
     # The pose samples.
     truth = simulate(s, "aoc", None)
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    for i in range(4):
+    for i in range(n):
         assert len(samples[i]) >= 10
         for data, attachment in samples[i]:
             msg = typestore.deserialize_cdr(data, "geometry_msgs/msg/PoseStamped")
@@ -595,7 +597,7 @@ def test_each_robot_publishes_its_pose_and_declares_its_ros2_liveliness_tokens()
             assert parts[5] == "MP" and len(parts) == 13, key
             assert (parts[3], parts[4]) == ("0", "1"), key  # its node's id, its own id
             publishers[parts[8]] = parts
-    names = {f"robot_{i}" for i in range(4)}
+    names = {f"robot_{i}" for i in range(n)}
     assert set(nodes) == names and set(publishers) == names
     for name in names:
         pub = publishers[name]
@@ -608,7 +610,7 @@ def test_each_robot_publishes_its_pose_and_declares_its_ros2_liveliness_tokens()
         assert ros.ros_topic_key(pub[9].replace("%", "/")) == (
             f"0/anchorcov/team/{name}/pose/{pub[10]}/{pub[11]}"
         )
-    assert len({nodes[name][2] for name in names}) == 4  # a session per robot
+    assert len({nodes[name][2] for name in names}) == n  # a session per robot
 
 
 def test_a_zenoh_config_file_is_read_and_the_options_win(tmp_path: Path) -> None:
