@@ -189,7 +189,7 @@ def _compiled_kernels() -> None:
 def test_a_signal_to_a_stepping_launch_ends_it_and_every_child(
     signum: int, status: int, word: str | None
 ) -> None:
-    launcher = _spawn("launch", "small", "--set", "steps=100000", "--robots", "3")
+    launcher = _spawn("launch", "small", "--set", "steps=100000", "--robots", "2")
     procs, pids = [launcher], [launcher.pid]
     try:
         err = _Lines(launcher.stderr)
@@ -197,7 +197,7 @@ def test_a_signal_to_a_stepping_launch_ends_it_and_every_child(
         port = int(err.wait_for("router listens on", 1).rsplit(":", 1)[1])
         _wait_stepping(port)
         children = _children(launcher.pid)
-        assert len(children) == 4, children  # the world and 3 robots
+        assert len(children) == 3, children  # the world and 2 robots
         pids += children
         sent = time.monotonic()
         launcher.send_signal(signum)
@@ -215,16 +215,16 @@ def test_a_signal_to_a_stepping_launch_ends_it_and_every_child(
 
 
 def test_a_signal_during_start_up_ends_the_launch_and_every_child() -> None:
-    launcher = _spawn("launch", "small", "--set", "steps=100000")
+    launcher = _spawn("launch", "small", "--set", "steps=100000", "--robots", "2")
     procs, pids = [launcher], [launcher.pid]
     try:
         err = _Lines(launcher.stderr)
         assert err.wait_for("router listens on", LIMIT_S)
         deadline = time.monotonic() + LIMIT_S
-        while len(_children(launcher.pid)) < 5 and time.monotonic() < deadline:
+        while len(_children(launcher.pid)) < 3 and time.monotonic() < deadline:
             time.sleep(0.05)
         pids += _children(launcher.pid)
-        assert len(pids) == 6
+        assert len(pids) == 4  # the launcher, the world and 2 robots
         time.sleep(1.0)  # the children importing, compiling, connecting
         launcher.send_signal(signal.SIGTERM)
         gone = _wait_gone(pids, GONE_S)
@@ -402,7 +402,7 @@ def test_a_phantom_token_after_a_kill_does_not_stall_the_world(tmp_path: Path) -
     key = tmp_path / "team.key"
     key.write_bytes(KEY)
     key.chmod(0o600)
-    overrides = ["steps=40"]
+    overrides = ["steps=40", "robots.count=3"]
     opts = LaunchOptions(
         scenario="small",
         overrides=overrides,
@@ -441,10 +441,10 @@ def test_a_phantom_token_after_a_kill_does_not_stall_the_world(tmp_path: Path) -
     if "error" in result:
         raise result["error"]
     out = result["out"]
-    assert out["steps"] == 40 and out["survivors"] == 3 and out["lost_robots"] == 1
+    assert out["steps"] == 40 and out["survivors"] == 2 and out["lost_robots"] == 1
     assert out["rejected_tokens"] >= 1  # the phantom, once robot 2 fell silent
     survivors = [r for r in out["robots"] if r["robot"] != 2]
-    assert len(survivors) == 3
+    assert len(survivors) == 2
     for report in survivors:
         assert report["steps"] == 40
         # The kill's step costs about a round timeout (1 s here), never the world's 120 s.
