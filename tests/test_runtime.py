@@ -56,6 +56,9 @@ def _same_run(
         assert launched[key] == ref[key], key
     assert launched["final_cost"] == pytest.approx(ref["final_cost"], rel=1e-9)
     assert launched["team_path"] == "runtime"
+    for key in ("safety_filtered", "safety_infeasible", "safety_failures"):
+        # Counted by the robots' own filters, summed by the launcher: as `run` counts them.
+        assert launched.get(key) == ref.get(key), key
 
 
 def test_launch_with_the_robots_own_filters_equals_run() -> None:

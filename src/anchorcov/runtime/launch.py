@@ -281,10 +281,18 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         with contextlib.suppress(json.JSONDecodeError, IndexError):
             reports.append(json.loads(lines[-1]))
     summary["robots"] = reports
+    # The filter runs on the robots, so only they count it: their sum is `run --json`'s.
+    for key in _SAFETY_COUNTS:
+        if any(key in r for r in reports):
+            summary[key] = sum(int(r.get(key, 0)) for r in reports)
     summary["killed"] = killed
     summary["run_id"] = run_id
     late.raise_if_set()
     return summary
+
+
+#: The safety filter's counts each robot reports (``runtime.robot``) and ``run`` sums.
+_SAFETY_COUNTS = ("safety_filtered", "safety_infeasible", "safety_failures")
 
 
 def _check(opts: LaunchOptions) -> None:
