@@ -205,7 +205,7 @@ def test_a_robot_process_is_configured_with_the_filter():
     """What a robot process takes from the scenario (runtime/robot.py): the table's values,
     the projection defaulting to robots.lookahead; nothing when the table is off."""
     on = load_scenario("small", ["safety.enabled=true", "robots.lookahead=0.07", "safety.gain=4"])
-    assert agent_config(on, "aoc", 0, 1).safety == SafetyConfig(0.05, 0.12, 4.0, 0.07, True)
+    assert agent_config(on, "aoc", 0, 1).safety == SafetyConfig(0.05, 0.12, 4.0, 0.07, True, 0.1)
     assert agent_config(load_scenario("small"), "aoc", 0, 1).safety is None
 
 

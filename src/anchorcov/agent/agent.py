@@ -240,7 +240,7 @@ class CoverageAgent:
         """Compute the own cell and centroid and return the body-frame velocity command."""
         obs = self._require_obs()
         c = self.config
-        points, own, _ = self.team_in_own_frame()
+        points, own, ids = self.team_in_own_frame()
         region = self.workspace()
         # One query: serial (spans None), and the region's writable copy (one signature).
         flat, offsets = voronoi_cells_packed(
@@ -262,12 +262,14 @@ class CoverageAgent:
         self.centroid = np.array([tx, ty])
         self.converged = converged
         if c.safety is not None:
-            # The neighbours it partitioned against, in its own frame (safety.py).
+            # The neighbours it partitioned against, in its own frame, and how many steps ago
+            # each measured the position it holds (safety.py: an old one may have moved).
             others = np.delete(points, own, axis=0)
+            ages = [max(obs.step - self._known[j][0], 0) for j in ids if j != c.robot_id]
             sides = (region.normals, region.offsets) if c.safety.boundary else None
             (vx, vy, omega), status = safe_command(
                 (vx, vy, omega), (float(p[0]), float(p[1]), obs.pose.theta), others, sides,
-                c.law, c.safety,
+                c.law, c.safety, np.array(ages, dtype=np.int64),
             )  # fmt: skip
             self.safety_stats.count(status)
         return Command(vx, vy, omega)

@@ -1,4 +1,4 @@
-"""Safety barrier certificates: one robot's collision-free filter of its Lloyd command.
+"""Safety barrier certificates: each robot's collision-free filter of its Lloyd command.
 
 Decentralised control barrier certificate in the standard form of Wang, Ames & Egerstedt,
 "Safety barrier certificates for collisions-free multirobot systems", IEEE T-RO 33(3), 2017
@@ -10,7 +10,7 @@ solves
     min_u ‖u − û‖²   s.t.   −2 (p_i − p_j)ᵀ u ≤ (γ/2) h_ij   for every neighbour j it knows,
                             n_kᵀ u ≤ γ h_k                   for the 4 sides k of ⁱQ (optional),
 
-with ``h_ij = ‖p_i − p_j‖² − D²`` and ``h_k = b_k − ρ − n_kᵀ p_i`` (the side ``n_kᵀx ≤ b_k``
+with ``h_ij = ‖p_i − p_j‖² − D_ij²`` and ``h_k = b_k − ρ − n_kᵀ p_i`` (the side ``n_kᵀx ≤ b_k``
 of its own workspace square ``ⁱQ``, body radius ρ). The pair constraint ``ḣ_ij ≥ −γ h_ij``
 is split evenly: each robot takes half (Wang et al. 2017, eq. (14)'s decentralised form), so
 if both do, ``h_ij`` stays non-negative. The class-K function is linear, ``α(h) = γh``, not the
@@ -20,6 +20,30 @@ neighbour's position is current: the certificate holds in discrete time too (bou
 likewise, ``h_k`` being affine). The speed limit is applied after the QP by scaling ``u``
 down (as the Robotarium does before it); ``u = 0`` satisfies every constraint with ``h ≥ 0``,
 the feasible set is convex, so the scaled command stays safe.
+
+**Stale positions.** A position relayed by gossip (or last heard before messages were lost)
+was measured ``a`` steps ago; its robot may since have moved up to ``a · v_max · dt``
+(``v_max`` the team's ``max_speed``: a unicycle's centre too moves at most ``v`` a step). The
+row then keeps ``p_i`` at ``D_ij = D + a · v_max · dt`` from it: outside that ball about the
+heard position, ``p_i`` is at least ``D`` from every place the neighbour can be. Only the
+neighbour's motion counts: robot *i*'s own position is its odometry, current (``2a`` would
+count its own motion twice); the neighbour's row on *i* carries its own age of *i*'s
+position, so each side of the split pays for what it does not know. A fresher position
+never makes the row worse than the older one: the two lie at most ``(a − a′) v_max dt`` apart,
+which is what ``D_ij`` shrinks by, so the margin ``‖p_i − p_j‖ − D_ij`` cannot drop on a
+refresh. Age 0 (a neighbour heard this step) gives ``D`` itself.
+
+**Rows that cannot bind** are dropped before the QP, exactly: when every row has ``b ≥ 0``,
+``u = 0`` is feasible, so the QP's answer (the projection of ``û`` on the feasible set) lies
+within ``‖û‖`` of ``û``, inside the ball ``‖u‖ ≤ 2‖û‖``; a row with ``b ≥ 2‖a‖‖û‖`` holds on
+that whole ball, and the projection on the set without it lands in the ball, so it is the
+projection on the full set too. For a pair row that is ``γ(d² − D_ij²) ≥ 8 d ‖û‖``, a
+neighbour farther than :func:`reach` ``= 4s/γ + √((4s/γ)² + D_ij²)`` (``s = ‖û‖``): with
+``γ dt ≤ 1`` at least ``D_ij + 8 s dt`` away, more than either robot closes in one step. A
+robot with some ``b < 0`` (already too close, or outside ``ⁱQ``) keeps every row. The
+command ``û`` satisfies a dropped row too (``aᵀû ≤ ‖a‖‖û‖ ≤ b``), so dropping never changes
+whether a QP is needed; and when ``û`` satisfies every row no QP is solved: its answer is
+``û`` itself, returned bit for bit.
 
 **Unicycles** (docs/safety.md): the robot filters the single-integrator velocity of its point
 ``q_i = p_i + l (cos θ, sin θ)`` ahead of the axle (``l`` = ``projection``), then maps it back
@@ -36,7 +60,14 @@ row (rows normalised to unit normals, so ``s`` is a speed), ``min ‖u − û‖
 solver fails even there, the robot stops. Both are counted (:class:`SafetyStats`); nothing
 raises, nothing is NaN. The solver is DAQP (Arnström, Bemporad & Axehill, "A dual active-set
 solver for embedded quadratic programming using recursive LDLᵀ updates", IEEE TAC 2022),
-called through its own API: docs/safety.md has the measurements that chose it.
+called through its own API and imported at the first QP, so a run without the filter never
+loads it: docs/safety.md has the measurements that chose it.
+
+**One function for every path.** :func:`safe_commands` filters a whole team at once: every
+row as arrays, the nominal commands checked against all of them together, and a QP only for
+the robots whose command breaks a row. :func:`safe_command` (one robot, what
+:class:`~anchorcov.agent.agent.CoverageAgent` and so the robot processes call) is it on a team
+of one, so the batched team, the agents and the processes compute the same rows the same way.
 """
 
 from __future__ import annotations
@@ -44,13 +75,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import daqp
 import numpy as np
 
-from ..geometry.polygon import FloatArray
+from ..geometry.polygon import FloatArray, IntArray
 from .law import ControlLaw
 
-__all__ = ["SafetyConfig", "SafetyStats", "safe_command", "safe_velocity"]
+__all__ = [
+    "SafetyConfig",
+    "SafetyStats",
+    "filter_points",
+    "reach",
+    "safe_command",
+    "safe_commands",
+    "safe_velocity",
+]
 
 #: Weight ρ_s of the shared slack in the least-violating QP: violations cost far more than a
 #: departure from the nominal command, so the slack is the smallest that makes it feasible.
@@ -73,6 +111,9 @@ class SafetyConfig:
     gain: float = 5.0
     projection: float = 0.05
     boundary: bool = True
+    #: The control step dt (s): a neighbour's position heard ``a`` steps ago is kept at
+    #: ``D + a · max_speed · dt`` (module docstring). 0: every position is taken as current.
+    dt: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.radius > 0 and self.distance >= 2 * self.radius):
@@ -82,6 +123,8 @@ class SafetyConfig:
             )
         if not (self.gain > 0 and self.projection > 0):
             raise ValueError("safety: gain and projection must be > 0")
+        if not (math.isfinite(self.dt) and self.dt >= 0):
+            raise ValueError(f"safety: dt {self.dt!r}; allowed: a finite dt ≥ 0")
 
 
 @dataclass
@@ -102,49 +145,60 @@ class SafetyStats:
         self.failures += status == STOPPED
 
 
-def _constraints(
-    point: FloatArray,
-    neighbours: FloatArray,
-    distance: float,
-    gain: float,
-    sides: tuple[FloatArray, FloatArray] | None,
-    margin: float,
+def reach(speed: FloatArray | float, distance: FloatArray | float, gain: float) -> FloatArray:
+    """The distance beyond which a pair row at ``D_ij = distance`` cannot bind for a robot of
+    nominal speed ``speed`` (module docstring): the root of ``γ(d² − D²) = 8 d s``,
+    ``4s/γ + √((4s/γ)² + D²)``."""
+    c = 4.0 * np.asarray(speed, dtype=np.float64) / gain
+    return c + np.sqrt(c * c + np.asarray(distance, dtype=np.float64) ** 2)
+
+
+def filter_points(
+    commands: FloatArray, poses: FloatArray, law: ControlLaw, config: SafetyConfig
 ) -> tuple[FloatArray, FloatArray]:
-    """The rows ``A u ≤ b`` of the module docstring's QP."""
-    diff = point[None, :] - neighbours
-    a = -2.0 * diff
-    b = 0.5 * gain * (np.einsum("ij,ij->i", diff, diff) - distance * distance)
-    if sides is not None:
-        normals, offsets = sides
-        a = np.vstack([a, normals])
-        b = np.concatenate([b, gain * (offsets - margin - normals @ point)])
-    return a, b
+    """The ``(N, 2)`` points the robots filter (own frames: ``p_i``, or a unicycle's ``q_i``)
+    and their ``(N, 2)`` nominal velocities ``û_i``, from the body-frame ``commands (N, 3)``
+    at the odometry ``poses (N, 3)``: ``û = R(θ)(vx, vy)``, or a unicycle's ``v h + l ω h⊥``."""
+    theta = poses[:, 2]
+    ch, sh = np.cos(theta), np.sin(theta)
+    vx, vy, omega = commands[:, 0], commands[:, 1], commands[:, 2]
+    if law.dynamics == "unicycle":
+        ahead = config.projection
+        point = np.column_stack([poses[:, 0] + ahead * ch, poses[:, 1] + ahead * sh])
+        u_nom = np.column_stack([vx * ch - ahead * omega * sh, vx * sh + ahead * omega * ch])
+        return point, u_nom
+    return poses[:, :2].copy(), np.column_stack([ch * vx - sh * vy, sh * vx + ch * vy])
 
 
-def safe_velocity(
-    u_nom: FloatArray,
-    point: FloatArray,
-    neighbours: FloatArray,
-    config: SafetyConfig,
-    max_speed: float,
-    sides: tuple[FloatArray, FloatArray] | None = None,
-    distance: float | None = None,
-    margin: float | None = None,
+def _pair_rows(
+    point: FloatArray, neighbours: FloatArray, distance: FloatArray | float, gain: float
+) -> tuple[FloatArray, FloatArray]:
+    """Pair rows ``a = −2(p − p_j)``, ``b = (γ/2)(‖p − p_j‖² − D_ij²)``, row by row."""
+    diff = point - neighbours
+    dx, dy = diff[:, 0], diff[:, 1]
+    return -2.0 * diff, 0.5 * gain * (dx * dx + dy * dy - distance * distance)
+
+
+def _side_rows(
+    point: FloatArray, normals: FloatArray, offsets: FloatArray, margin: float, gain: float
+) -> FloatArray:
+    """Side bounds ``b_k = γ(b_k − margin − n_kᵀ p)`` for ``normals (…, 4, 2)``."""
+    inward = normals[..., 0] * point[..., None, 0] + normals[..., 1] * point[..., None, 1]
+    return gain * (offsets - margin - inward)
+
+
+def _solve(
+    u_nom: FloatArray, a: FloatArray, b: FloatArray, max_speed: float
 ) -> tuple[FloatArray, str]:
-    """The filtered velocity of ``point`` (own frame) and what happened (``"unchanged"``,
-    ``"filtered"``, ``"relaxed"`` (infeasible: least violation), ``"stopped"`` (solver failed)).
+    """The QP of the module docstring on rows ``a u ≤ b`` that ``û`` breaks: its answer (or the
+    least-violating one, or a stop) saturated to ``max_speed``, and the status."""
+    import daqp  # only a run whose filter needs a QP loads the solver
 
-    ``neighbours`` (k, 2) the positions it knows of, ``sides`` the workspace's ``(normals,
-    offsets)`` (``n_kᵀx ≤ b_k``) or None; ``distance``/``margin`` default to D and ρ. A
-    command that already satisfies every row is returned as it is (the same object)."""
-    d = config.distance if distance is None else distance
-    rho = config.radius if margin is None else margin
-    a, b = _constraints(point, np.reshape(neighbours, (-1, 2)), d, config.gain, sides, rho)
-    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(u_nom))):
-        return np.zeros(2), STOPPED
-    if b.size == 0 or np.all(a @ u_nom <= b):
-        return u_nom, UNCHANGED
     norms = np.hypot(a[:, 0], a[:, 1])
+    if b.min() >= 0.0:
+        # u = 0 is feasible: rows with b ≥ 2‖a‖‖û‖ cannot bind (module docstring).
+        keep = b < 2.0 * math.hypot(u_nom[0], u_nom[1]) * norms
+        a, b, norms = a[keep], b[keep], norms[keep]
     keep = norms > _TINY
     # A row without direction (two robots at one point) constrains nothing it can choose: it
     # is satisfied already (b ≥ 0), or no u helps (b < 0) and the QP is infeasible.
@@ -175,6 +229,114 @@ def safe_velocity(
     return u, status
 
 
+def safe_velocity(
+    u_nom: FloatArray,
+    point: FloatArray,
+    neighbours: FloatArray,
+    config: SafetyConfig,
+    max_speed: float,
+    sides: tuple[FloatArray, FloatArray] | None = None,
+    distance: float | None = None,
+    margin: float | None = None,
+) -> tuple[FloatArray, str]:
+    """One point's filtered velocity (own frame) and what happened (``"unchanged"``,
+    ``"filtered"``, ``"relaxed"`` (infeasible: least violation), ``"stopped"`` (solver failed)),
+    every position taken as current.
+
+    ``neighbours`` (k, 2) the positions it knows of, ``sides`` the workspace's ``(normals,
+    offsets)`` (``n_kᵀx ≤ b_k``) or None; ``distance``/``margin`` default to D and ρ. A
+    command that already satisfies every row is returned as it is (the same object)."""
+    d = config.distance if distance is None else distance
+    rho = config.radius if margin is None else margin
+    a, b = _pair_rows(point[None, :], np.reshape(neighbours, (-1, 2)), d, config.gain)
+    if sides is not None:
+        a = np.vstack([a, sides[0]])
+        b = np.concatenate([b, _side_rows(point, sides[0], sides[1], rho, config.gain)])
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(u_nom))):
+        return np.zeros(2), STOPPED
+    if b.size == 0 or np.all(a @ u_nom <= b):
+        return u_nom, UNCHANGED
+    return _solve(u_nom, a, b, max_speed)
+
+
+def _body_command(
+    u: FloatArray, theta: float, law: ControlLaw, config: SafetyConfig
+) -> tuple[float, float, float]:
+    """The body-frame command that gives the filtered point the velocity ``u``: a single
+    integrator's ``R(θ)ᵀu``; a unicycle's near-identity map, scaled as a whole to its turn
+    limit (module docstring)."""
+    ch, sh = math.cos(theta), math.sin(theta)
+    forward = ch * u[0] + sh * u[1]
+    side = -sh * u[0] + ch * u[1]
+    if law.dynamics != "unicycle":
+        return float(forward), float(side), 0.0
+    ahead = config.projection
+    # One factor on the whole of u, not a clip of its sideways part alone: a scaled-down safe
+    # u stays safe (u = 0 satisfies every row and the feasible set is convex), a u with only
+    # its turn clipped need not. |forward| ≤ |u| ≤ max_speed already.
+    turn_reach = ahead * law.max_turn_rate
+    if abs(side) > turn_reach:
+        scale = turn_reach / abs(side)
+        forward, side = forward * scale, side * scale
+    forward = max(-law.max_speed, min(law.max_speed, forward))
+    turn = max(-law.max_turn_rate, min(law.max_turn_rate, side / ahead))
+    return float(forward), 0.0, float(turn)
+
+
+def safe_commands(
+    commands: FloatArray,
+    poses: FloatArray,
+    owner: IntArray,
+    neighbours: FloatArray,
+    ages: IntArray,
+    sides: tuple[FloatArray, FloatArray] | None,
+    law: ControlLaw,
+    config: SafetyConfig,
+) -> tuple[FloatArray, list[str]]:
+    """A team's filtered body-frame commands ``(N, 3)`` and each robot's status (as
+    :func:`safe_velocity`'s), from its ``commands (N, 3)`` at its odometry ``poses (N, 3)``.
+
+    Robot ``owner[m]`` (non-decreasing) knows a neighbour at ``neighbours[m]`` (its own frame),
+    heard ``ages[m]`` steps ago; ``sides`` the workspaces' ``(normals (N, 4, 2), offsets
+    (N, 4))`` or None. A robot may be given only its rows that can bind (module docstring:
+    those nearer than :func:`reach`), unless one of its rows has ``b < 0``; the answer is the
+    same. Every row is built and ``û`` checked against it for the whole team at once; only a
+    robot whose ``û`` breaks a row solves its QP, and the others' rows are their commands."""
+    n = commands.shape[0]
+    point, u_nom = filter_points(commands, poses, law, config)
+    ahead = config.projection if law.dynamics == "unicycle" else 0.0
+    distance = config.distance + ahead + ages * (law.max_speed * config.dt)
+    a, b = _pair_rows(point[owner], neighbours, distance, config.gain)
+    own_u = u_nom[owner]
+    broken = a[:, 0] * own_u[:, 0] + a[:, 1] * own_u[:, 1] > b
+    finite = np.isfinite(a).all(axis=1) & np.isfinite(b)
+    violated = np.bincount(owner[broken], minlength=n) > 0
+    bad = ~np.isfinite(u_nom).all(axis=1) | (np.bincount(owner[~finite], minlength=n) > 0)
+    if sides is not None:
+        normals, offsets = sides
+        b_side = _side_rows(point, normals, offsets, config.radius + ahead, config.gain)
+        side_u = normals[..., 0] * u_nom[:, None, 0] + normals[..., 1] * u_nom[:, None, 1]
+        violated |= (side_u > b_side).any(axis=1)
+        bad |= ~(np.isfinite(normals).all(axis=(1, 2)) & np.isfinite(b_side).all(axis=1))
+    out = np.array(commands, dtype=np.float64, copy=True)
+    status = [UNCHANGED] * n
+    todo = np.flatnonzero(bad | violated)
+    if todo.size == 0:
+        return out, status
+    start = np.searchsorted(owner, np.arange(n + 1))
+    for i in todo.tolist():
+        if bad[i]:
+            u, status[i] = np.zeros(2), STOPPED
+        else:
+            rows, bounds = a[start[i] : start[i + 1]], b[start[i] : start[i + 1]]
+            if sides is not None:
+                rows = np.vstack([rows, sides[0][i]])
+                bounds = np.concatenate([bounds, b_side[i]])
+            u, status[i] = _solve(u_nom[i], rows, bounds, law.max_speed)
+        out[i] = _body_command(u, float(poses[i, 2]), law, config)
+    return out, status
+
+
 def safe_command(
     command: tuple[float, float, float],
     pose: tuple[float, float, float],
@@ -182,39 +344,26 @@ def safe_command(
     sides: tuple[FloatArray, FloatArray] | None,
     law: ControlLaw,
     config: SafetyConfig,
+    ages: IntArray | None = None,
 ) -> tuple[tuple[float, float, float], str]:
     """Robot's body-frame ``command (vx, vy, ω)`` filtered at its own-frame ``pose (x, y, θ)``
-    against ``neighbours`` (k, 2) and its workspace ``sides`` (None: no boundary rows);
-    returns the body-frame command (the input itself when unchanged) and the status of
-    :func:`safe_velocity`. A single integrator filters its velocity ``R(θ)(vx, vy)``; a
-    unicycle the velocity of its projected point (module docstring)."""
-    x, y, theta = pose
-    ch, sh = math.cos(theta), math.sin(theta)
-    vx, vy, omega = command
-    if law.dynamics == "unicycle":
-        ahead = config.projection
-        point = np.array([x + ahead * ch, y + ahead * sh])
-        u_nom = np.array([vx * ch - ahead * omega * sh, vx * sh + ahead * omega * ch])
-        u, status = safe_velocity(
-            u_nom, point, neighbours, config, law.max_speed, sides,
-            distance=config.distance + ahead, margin=config.radius + ahead,
-        )  # fmt: skip
-        if status == UNCHANGED:
-            return command, status
-        forward = ch * u[0] + sh * u[1]
-        side = -sh * u[0] + ch * u[1]
-        # One factor on the whole of u, not a clip of its sideways part alone: a scaled-down
-        # safe u stays safe (u = 0 satisfies every row and the feasible set is convex), a u
-        # with only its turn clipped need not. |forward| ≤ |u| ≤ max_speed already.
-        reach = ahead * law.max_turn_rate
-        if abs(side) > reach:
-            scale = reach / abs(side)
-            forward, side = forward * scale, side * scale
-        forward = max(-law.max_speed, min(law.max_speed, forward))
-        turn = max(-law.max_turn_rate, min(law.max_turn_rate, side / ahead))
-        return (float(forward), 0.0, float(turn)), status
-    u_nom = np.array([ch * vx - sh * vy, sh * vx + ch * vy])
-    u, status = safe_velocity(u_nom, np.array([x, y]), neighbours, config, law.max_speed, sides)
-    if status == UNCHANGED:
-        return command, status
-    return (float(ch * u[0] + sh * u[1]), float(-sh * u[0] + ch * u[1]), 0.0), status
+    against ``neighbours`` (k, 2), heard ``ages`` (k,) steps ago (None: all now), and its
+    workspace ``sides`` (None: no boundary rows): :func:`safe_commands` on a team of one.
+    Returns the body-frame command (the input itself when unchanged) and the status. A
+    single integrator filters its velocity ``R(θ)(vx, vy)``; a unicycle the velocity of its
+    projected point (module docstring)."""
+    others = np.reshape(np.asarray(neighbours, dtype=np.float64), (-1, 2))
+    k = others.shape[0]
+    out, status = safe_commands(
+        np.array([command], dtype=np.float64),
+        np.array([pose], dtype=np.float64),
+        np.zeros(k, dtype=np.int64),
+        others,
+        np.zeros(k, dtype=np.int64) if ages is None else np.asarray(ages, dtype=np.int64),
+        None if sides is None else (sides[0][None], sides[1][None]),
+        law,
+        config,
+    )
+    if status[0] == UNCHANGED:
+        return command, status[0]
+    return (float(out[0, 0]), float(out[0, 1]), float(out[0, 2])), status[0]

@@ -18,18 +18,28 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wrap_angle
 from ..geometry._parallel import spans_for
 from ..geometry.polygon import FloatArray, IntArray
-from ..geometry.regions import square_geometry
+from ..geometry.regions import square_sides
 from .agent import AgentConfig, anchor_weight
 from .consensus import ConsensusMethod
 from .gossip import fresh_points, gossip_ages
 from .observation import TeamObservation
-from .safety import SafetyStats, safe_command
+from .safety import (
+    RELAXED,
+    STOPPED,
+    UNCHANGED,
+    SafetyStats,
+    filter_points,
+    reach,
+    safe_commands,
+)
 from .team_act import (
     centroids_and_commands,
     observe_offsets,
@@ -45,6 +55,10 @@ __all__ = ["BatchedTeam", "Gossip", "RobotView", "TeamArrays", "batch_problem"]
 
 #: Consensus methods the batched path runs (the others go through the agents).
 BATCHED_CONSENSUS = (None, ConsensusMethod.LINEAR)
+
+#: The safety filter's neighbour search compares every (robot, position) pair up to this many
+#: pairs, and queries a k-d tree above (the brute force's arrays grow as N²).
+_BRUTE_PAIRS = 20_000
 
 #: AgentConfig fields that must be equal across the team for the batched path.
 _SHARED = ("consensus", "alpha", "tolerance", "law", "radius_min", "max_age", "safety")
@@ -187,8 +201,14 @@ class BatchedTeam:
         self.gossip = None if complete_graph else Gossip(n, a.cap)
         self._obs: TeamObservation | None = None
         self._cells: tuple[FloatArray, IntArray] | None = None
-        #: Per robot, what the safety filter did so far (all zero without one).
-        self.safety_stats = [SafetyStats() for _ in range(n)]
+        # Per robot, the safety filter's counts (steps, filtered, infeasible, failures).
+        self._safety_counts = np.zeros((n, 4), dtype=np.int64)
+
+    @property
+    def safety_stats(self) -> list[SafetyStats]:
+        """Per robot, what the safety filter did so far (all zero without one); fresh
+        objects, as each :class:`CoverageAgent`'s ``safety_stats``."""
+        return [SafetyStats(*map(int, row)) for row in self._safety_counts]
 
     # -- observe ---------------------------------------------------------------------------
     def weigh(self, anchor_sigma: FloatArray) -> None:
@@ -257,9 +277,8 @@ class BatchedTeam:
         """Every robot's cell and centroid; returns the body-frame commands ``(N, 3)``."""
         obs = self._require_obs()
         a = self.arrays
-        flat, offsets, half = team_cells(
-            a.boundary, a.radius_min, *self.cell_inputs(obs.step), a.spans
-        )
+        inputs = self.cell_inputs(obs.step)
+        flat, offsets, half = team_cells(a.boundary, a.radius_min, *inputs, a.spans)
         density = obs.density
         commands = np.empty((self.n, 3))
         if isinstance(density, Uniform | GaussianMixture):
@@ -282,36 +301,138 @@ class BatchedTeam:
             )  # fmt: skip
         self._cells = (flat, offsets)
         if self.config.safety is not None:
-            self.filter_commands(commands)
+            self.filter_commands(commands, inputs[:3])
         return commands
 
-    def filter_commands(self, commands: FloatArray) -> None:
-        """The safety filter (:func:`~anchorcov.agent.safety.safe_command`, the agents' own),
-        robot by robot in Python on the ``(N, 3)`` body-frame ``commands``, in place: each
-        robot against the team it knows (:meth:`team_of`) in its own workspace
-        (:meth:`workspace_of`), at its odometry pose."""
+    def filter_commands(
+        self, commands: FloatArray, known: tuple[FloatArray, IntArray, IntArray] | None = None
+    ) -> None:
+        """The safety filter on the ``(N, 3)`` body-frame ``commands``, in place: the agents'
+        own :func:`~anchorcov.agent.safety.safe_commands` for the whole team at once, each
+        robot against the team it knows (:meth:`team_of`, with the age of each position) in
+        its own workspace (:meth:`workspace_of`), at its odometry pose. ``known``: the
+        positions in use, ``(points, key, stamp)`` of :meth:`cell_inputs` (recomputed when
+        None).
+
+        Only the rows that can bind are gathered (:func:`~anchorcov.agent.safety.reach`):
+        distances are the same in every frame, so the neighbours near robot *i* are found
+        among the anchor-relative offsets in use with one k-d tree query, and a robot with a
+        row already broken (``b < 0``) takes its whole view, as the filter requires."""
         obs = self._require_obs()
         safety, law = self.config.safety, self.config.law
         assert safety is not None
         a = self.arrays
-        for i in range(self.n):
-            points, own, _ = self.team_of(i)
-            sides = None
-            if safety.boundary:
-                # workspace_of(i)'s sides, without building (and checking) the Square.
-                r, theta = a.boundary[i]
-                half = max(float(r), a.radius_min)
-                angle = float(wrap_angle(float(theta) - a.delta[i]))
-                _, normals, offsets = square_geometry(obs.anchor[i], half, angle)
-                sides = (normals, offsets)
-            pose = obs.odometry[i]
-            command, status = safe_command(
-                (float(commands[i, 0]), float(commands[i, 1]), float(commands[i, 2])),
-                (float(pose[0]), float(pose[1]), float(pose[2])),
-                np.delete(points, own, axis=0), sides, law, safety,
-            )  # fmt: skip
-            commands[i] = command
-            self.safety_stats[i].count(status)
+        if known is None:
+            known = self.cell_inputs(obs.step)[:3]
+        sides = None
+        if safety.boundary:
+            # workspace_of(i)'s sides for every robot, without building (and checking) Squares.
+            half = np.maximum(a.boundary[:, 0], a.radius_min)
+            angle = np.asarray(wrap_angle(a.boundary[:, 1] - a.delta), dtype=np.float64)
+            sides = square_sides(obs.anchor, half, angle)
+        owner, _, ages, neighbours = self._nearby(commands, known, sides)
+        out, status = safe_commands(
+            commands, obs.odometry, owner, neighbours, ages, sides, law, safety
+        )
+        commands[:] = out
+        counts = self._safety_counts
+        counts[:, 0] += 1
+        for i, st in enumerate(status):
+            if st != UNCHANGED:
+                counts[i, 1] += 1
+                counts[i, 2] += st == RELAXED
+                counts[i, 3] += st == STOPPED
+
+    def _nearby(
+        self,
+        commands: FloatArray,
+        known: tuple[FloatArray, IntArray, IntArray],
+        sides: tuple[FloatArray, FloatArray] | None,
+    ) -> tuple[IntArray, IntArray, IntArray, FloatArray]:
+        """Every robot's rows that can bind, as ``(owner, ids, ages, neighbours)`` sorted by
+        owner then id (:meth:`team_of`'s order, minus itself): the positions within each
+        robot's :func:`~anchorcov.agent.safety.reach`, in its own frame, and the whole view
+        of a robot with a broken row (``b < 0``: a neighbour nearer than its ``D_ij``, or its
+        point outside its square less the margin)."""
+        obs = self._require_obs()
+        safety, law = self.config.safety, self.config.law
+        assert safety is not None
+        a = self.arrays
+        points, key, stamp = known
+        n = self.n
+        point, u_nom = filter_points(commands, obs.odometry, law, safety)
+        ahead = safety.projection if law.dynamics == "unicycle" else 0.0
+        per_step = law.max_speed * safety.dt
+        farthest = safety.distance + ahead + float(stamp.max(initial=0)) * per_step
+        # The robot's point is within l of p_i, and p_i is o_i in the anchor-relative frame
+        # up to the rounding of the frame change (the slack).
+        slack = 1e-9 * (1.0 + float(np.abs(points).max(initial=0.0)))
+        radius = reach(np.hypot(u_nom[:, 0], u_nom[:, 1]), farthest, safety.gain) + ahead + slack
+        full = ~np.isfinite(point).all(axis=1)
+        if not (np.isfinite(points).all() and np.isfinite(radius).all()):
+            # A non-finite position (the filter stops its robot): every view whole.
+            full[:] = True
+            owner = entry = np.zeros(0, dtype=np.int64)
+        elif n * points.shape[0] <= _BRUTE_PAIRS:
+            # A small team: every (robot, position) distance at once beats building a tree.
+            gap = a.offset[:, None, :] - points[None, :, :]
+            d2 = gap[..., 0] * gap[..., 0] + gap[..., 1] * gap[..., 1]
+            # By owner, then entry: by id (fresh_points' order, one age per robot a view uses).
+            owner, entry = np.nonzero(d2 <= (radius * radius)[:, None])
+        else:
+            # Sorted hits: by entry, which is by id, as the brute force's.
+            hits = cKDTree(points).query_ball_point(a.offset, radius, return_sorted=True)
+            counts = np.fromiter(map(len, hits), dtype=np.int64, count=n)
+            entry = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(counts.sum()))
+            owner = np.repeat(np.arange(n, dtype=np.int64), counts)
+        keep = key[entry] != owner
+        if self.gossip is not None:
+            keep &= self.gossip.ages[owner, key[entry]] == stamp[entry]
+        owner, entry = owner[keep], entry[keep]
+        ids, ages, rows = key[entry], stamp[entry], points[entry]
+        neighbours = self._own_frames(owner, rows)
+        d = safety.distance + ahead + ages * per_step
+        gap = point[owner] - neighbours
+        close = gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < d * d
+        full |= np.bincount(owner[close], minlength=n) > 0
+        if sides is not None:
+            normals, offsets = sides
+            inward = normals[..., 0] * point[:, None, 0] + normals[..., 1] * point[:, None, 1]
+            full |= (inward > offsets - (safety.radius + ahead)).any(axis=1)
+        if not full.any():
+            return owner, ids, ages, neighbours
+        # Rare: a robot already too close (or outside its square) keeps every row.
+        mine = ~full[owner]
+        parts = [(owner[mine], ids[mine], ages[mine], rows[mine])]
+        parts += [self._view_offsets(i) for i in np.flatnonzero(full).tolist()]
+        owner, ids, ages, rows = (np.concatenate(column) for column in zip(*parts, strict=True))
+        order = np.lexsort((ids, owner))
+        owner, ids, ages, rows = owner[order], ids[order], ages[order], rows[order]
+        return owner, ids, ages, self._own_frames(owner, rows)
+
+    def _own_frames(self, owner: IntArray, rows: FloatArray) -> FloatArray:
+        """Anchor-relative ``rows`` into the frames of their ``owner`` robots (sorted)."""
+        obs = self._require_obs()
+        indptr = np.searchsorted(owner, np.arange(self.n + 1)).astype(np.int64)
+        return to_own_frames(np.ascontiguousarray(rows), indptr, obs.anchor, self.arrays.delta)
+
+    def _view_offsets(self, i: int) -> tuple[IntArray, IntArray, IntArray, FloatArray]:
+        """Robot *i*'s whole view but itself, anchor-relative: ``(owner, ids, ages, offsets)``
+        (:meth:`team_of`'s positions before the frame change)."""
+        a = self.arrays
+        if self.gossip is None:
+            known = np.arange(self.n)
+            ages = np.zeros(self.n, dtype=np.int64)
+            offsets = a.offset
+        else:
+            row = self.gossip.ages[i]
+            known = np.flatnonzero(row <= a.max_age)
+            ages = row[known].astype(np.int64)
+            depth = a.history.shape[0]
+            offsets = a.history[(self._require_obs().step - ages) % depth, known]
+        other = known != i
+        known, ages = known[other], ages[other]
+        return np.full(known.size, i, dtype=np.int64), known, ages, offsets[other]
 
     def cell_inputs(self, step: int) -> tuple[FloatArray, IntArray, IntArray, IntArray, np.ndarray]:
         """``(points, key, stamp, sites, view)`` of

@@ -161,12 +161,13 @@ def control_law(s: Scenario) -> ControlLaw:
 
 def safety_config(s: Scenario) -> SafetyConfig | None:
     """The robots' collision-avoidance filter from the ``safety`` section (None when it is
-    off); its projection defaults to the law's ``robots.lookahead``."""
+    off); its projection defaults to the law's ``robots.lookahead``, and its ``dt`` (how far a
+    neighbour heard some steps ago may have moved) is the scenario's."""
     v = s.safety
     if not v.enabled:
         return None
     projection = s.robots.lookahead if v.projection is None else v.projection
-    return SafetyConfig(v.radius, v.distance, v.gain, projection, v.boundary)
+    return SafetyConfig(v.radius, v.distance, v.gain, projection, v.boundary, s.dt)
 
 
 def _agents(s: Scenario, method: str, start: TrialStart) -> list[CoverageAgent]:
