@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -185,6 +188,52 @@ def test_a_unicycle_driven_out_keeps_its_body_inside():
     assert x > 0.8  # it went most of the way
 
 
+def test_a_stale_position_is_kept_farther_by_how_far_its_robot_may_have_moved():
+    """A neighbour straight ahead at d, heard ``a`` steps ago: the row keeps D + a·v_max·dt,
+    so the robot may close at most γ(d² − (D + a v dt)²)/(4d) (the row 2 d u_x ≤ (γ/2) h)."""
+    config = SafetyConfig(radius=0.05, distance=0.12, gain=5.0, dt=0.1)
+    d = 0.2
+    for age in (0, 3):
+        (vx, vy, _), status = safe_command(
+            (0.2, 0.0, 0.0), (0.0, 0.0, 0.0), np.array([[d, 0.0]]), None, LAW, config,
+            np.array([age]),
+        )  # fmt: skip
+        far = config.distance + age * LAW.max_speed * config.dt
+        assert status == FILTERED
+        assert vx == pytest.approx(config.gain * (d * d - far * far) / (4 * d), rel=1e-9)
+        assert abs(vy) < 1e-12
+    # dt = 0: every position current, the age ignored.
+    (vx, _, _), _ = safe_command(
+        (0.2, 0.0, 0.0), (0.0, 0.0, 0.0), np.array([[d, 0.0]]), None, LAW, CONFIG, np.array([3])
+    )
+    assert vx == pytest.approx(CONFIG.gain * (d * d - 0.12**2) / (4 * d), rel=1e-9)
+
+
+def test_a_run_without_the_filter_never_loads_the_solver():
+    """daqp is imported at the first QP, not with agent/safety.py."""
+    code = (
+        "import sys\n"
+        "from anchorcov.experiments.config import load_scenario\n"
+        "from anchorcov.experiments.runner import simulate\n"
+        "s = load_scenario('small', ['steps=3', 'metrics.restarts=0'])\n"
+        "simulate(s, 'aoc'), simulate(s, 'aoc', batched=False)\n"
+        "assert 'daqp' not in sys.modules, 'loaded'\n"
+        "from anchorcov.agent.safety import safe_velocity\n"
+        "safe_velocity(np.array([0.2, 0.0]), np.zeros(2), np.array([[0.2, 0.0]]), CONFIG, 0.2)\n"
+    )
+    setup = (
+        "import numpy as np\n"
+        "from anchorcov.agent.safety import SafetyConfig\n"
+        "CONFIG = SafetyConfig()\n"
+    )
+    check = "assert 'daqp' in sys.modules\n"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    done = subprocess.run(
+        [sys.executable, "-c", setup + code + check], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 def test_config_refuses_overlapping_bodies():
     with pytest.raises(ValueError, match="distance ≥ 2 · radius"):
         SafetyConfig(radius=0.1, distance=0.15)
@@ -276,9 +325,10 @@ def _circle(n: int) -> str:
 def test_no_collision_with_the_filter_with_and_without_message_loss(count, dynamics, drop):
     """The issue's matrix: 2/4/8 robots, both dynamics, a lossless and a lossy network (30 %,
     which takes the per-agent path). Without the filter the packed team collides (truth's
-    contact episodes); with it none. Without loss the centres keep D to rounding; with loss a
-    robot filters against the last positions it heard, up to a step old, and measured at most
-    1 mm under D (8 robots), so the bound there is D − 2 mm."""
+    contact episodes); with it none, and the centres keep D to rounding. With loss a robot
+    filters against the last positions it heard, some steps old: its row keeps D + age ·
+    v_max · dt from them (agent/safety.py). Taken as current, they let 8 single integrators
+    come 1.0 mm under D here (and 1.9 mm with another seed)."""
     base = [*PACKED, f"robots.count={count}", _circle(count), f"robots.dynamics='{dynamics}'"]
     base.append(f"network.drop={drop}")
     off = simulate(load_scenario("small", base), "aoc")
@@ -286,8 +336,7 @@ def test_no_collision_with_the_filter_with_and_without_message_loss(count, dynam
     s = load_scenario("small", [*base, "safety.enabled=true"])
     on = simulate(s, "aoc")
     assert on.collisions == 0 and on.extra["safety_failures"] == 0
-    slack = 1e-9 if drop == 0.0 else 2e-3
-    assert min_distance(on.positions) >= s.safety.distance - slack
+    assert min_distance(on.positions) >= s.safety.distance - 1e-9
     assert on.extra["team_path"] == ("batched" if drop == 0.0 else "agents")
 
 
@@ -304,3 +353,125 @@ def test_safety_off_takes_the_one_call_step_and_ignores_the_other_keys():
         t = prepare(load_scenario("small", [*off, *sets]), "aoc")
         stepper = stepper_for(t.world, t.agents, t.spec, InProcessBus(0.0, t.rngs["network"]))
         assert type(stepper) is kind
+
+
+# --- the batched team's filter against each robot's and an independent QP -------------------
+def _oracle(u_nom: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """The exact answer of min ‖u − û‖² s.t. a u ≤ b in two variables (tools/safety_qp_bench.py's
+    oracle): û itself, its projection on one row's line or the point where two meet, whichever
+    is feasible and nearest; None when none is (infeasible)."""
+    n2 = np.einsum("ij,ij->i", a, a)
+    lines = n2 > 1e-24
+    on_line = u_nom - ((a[lines] @ u_nom - b[lines]) / n2[lines])[:, None] * a[lines]
+    k, m = np.triu_indices(len(b), 1)
+    det = a[k, 0] * a[m, 1] - a[k, 1] * a[m, 0]
+    k, m, det = k[np.abs(det) > 1e-12], m[np.abs(det) > 1e-12], det[np.abs(det) > 1e-12]
+    # Where rows k and m meet (Cramer's rule).
+    corner = np.column_stack([
+        (b[k] * a[m, 1] - b[m] * a[k, 1]) / det, (a[k, 0] * b[m] - a[m, 0] * b[k]) / det
+    ])  # fmt: skip
+    candidates = np.vstack([u_nom[None, :], on_line, corner])
+    ok = np.all(candidates @ a.T <= b + 1e-9 * (1 + np.abs(b)), axis=1)
+    if not ok.any():
+        return None
+    feasible = candidates[ok]
+    return feasible[np.argmin(np.sum((feasible - u_nom) ** 2, axis=1))]
+
+
+@pytest.mark.parametrize(
+    ("count", "graph", "steps"), [(12, "complete", 25), (40, "disk", 25), (150, "complete", 6)]
+)  # 150 robots: the k-d tree's search (more pairs than the brute force takes)
+@pytest.mark.parametrize("dynamics", ["single_integrator", "unicycle"])
+def test_the_team_filter_is_each_robots_filter_and_the_qp(count, graph, steps, dynamics):
+    """A dense team pulled together, stepped on the batched path with the filter on: at every
+    step each robot's filtered command equals :func:`safe_command` on its own view (every
+    known position, its age, its workspace); an unchanged command satisfies every row built
+    here from that whole view (so no robot that needed a QP was skipped, and no far row that
+    was dropped mattered); a single integrator's QP answer is the exact oracle's on all of
+    its rows, saturated. Some steps have robots filtered and others not, and robots inside
+    another's D (a broken row: the whole view)."""
+    sets = [
+        *PACKED, f"steps={steps}", f"robots.count={count}", f"robots.dynamics='{dynamics}'",
+        f"workspace.radius={0.08 * math.sqrt(count)}", "density.covs=[[[0.02, 0.0], [0.0, 0.02]]]",
+        "safety.enabled=true", "safety.boundary=true",
+    ]  # fmt: skip
+    if graph == "disk":
+        sets += ["network.graph='disk'", "network.range=0.4"]
+    t = prepare(load_scenario("small", sets), "aoc")
+    stepper = stepper_for(t.world, t.agents, t.spec, InProcessBus(0.0, t.rngs["network"]))
+    assert isinstance(stepper, BatchedStepper)
+    team = stepper.team
+    law, safety = team.config.law, team.config.safety
+    seen = {UNCHANGED: 0, FILTERED: 0, "broken": 0, "stale": 0}
+    original = team.filter_commands
+
+    def checked(commands, known=None):
+        nominal = commands.copy()
+        before = team._safety_counts.copy()
+        original(commands, known)
+        changed = team._safety_counts[:, 1] - before[:, 1]
+        obs = team._require_obs()
+        for i in range(team.n):
+            points, own, ids = team.team_of(i)
+            others = np.delete(points, own, axis=0)
+            others_ids = [j for j in ids if j != i]
+            ages = np.zeros(len(others_ids), dtype=np.int64)
+            if team.gossip is not None:
+                ages = team.gossip.ages[i, others_ids].astype(np.int64)
+            square = team.workspace_of(i)
+            sides = (square.normals, square.offsets)
+            pose = tuple(float(x) for x in obs.odometry[i])
+            alone, status = safe_command(tuple(nominal[i]), pose, others, sides, law, safety, ages)
+            np.testing.assert_allclose(commands[i], alone, rtol=0, atol=1e-12)
+            assert (status != UNCHANGED) == bool(changed[i])
+            # The rows, from the whole view, written out here.
+            c, s_ = math.cos(pose[2]), math.sin(pose[2])
+            ahead = safety.projection if dynamics == "unicycle" else 0.0
+            point = np.array([pose[0] + ahead * c, pose[1] + ahead * s_])
+            if dynamics == "unicycle":
+                v, w = nominal[i, 0], nominal[i, 2]
+                u_nom = np.array([v * c - ahead * w * s_, v * s_ + ahead * w * c])
+            else:
+                u_nom = np.array([c * nominal[i, 0] - s_ * nominal[i, 1],
+                                  s_ * nominal[i, 0] + c * nominal[i, 1]])  # fmt: skip
+            dist = safety.distance + ahead + ages * law.max_speed * safety.dt
+            a = np.vstack([-2.0 * (point - others), square.normals])
+            b = np.concatenate([
+                0.5 * safety.gain * (np.sum((point - others) ** 2, axis=1) - dist**2),
+                safety.gain * (square.offsets - safety.radius - ahead - square.normals @ point),
+            ])  # fmt: skip
+            seen["stale"] += int(np.any(ages > 0))
+            seen["broken"] += int(np.any(b < 0))
+            if status == UNCHANGED:
+                assert np.all(a @ u_nom <= b + 1e-12)
+                assert tuple(commands[i]) == tuple(nominal[i])
+                seen[UNCHANGED] += 1
+            else:
+                assert np.any(a @ u_nom > b - 1e-12)
+            if status == FILTERED:
+                seen[FILTERED] += 1
+                if dynamics == "single_integrator" and b.size <= 60:  # the oracle is O(rows³)
+                    ref = _oracle(u_nom, a, b)
+                    assert ref is not None
+                    speed = float(np.hypot(*ref))
+                    if speed > law.max_speed:
+                        ref = ref * (law.max_speed / speed)
+                    body = np.array([c * ref[0] + s_ * ref[1], -s_ * ref[0] + c * ref[1]])
+                    # DAQP accepts a row broken by up to its primal tolerance (1e-6 on a u b):
+                    # an û that breaks one by 5e-7 came back as û, 2e-6 m/s off the oracle.
+                    np.testing.assert_allclose(commands[i, :2], body, rtol=0, atol=1e-5)
+
+    team.filter_commands = checked
+    for k in range(t.spec.steps):
+        graph_k = stepper_graph(t)
+        report = stepper.step(k, graph_k, t.spec.max_rounds)
+        t.world.advance(report.commands, t.spec.dt)
+    assert seen[UNCHANGED] > 0 and seen[FILTERED] > 0
+    if graph == "disk":
+        assert seen["stale"] > 0
+
+
+def stepper_graph(t):
+    from anchorcov.sim.network import neighbours
+
+    return neighbours(t.spec.graph, t.world.positions, t.spec.comm_range)
