@@ -185,3 +185,31 @@ def test_the_time_step_and_arena_are_the_robotarium_s():
     assert sim.time_step == 0.033
     assert sim.boundaries == (-1.6, -1.0, 3.2, 2.0)
     assert math.isclose(sim.max_linear_velocity, 0.2)
+
+
+def test_explicit_start_positions_are_fitted_into_the_arena():
+    """``robots.positions`` outside both workspaces (here 4 m out, the squares reach 1.4 m):
+    the map's box holds them too, so every robot starts inside the arena less its margin."""
+    at = "robots.positions=[[4.0, 0.5], [-0.5, 0.5], [0.5, -0.5], [0.0, -3.0]]"
+    s = load_scenario("small", [*EXACT, "robots.count=4", at])
+    sim = load()
+    x0, y0, width, height = sim.boundaries
+    a = arena_map(s, sim, 0).to_arena(np.column_stack([s.robots.initial_positions, np.zeros(4)]))
+    assert (a[0] >= x0 + MARGIN - 1e-12).all() and (a[0] <= x0 + width - MARGIN + 1e-12).all()
+    assert (a[1] >= y0 + MARGIN - 1e-12).all() and (a[1] <= y0 + height - MARGIN + 1e-12).all()
+    # The start 3 m below fixes the scale here (the box is 4.4 m tall): it sits on the margin.
+    assert a[1].min() == pytest.approx(y0 + MARGIN)
+
+
+def test_cvt_runs_on_the_robotarium_as_run_s_cvt():
+    """``--method cvt``, the GPS baseline: the same agents observing their true poses, against
+    ``run``'s cvt on the same dynamics (the tolerance of the aoc comparison above)."""
+    s = load_scenario("small", EXACT)
+    sim = load()
+    robo = run_robotarium(s, "cvt", 0, 300).summary()
+    same = robotarium_scenario(s, 300, arena_map(s, sim, 0), sim)
+    ours = simulate(same, "cvt", 0, batched=False).summary()
+    assert robo["method"] == "cvt" and robo["team_path"] == "robotarium"
+    assert robo["final_cost"] == pytest.approx(ours["final_cost"], rel=0.02)
+    assert np.abs(np.subtract(robo["final_positions"], ours["final_positions"])).max() < 0.03
+    assert robo["robotarium_collision_steps"] == robo["robotarium_boundary_steps"] == 0

@@ -376,8 +376,9 @@ def _add_robotarium_parser(sub: Any) -> None:
     robotarium.add_argument(
         "--method",
         default="aoc",
-        choices=["aoc", "aoc-nc"],
-        help="aoc (anchor-oriented, boundary consensus) or aoc-nc (no consensus)",
+        choices=["aoc", "aoc-nc", "cvt"],
+        help="aoc (anchor-oriented, boundary consensus), aoc-nc (no consensus) or cvt (the "
+        "GPS baseline: true world-frame poses)",
     )
     robotarium.add_argument(
         "--seed",

@@ -6,7 +6,8 @@ world frame maps to it by ``a = s (p − c)`` with headings unchanged (no rotati
 heading reference stays the arena's x axis): ``c`` is the centre of the box that holds, along
 the anchor's whole path, the nominal workspace ``(r*, θ*)`` and the one the team will agree on
 (the weighted mean of the trial's proposals, the consensus target, which a trial's seed fixes
-before it starts), and ``s`` the largest scale that fits that box inside the arena less
+before it starts), and the scenario's explicit start positions (``robots.positions``, which
+may lie outside both), and ``s`` the largest scale that fits that box inside the arena less
 :data:`MARGIN` on every side. ``aoc-nc`` robots whose own proposal reaches past the box are held
 in by the certificate's walls. The whole run is scaled in space and not in
 time, so a speed maps by ``s`` and a turn rate by 1. docs/robotarium.md has the numbers for the
@@ -110,6 +111,10 @@ def arena_map(s: Scenario, sim: Simulator, seed: int | None = None) -> ArenaMap:
     x0, y0, width, height = sim.boundaries
     nominal = (s.workspace.radius, s.workspace.angle)
     low, high = _extent(s, [nominal, agreed_workspace(s, seed)])
+    start = s.robots.initial_positions
+    if start is not None:
+        # A given start outside the workspaces would put robots outside the arena.
+        low, high = np.minimum(low, start.min(axis=0)), np.maximum(high, start.max(axis=0))
     size = high - low
     scale = min((width - 2 * MARGIN) / size[0], (height - 2 * MARGIN) / size[1])
     n = s.robots.count

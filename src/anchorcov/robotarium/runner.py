@@ -50,8 +50,12 @@ from .compat import (
 
 __all__ = ["ROBOTARIUM_METHODS", "RobotariumStepper", "default_steps", "run_robotarium"]
 
-#: The methods a Robotarium run takes: the anchor-oriented team, with and without consensus.
-ROBOTARIUM_METHODS = ("aoc", "aoc-nc")
+#: The methods a Robotarium run takes: the anchor-oriented team, with and without consensus,
+#: and the GPS baseline ``cvt`` (``run``'s: the same agents, observing their true world-frame
+#: poses, which the Robotarium's tracking system gives its robots; the stepper's
+#: :class:`~anchorcov.sim.engine.AgentStepper` observes them so when the spec says
+#: ``exact_global``).
+ROBOTARIUM_METHODS = ("aoc", "aoc-nc", "cvt")
 
 
 def _min_distance(points: FloatArray) -> float:
@@ -127,7 +131,7 @@ def run_robotarium(
     *,
     progress: Callable[[int], None] | None = None,
 ) -> RunResult:
-    """One trial of ``method`` (``aoc`` or ``aoc-nc``) on scenario ``s`` inside the
+    """One trial of ``method`` (:data:`ROBOTARIUM_METHODS`) on scenario ``s`` inside the
     Robotarium's simulator, for ``steps`` Robotarium steps (default :func:`default_steps`),
     from the trial start of ``seed`` (default: the scenario's), the start ``anchorcov run``
     draws. Raises :class:`~anchorcov.robotarium.compat.RobotariumError` for a missing
