@@ -466,7 +466,7 @@ def test_the_team_filter_is_each_robots_filter_and_the_qp(count, graph, steps, d
         graph_k = stepper_graph(t)
         report = stepper.step(k, graph_k, t.spec.max_rounds)
         t.world.advance(report.commands, t.spec.dt)
-    assert seen[UNCHANGED] > 0 and seen[FILTERED] > 0
+    assert seen[UNCHANGED] > 0 and seen[FILTERED] > 0 and seen["broken"] > 0
     if graph == "disk":
         assert seen["stale"] > 0
 

@@ -73,6 +73,7 @@ of one, so the batched team, the agents and the processes compute the same rows 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -292,33 +293,42 @@ def safe_commands(
     sides: tuple[FloatArray, FloatArray] | None,
     law: ControlLaw,
     config: SafetyConfig,
+    view: Callable[[int], tuple[FloatArray, IntArray]] | None = None,
 ) -> tuple[FloatArray, list[str]]:
     """A team's filtered body-frame commands ``(N, 3)`` and each robot's status (as
     :func:`safe_velocity`'s), from its ``commands (N, 3)`` at its odometry ``poses (N, 3)``.
 
     Robot ``owner[m]`` (non-decreasing) knows a neighbour at ``neighbours[m]`` (its own frame),
     heard ``ages[m]`` steps ago; ``sides`` the workspaces' ``(normals (N, 4, 2), offsets
-    (N, 4))`` or None. A robot may be given only its rows that can bind (module docstring:
-    those nearer than :func:`reach`), unless one of its rows has ``b < 0``; the answer is the
-    same. Every row is built and ``û`` checked against it for the whole team at once; only a
-    robot whose ``û`` breaks a row solves its QP, and the others' rows are their commands."""
+    (N, 4))`` or None. Every row is built and ``û`` checked against it for the whole team at
+    once; only a robot whose ``û`` breaks a row solves its QP, and the others' commands are
+    returned as they are.
+
+    ``view``: None when the rows given are each robot's all. Otherwise they may be only those
+    that can bind (nearer than :func:`reach`, module docstring), and ``view(i)`` gives robot
+    *i*'s every known position and its age: a robot with a row at ``b < 0`` that needs its QP
+    solves it on those (the rows are dropped exactly only when every ``b ≥ 0``). Whether a
+    robot needs a QP the near rows decide alone: a far row has ``b > 0`` and ``aᵀû ≤ b``."""
     n = commands.shape[0]
     point, u_nom = filter_points(commands, poses, law, config)
     ahead = config.projection if law.dynamics == "unicycle" else 0.0
     distance = config.distance + ahead + ages * (law.max_speed * config.dt)
     a, b = _pair_rows(point[owner], neighbours, distance, config.gain)
     own_u = u_nom[owner]
-    broken = a[:, 0] * own_u[:, 0] + a[:, 1] * own_u[:, 1] > b
-    finite = np.isfinite(a).all(axis=1) & np.isfinite(b)
-    violated = np.bincount(owner[broken], minlength=n) > 0
-    bad = ~np.isfinite(u_nom).all(axis=1) | (np.bincount(owner[~finite], minlength=n) > 0)
+    # aᵀû − b: > 0 where û breaks the row (the same test as aᵀû > b), and not finite where
+    # a, b or û is not (a NaN or an infinity in any of them reaches it): that robot stops.
+    excess = a[:, 0] * own_u[:, 0] + a[:, 1] * own_u[:, 1] - b
+    violated = np.bincount(owner[excess > 0.0], minlength=n) > 0
+    bad = ~np.isfinite(u_nom).all(axis=1) | (
+        np.bincount(owner[~np.isfinite(excess)], minlength=n) > 0
+    )
     if sides is not None:
         normals, offsets = sides
         b_side = _side_rows(point, normals, offsets, config.radius + ahead, config.gain)
-        side_u = normals[..., 0] * u_nom[:, None, 0] + normals[..., 1] * u_nom[:, None, 1]
-        violated |= (side_u > b_side).any(axis=1)
-        bad |= ~(np.isfinite(normals).all(axis=(1, 2)) & np.isfinite(b_side).all(axis=1))
-    out = np.array(commands, dtype=np.float64, copy=True)
+        side = normals[..., 0] * u_nom[:, None, 0] + normals[..., 1] * u_nom[:, None, 1] - b_side
+        violated |= (side > 0.0).any(axis=1)
+        bad |= ~np.isfinite(side).all(axis=1)
+    out = commands.astype(np.float64, copy=True)
     status = [UNCHANGED] * n
     todo = np.flatnonzero(bad | violated)
     if todo.size == 0:
@@ -329,6 +339,12 @@ def safe_commands(
             u, status[i] = np.zeros(2), STOPPED
         else:
             rows, bounds = a[start[i] : start[i + 1]], b[start[i] : start[i + 1]]
+            if view is not None and (
+                bounds.min(initial=0.0) < 0.0 or (sides is not None and b_side[i].min() < 0.0)
+            ):
+                near, near_ages = view(i)
+                far = config.distance + ahead + near_ages * (law.max_speed * config.dt)
+                rows, bounds = _pair_rows(point[i][None, :], near, far, config.gain)
             if sides is not None:
                 rows = np.vstack([rows, sides[0][i]])
                 bounds = np.concatenate([bounds, b_side[i]])

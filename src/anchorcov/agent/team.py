@@ -31,15 +31,7 @@ from .agent import AgentConfig, anchor_weight
 from .consensus import ConsensusMethod
 from .gossip import fresh_points, gossip_ages
 from .observation import TeamObservation
-from .safety import (
-    RELAXED,
-    STOPPED,
-    UNCHANGED,
-    SafetyStats,
-    filter_points,
-    reach,
-    safe_commands,
-)
+from .safety import RELAXED, STOPPED, UNCHANGED, SafetyStats, reach, safe_commands
 from .team_act import (
     centroids_and_commands,
     observe_offsets,
@@ -314,10 +306,8 @@ class BatchedTeam:
         positions in use, ``(points, key, stamp)`` of :meth:`cell_inputs` (recomputed when
         None).
 
-        Only the rows that can bind are gathered (:func:`~anchorcov.agent.safety.reach`):
-        distances are the same in every frame, so the neighbours near robot *i* are found
-        among the anchor-relative offsets in use with one k-d tree query, and a robot with a
-        row already broken (``b < 0``) takes its whole view, as the filter requires."""
+        Only the rows that can bind are gathered (:meth:`_nearby`); a robot with a broken row
+        that needs its QP reads its whole view (:meth:`_view`), as the filter requires."""
         obs = self._require_obs()
         safety, law = self.config.safety, self.config.law
         assert safety is not None
@@ -326,55 +316,54 @@ class BatchedTeam:
             known = self.cell_inputs(obs.step)[:3]
         sides = None
         if safety.boundary:
-            # workspace_of(i)'s sides for every robot, without building (and checking) Squares.
+            # workspace_of(i)'s sides for every robot, without building (and checking) Squares
+            # (the angle unwrapped: only its cosine and sine enter).
             half = np.maximum(a.boundary[:, 0], a.radius_min)
-            angle = np.asarray(wrap_angle(a.boundary[:, 1] - a.delta), dtype=np.float64)
-            sides = square_sides(obs.anchor, half, angle)
-        owner, _, ages, neighbours = self._nearby(commands, known, sides)
+            sides = square_sides(obs.anchor, half, a.boundary[:, 1] - a.delta)
+        owner, ages, neighbours = self._nearby(commands, known)
         out, status = safe_commands(
-            commands, obs.odometry, owner, neighbours, ages, sides, law, safety
+            commands, obs.odometry, owner, neighbours, ages, sides, law, safety, self._view
         )
         commands[:] = out
         counts = self._safety_counts
         counts[:, 0] += 1
-        for i, st in enumerate(status):
-            if st != UNCHANGED:
-                counts[i, 1] += 1
-                counts[i, 2] += st == RELAXED
-                counts[i, 3] += st == STOPPED
+        for i in [i for i, st in enumerate(status) if st != UNCHANGED]:
+            counts[i, 1] += 1
+            counts[i, 2] += status[i] == RELAXED
+            counts[i, 3] += status[i] == STOPPED
 
     def _nearby(
-        self,
-        commands: FloatArray,
-        known: tuple[FloatArray, IntArray, IntArray],
-        sides: tuple[FloatArray, FloatArray] | None,
-    ) -> tuple[IntArray, IntArray, IntArray, FloatArray]:
-        """Every robot's rows that can bind, as ``(owner, ids, ages, neighbours)`` sorted by
-        owner then id (:meth:`team_of`'s order, minus itself): the positions within each
-        robot's :func:`~anchorcov.agent.safety.reach`, in its own frame, and the whole view
-        of a robot with a broken row (``b < 0``: a neighbour nearer than its ``D_ij``, or its
-        point outside its square less the margin)."""
-        obs = self._require_obs()
+        self, commands: FloatArray, known: tuple[FloatArray, IntArray, IntArray]
+    ) -> tuple[IntArray, IntArray, FloatArray]:
+        """Every robot's rows that can bind, as ``(owner, ages, neighbours)`` sorted by owner
+        then id (:meth:`team_of`'s order, less itself): the positions within each robot's
+        :func:`~anchorcov.agent.safety.reach`, in its own frame. Distances are the same in
+        every frame, so they are found among the anchor-relative offsets in use: every pair
+        at once for a small team, one k-d tree query for a large one."""
         safety, law = self.config.safety, self.config.law
         assert safety is not None
         a = self.arrays
         points, key, stamp = known
         n = self.n
-        point, u_nom = filter_points(commands, obs.odometry, law, safety)
-        ahead = safety.projection if law.dynamics == "unicycle" else 0.0
-        per_step = law.max_speed * safety.dt
-        farthest = safety.distance + ahead + float(stamp.max(initial=0)) * per_step
+        # ‖û‖ without the frame change: a rotation keeps it; a unicycle's is ‖(v, l ω)‖.
+        if law.dynamics == "unicycle":
+            ahead = safety.projection
+            speed = np.hypot(commands[:, 0], ahead * commands[:, 2])
+        else:
+            ahead = 0.0
+            speed = np.hypot(commands[:, 0], commands[:, 1])
+        farthest = safety.distance + ahead + float(stamp.max(initial=0)) * law.max_speed * safety.dt
         # The robot's point is within l of p_i, and p_i is o_i in the anchor-relative frame
         # up to the rounding of the frame change (the slack).
         slack = 1e-9 * (1.0 + float(np.abs(points).max(initial=0.0)))
-        radius = reach(np.hypot(u_nom[:, 0], u_nom[:, 1]), farthest, safety.gain) + ahead + slack
-        full = ~np.isfinite(point).all(axis=1)
+        radius = reach(speed, farthest, safety.gain) + ahead + slack
         if not (np.isfinite(points).all() and np.isfinite(radius).all()):
-            # A non-finite position (the filter stops its robot): every view whole.
-            full[:] = True
-            owner = entry = np.zeros(0, dtype=np.int64)
-        elif n * points.shape[0] <= _BRUTE_PAIRS:
-            # A small team: every (robot, position) distance at once beats building a tree.
+            # A non-finite position or command: no search; every row (the filter stops the
+            # robots it concerns).
+            parts = [self._view_offsets(i) for i in range(n)]
+            owner, ages, rows = (np.concatenate(column) for column in zip(*parts, strict=True))
+            return owner, ages, self._own_frames(owner, rows)
+        if n * points.shape[0] <= _BRUTE_PAIRS:
             gap = a.offset[:, None, :] - points[None, :, :]
             d2 = gap[..., 0] * gap[..., 0] + gap[..., 1] * gap[..., 1]
             # By owner, then entry: by id (fresh_points' order, one age per robot a view uses).
@@ -389,26 +378,7 @@ class BatchedTeam:
         if self.gossip is not None:
             keep &= self.gossip.ages[owner, key[entry]] == stamp[entry]
         owner, entry = owner[keep], entry[keep]
-        ids, ages, rows = key[entry], stamp[entry], points[entry]
-        neighbours = self._own_frames(owner, rows)
-        d = safety.distance + ahead + ages * per_step
-        gap = point[owner] - neighbours
-        close = gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < d * d
-        full |= np.bincount(owner[close], minlength=n) > 0
-        if sides is not None:
-            normals, offsets = sides
-            inward = normals[..., 0] * point[:, None, 0] + normals[..., 1] * point[:, None, 1]
-            full |= (inward > offsets - (safety.radius + ahead)).any(axis=1)
-        if not full.any():
-            return owner, ids, ages, neighbours
-        # Rare: a robot already too close (or outside its square) keeps every row.
-        mine = ~full[owner]
-        parts = [(owner[mine], ids[mine], ages[mine], rows[mine])]
-        parts += [self._view_offsets(i) for i in np.flatnonzero(full).tolist()]
-        owner, ids, ages, rows = (np.concatenate(column) for column in zip(*parts, strict=True))
-        order = np.lexsort((ids, owner))
-        owner, ids, ages, rows = owner[order], ids[order], ages[order], rows[order]
-        return owner, ids, ages, self._own_frames(owner, rows)
+        return owner, stamp[entry], self._own_frames(owner, points[entry])
 
     def _own_frames(self, owner: IntArray, rows: FloatArray) -> FloatArray:
         """Anchor-relative ``rows`` into the frames of their ``owner`` robots (sorted)."""
@@ -416,9 +386,20 @@ class BatchedTeam:
         indptr = np.searchsorted(owner, np.arange(self.n + 1)).astype(np.int64)
         return to_own_frames(np.ascontiguousarray(rows), indptr, obs.anchor, self.arrays.delta)
 
-    def _view_offsets(self, i: int) -> tuple[IntArray, IntArray, IntArray, FloatArray]:
-        """Robot *i*'s whole view but itself, anchor-relative: ``(owner, ids, ages, offsets)``
-        (:meth:`team_of`'s positions before the frame change)."""
+    def _view(self, i: int) -> tuple[FloatArray, IntArray]:
+        """Robot *i*'s every known position but its own, in its own frame (:meth:`team_of`'s),
+        and the age of each."""
+        owner, ages, offsets = self._view_offsets(i)
+        obs = self._require_obs()
+        points = to_own_frames(
+            np.ascontiguousarray(offsets), np.array([0, owner.size]), obs.anchor[i : i + 1],
+            self.arrays.delta[i : i + 1],
+        )  # fmt: skip
+        return points, ages
+
+    def _view_offsets(self, i: int) -> tuple[IntArray, IntArray, FloatArray]:
+        """Robot *i*'s whole view but itself, anchor-relative: ``(owner, ages, offsets)``
+        (:meth:`team_of`'s positions before the frame change), by id."""
         a = self.arrays
         if self.gossip is None:
             known = np.arange(self.n)
@@ -431,8 +412,7 @@ class BatchedTeam:
             depth = a.history.shape[0]
             offsets = a.history[(self._require_obs().step - ages) % depth, known]
         other = known != i
-        known, ages = known[other], ages[other]
-        return np.full(known.size, i, dtype=np.int64), known, ages, offsets[other]
+        return np.full(int(other.sum()), i, dtype=np.int64), ages[other], offsets[other]
 
     def cell_inputs(self, step: int) -> tuple[FloatArray, IntArray, IntArray, IntArray, np.ndarray]:
         """``(points, key, stamp, sites, view)`` of

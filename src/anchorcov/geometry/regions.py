@@ -150,21 +150,19 @@ def square_sides(
     center: FloatArray, half_width: FloatArray, angle: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """The sides ``(normals (N, 4, 2), offsets (N, 4))`` of N squares at once, unchecked:
-    :func:`square_geometry`'s formula written out for arrays of centres ``(N, 2)``, half-widths
-    and angles ``(N,)`` (the batched team's safety filter builds every robot's each step).
-    Equal to :func:`square_geometry`'s to rounding (the products are summed without BLAS)."""
-    c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
-    # x @ R(φ)ᵀ for the axis normals (0, −1), (1, 0), (0, 1), (−1, 0): (c x − s y, s x + c y).
-    nx = np.array([0.0, 1.0, 0.0, -1.0])
-    ny = np.array([-1.0, 0.0, 1.0, 0.0])
-    normals = np.stack([c * nx - s * ny, s * nx + c * ny], axis=-1)
-    # The corners' signs (bottom-left first, counter-clockwise): edge k starts at corner k.
-    r = np.asarray(half_width, dtype=np.float64)[:, None]
-    kx = np.array([-1.0, 1.0, 1.0, -1.0]) * r
-    ky = np.array([-1.0, -1.0, 1.0, 1.0]) * r
-    cx = c * kx - s * ky + center[:, 0:1]
-    cy = s * kx + c * ky + center[:, 1:2]
-    return normals, normals[..., 0] * cx + normals[..., 1] * cy
+    :func:`square_geometry`'s, for arrays of centres ``(N, 2)``, half-widths and angles
+    ``(N,)`` (the batched team's safety filter builds every robot's each step). The normals
+    are the rotated axes ``R(φ)(0, −1), R(φ)(1, 0), …``; a side lies ``r`` out from the
+    centre along its normal, so its offset is ``r + nᵀc`` (equal to :func:`square_geometry`'s
+    ``nᵀ corner`` to rounding)."""
+    c, s = np.cos(angle), np.sin(angle)
+    normals = np.empty((c.shape[0], 4, 2))
+    normals[:, 0, 0], normals[:, 0, 1] = s, -c
+    normals[:, 1, 0], normals[:, 1, 1] = c, s
+    normals[:, 2, 0], normals[:, 2, 1] = -s, c
+    normals[:, 3, 0], normals[:, 3, 1] = -c, -s
+    offsets = normals @ center[:, :, None]
+    return normals, offsets[..., 0] + np.asarray(half_width, dtype=np.float64)[:, None]
 
 
 class Square(ConvexPolygon):
