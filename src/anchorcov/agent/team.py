@@ -48,8 +48,8 @@ __all__ = ["BatchedTeam", "Gossip", "RobotView", "TeamArrays", "batch_problem"]
 #: Consensus methods the batched path runs (the others go through the agents).
 BATCHED_CONSENSUS = (None, ConsensusMethod.LINEAR)
 
-#: The safety filter's neighbour search compares every (robot, position) pair up to this many
-#: pairs, and queries a k-d tree above (the brute force's arrays grow as N²).
+#: The safety filter's neighbour search compares every (robot, position in use) pair up to
+#: this many pairs, and searches a k-d tree above (the brute force's arrays grow as N²).
 _BRUTE_PAIRS = 20_000
 
 #: AgentConfig fields that must be equal across the team for the batched path.
@@ -338,8 +338,9 @@ class BatchedTeam:
         """Every robot's rows that can bind, as ``(owner, ages, neighbours)`` sorted by owner
         then id (:meth:`team_of`'s order, less itself): the positions within each robot's
         :func:`~anchorcov.agent.safety.reach`, in its own frame. Distances are the same in
-        every frame, so they are found among the anchor-relative offsets in use: every pair
-        at once for a small team, one k-d tree query for a large one."""
+        every frame, so they are found among the anchor-relative offsets in use: every
+        (robot, position) pair at once for a small team, one k-d tree of the current offsets
+        for a large one."""
         safety, law = self.config.safety, self.config.law
         assert safety is not None
         a = self.arrays
@@ -368,17 +369,33 @@ class BatchedTeam:
             d2 = gap[..., 0] * gap[..., 0] + gap[..., 1] * gap[..., 1]
             # By owner, then entry: by id (fresh_points' order, one age per robot a view uses).
             owner, entry = np.nonzero(d2 <= (radius * radius)[:, None])
+            keep = key[entry] != owner
+            if self.gossip is not None:
+                keep &= self.gossip.ages[owner, key[entry]] == stamp[entry]
+            owner, entry = owner[keep], entry[keep]
+            return owner, stamp[entry], self._own_frames(owner, points[entry])
+        # A large team: a k-d tree of the N current offsets, searched out to each radius plus
+        # the farthest any position in use lies from its robot's current one (entries come by
+        # robot, its own current one among them), then the exact test on the position each
+        # robot holds: the same pairs as the brute force's.
+        drift = np.hypot(*(points - a.offset[key]).T)
+        spread = float(np.maximum.reduceat(drift, np.searchsorted(key, np.arange(n))).max())
+        hits = cKDTree(a.offset).query_ball_point(a.offset, radius + spread, return_sorted=True)
+        counts = np.fromiter(map(len, hits), dtype=np.int64, count=n)
+        other = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(counts.sum()))
+        owner = np.repeat(np.arange(n, dtype=np.int64), counts)
+        if self.gossip is None:
+            ages = np.zeros(other.size, dtype=np.int64)
+            held = a.offset[other]
         else:
-            # Sorted hits: by entry, which is by id, as the brute force's.
-            hits = cKDTree(points).query_ball_point(a.offset, radius, return_sorted=True)
-            counts = np.fromiter(map(len, hits), dtype=np.int64, count=n)
-            entry = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(counts.sum()))
-            owner = np.repeat(np.arange(n, dtype=np.int64), counts)
-        keep = key[entry] != owner
-        if self.gossip is not None:
-            keep &= self.gossip.ages[owner, key[entry]] == stamp[entry]
-        owner, entry = owner[keep], entry[keep]
-        return owner, stamp[entry], self._own_frames(owner, points[entry])
+            ages = self.gossip.ages[owner, other].astype(np.int64)
+            depth = a.history.shape[0]
+            held = a.history[(self._require_obs().step - ages) % depth, other]
+        gap = a.offset[owner] - held
+        near = gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] <= (radius * radius)[owner]
+        keep = near & (other != owner) & (ages <= a.max_age)
+        owner = owner[keep]
+        return owner, ages[keep], self._own_frames(owner, held[keep])
 
     def _own_frames(self, owner: IntArray, rows: FloatArray) -> FloatArray:
         """Anchor-relative ``rows`` into the frames of their ``owner`` robots (sorted)."""
