@@ -356,7 +356,7 @@ class _SafeTeamStepper:
     def __init__(self, n: int) -> None:
         from .experiments.runner import prepare
         from .sim.engine import stepper_for
-        from .sim.network import InProcessBus, neighbours
+        from .sim.network import STATIC_GRAPHS, InProcessBus, neighbours
 
         s = team_scenario(n, overrides=("safety.enabled=true",))
         self.trial = prepare(s, "aoc", 0)
@@ -365,13 +365,17 @@ class _SafeTeamStepper:
         self.stepper = stepper_for(t.world, t.agents, t.spec, bus)
         self.path = self.stepper.path
         self._neighbours = neighbours
+        # As drive() (and _TeamStepper): a graph that follows robot ids is computed once.
+        self._graph = (
+            neighbours(t.spec.graph, t.world.positions) if t.spec.graph in STATIC_GRAPHS else None
+        )
         self._k = 0
         for _ in range(3 if t.spec.graph == "complete" else 40):  # steady state, as _TeamStepper
             self.step()
 
     def step(self) -> None:
         world, spec = self.trial.world, self.trial.spec
-        graph = self._neighbours(spec.graph, world.positions, spec.comm_range)
+        graph = self._graph or self._neighbours(spec.graph, world.positions, spec.comm_range)
         report = self.stepper.step(self._k, graph, spec.max_rounds)
         self._k += 1
         if report.commands is not None:

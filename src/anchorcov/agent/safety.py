@@ -163,12 +163,16 @@ def filter_points(
     theta = poses[:, 2]
     ch, sh = np.cos(theta), np.sin(theta)
     vx, vy, omega = commands[:, 0], commands[:, 1], commands[:, 2]
+    point, u_nom = np.empty((theta.shape[0], 2)), np.empty((theta.shape[0], 2))
     if law.dynamics == "unicycle":
         ahead = config.projection
-        point = np.column_stack([poses[:, 0] + ahead * ch, poses[:, 1] + ahead * sh])
-        u_nom = np.column_stack([vx * ch - ahead * omega * sh, vx * sh + ahead * omega * ch])
+        point[:, 0], point[:, 1] = poses[:, 0] + ahead * ch, poses[:, 1] + ahead * sh
+        u_nom[:, 0] = vx * ch - ahead * omega * sh
+        u_nom[:, 1] = vx * sh + ahead * omega * ch
         return point, u_nom
-    return poses[:, :2].copy(), np.column_stack([ch * vx - sh * vy, sh * vx + ch * vy])
+    point[:] = poses[:, :2]
+    u_nom[:, 0], u_nom[:, 1] = ch * vx - sh * vy, sh * vx + ch * vy
+    return point, u_nom
 
 
 def _pair_rows(

@@ -365,8 +365,9 @@ class BatchedTeam:
             owner, ages, rows = (np.concatenate(column) for column in zip(*parts, strict=True))
             return owner, ages, self._own_frames(owner, rows)
         if n * points.shape[0] <= _BRUTE_PAIRS:
-            gap = a.offset[:, None, :] - points[None, :, :]
-            d2 = gap[..., 0] * gap[..., 0] + gap[..., 1] * gap[..., 1]
+            dx = a.offset[:, 0, None] - points[None, :, 0]
+            dy = a.offset[:, 1, None] - points[None, :, 1]
+            d2 = dx * dx + dy * dy
             # By owner, then entry: by id (fresh_points' order, one age per robot a view uses).
             owner, entry = np.nonzero(d2 <= (radius * radius)[:, None])
             keep = key[entry] != owner
@@ -400,8 +401,8 @@ class BatchedTeam:
     def _own_frames(self, owner: IntArray, rows: FloatArray) -> FloatArray:
         """Anchor-relative ``rows`` into the frames of their ``owner`` robots (sorted)."""
         obs = self._require_obs()
-        indptr = np.searchsorted(owner, np.arange(self.n + 1)).astype(np.int64)
-        return to_own_frames(np.ascontiguousarray(rows), indptr, obs.anchor, self.arrays.delta)
+        indptr = np.searchsorted(owner, np.arange(self.n + 1))
+        return to_own_frames(rows, indptr, obs.anchor, self.arrays.delta)
 
     def _view(self, i: int) -> tuple[FloatArray, IntArray]:
         """Robot *i*'s every known position but its own, in its own frame (:meth:`team_of`'s),
