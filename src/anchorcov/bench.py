@@ -28,8 +28,9 @@ repetitions):
    the steady-state steps (≥ 1) of all robots pooled, median and p99 (nearest rank). 60 steps
    (``--quick``: 20).
 8. ``safety``: one AOC control step with the barrier-certificate filter on (``[safety]
-   enabled``, :mod:`anchorcov.agent.safety`: a QP per robot in Python, on the batched team's
-   path, the one-call step being closed to it) at N = 4, 50, 200 and 1000 (the ``aoc-step``
+   enabled``, :mod:`anchorcov.agent.safety`: the whole team's rows and check as arrays, a QP
+   only for a robot whose command breaks a row, on the batched team's path, the one-call step
+   being closed to it) at N = 4, 50, 200 and 1000 (the ``aoc-step``
    team: Gaussian mixture, disk graph from N = 200), beside the unfiltered ``aoc-step`` of the
    same team timed in the same case; the ratio filtered / unfiltered (target ≤ 2 at N = 50), the
    time per robot, and the slope for N ≥ 200.
