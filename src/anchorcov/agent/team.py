@@ -16,9 +16,9 @@ teams, frames, graphs and densities); the two paths are each deterministic.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -377,14 +377,14 @@ class BatchedTeam:
             return owner, stamp[entry], self._own_frames(owner, points[entry])
         # A large team: a k-d tree of the N current offsets, searched out to each radius plus
         # the farthest any position in use lies from its robot's current one (entries come by
-        # robot, its own current one among them), then the exact test on the position each
-        # robot holds: the same pairs as the brute force's.
-        drift = np.hypot(*(points - a.offset[key]).T)
-        spread = float(np.maximum.reduceat(drift, np.searchsorted(key, np.arange(n))).max())
-        hits = cKDTree(a.offset).query_ball_point(a.offset, radius + spread, return_sorted=True)
-        counts = np.fromiter(map(len, hits), dtype=np.int64, count=n)
-        other = np.fromiter(chain.from_iterable(hits), dtype=np.int64, count=int(counts.sum()))
-        owner = np.repeat(np.arange(n, dtype=np.int64), counts)
+        # robot, its own current one among them), every pair at once, then the exact test on
+        # the position each robot holds: the same pairs as the brute force's, by owner and id.
+        drift = points - a.offset[key]
+        spread = math.sqrt(float((drift[:, 0] * drift[:, 0] + drift[:, 1] * drift[:, 1]).max()))
+        pairs = cKDTree(a.offset).query_pairs(float(radius.max()) + spread, output_type="ndarray")
+        both = np.concatenate([pairs, pairs[:, ::-1]])
+        both = both[np.argsort(both[:, 0] * n + both[:, 1])]
+        owner, other = both[:, 0], both[:, 1]
         if self.gossip is None:
             ages = np.zeros(other.size, dtype=np.int64)
             held = a.offset[other]
