@@ -39,7 +39,8 @@ within ``‖û‖`` of ``û``, inside the ball ``‖u‖ ≤ 2‖û‖``; a row 
 that whole ball, and the projection on the set without it lands in the ball, so it is the
 projection on the full set too. For a pair row that is ``γ(d² − D_ij²) ≥ 8 d ‖û‖``, a
 neighbour farther than :func:`reach` ``= 4s/γ + √((4s/γ)² + D_ij²)`` (``s = ‖û‖``): with
-``γ dt ≤ 1`` at least ``D_ij + 8 s dt`` away, more than either robot closes in one step. A
+``γ dt ≤ 1`` at least ``D_ij + 4 s dt`` away, twice what the robot's filtered command (at
+most ``2s``) covers in one step. A
 robot with some ``b < 0`` (already too close, or outside ``ⁱQ``) keeps every row. The
 command ``û`` satisfies a dropped row too (``aᵀû ≤ ‖a‖‖û‖ ≤ b``), so dropping never changes
 whether a QP is needed; and when ``û`` satisfies every row no QP is solved: its answer is
