@@ -21,6 +21,7 @@ from anchorcov.agent.safety import (
     STOPPED,
     UNCHANGED,
     SafetyConfig,
+    reach,
     safe_command,
     safe_velocity,
 )
@@ -207,6 +208,19 @@ def test_a_stale_position_is_kept_farther_by_how_far_its_robot_may_have_moved():
         (0.2, 0.0, 0.0), (0.0, 0.0, 0.0), np.array([[d, 0.0]]), None, LAW, CONFIG, np.array([3])
     )
     assert vx == pytest.approx(CONFIG.gain * (d * d - 0.12**2) / (4 * d), rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_reach_is_where_a_pair_row_stops_binding(seed):
+    """reach(s, D, γ) is the distance where b = 2‖a‖s for a pair row (‖a‖ = 2d): γ(d² − D²)
+    = 8 d s; nearer, b is less; and it is at least D + 4s/γ."""
+    rng = np.random.default_rng(seed)
+    s, dist, gain = rng.uniform(0.01, 0.5), rng.uniform(0.05, 0.5), rng.uniform(0.5, 10.0)
+    d = float(reach(s, dist, gain))
+    assert gain * (d * d - dist * dist) == pytest.approx(8 * d * s, rel=1e-12)
+    nearer = 0.99 * d
+    assert 0.5 * gain * (nearer**2 - dist**2) < 2 * (2 * nearer) * s
+    assert d >= dist + 4 * s / gain
 
 
 def test_a_run_without_the_filter_never_loads_the_solver():
