@@ -28,8 +28,9 @@ repetitions):
    the steady-state steps (≥ 1) of all robots pooled, median and p99 (nearest rank). 60 steps
    (``--quick``: 20).
 8. ``safety``: one AOC control step with the barrier-certificate filter on (``[safety]
-   enabled``, :mod:`anchorcov.agent.safety`: a QP per robot in Python, on the batched team's
-   path, the one-call step being closed to it) at N = 4, 50, 200 and 1000 (the ``aoc-step``
+   enabled``, :mod:`anchorcov.agent.safety`: the whole team's rows and check as arrays, a QP
+   only for a robot whose command breaks a row, on the batched team's path, the one-call step
+   being closed to it) at N = 4, 50, 200 and 1000 (the ``aoc-step``
    team: Gaussian mixture, disk graph from N = 200), beside the unfiltered ``aoc-step`` of the
    same team timed in the same case; the ratio filtered / unfiltered (target ≤ 2 at N = 50), the
    time per robot, and the slope for N ≥ 200.
@@ -356,7 +357,7 @@ class _SafeTeamStepper:
     def __init__(self, n: int) -> None:
         from .experiments.runner import prepare
         from .sim.engine import stepper_for
-        from .sim.network import InProcessBus, neighbours
+        from .sim.network import STATIC_GRAPHS, InProcessBus, neighbours
 
         s = team_scenario(n, overrides=("safety.enabled=true",))
         self.trial = prepare(s, "aoc", 0)
@@ -365,13 +366,17 @@ class _SafeTeamStepper:
         self.stepper = stepper_for(t.world, t.agents, t.spec, bus)
         self.path = self.stepper.path
         self._neighbours = neighbours
+        # As drive() (and _TeamStepper): a graph that follows robot ids is computed once.
+        self._graph = (
+            neighbours(t.spec.graph, t.world.positions) if t.spec.graph in STATIC_GRAPHS else None
+        )
         self._k = 0
         for _ in range(3 if t.spec.graph == "complete" else 40):  # steady state, as _TeamStepper
             self.step()
 
     def step(self) -> None:
         world, spec = self.trial.world, self.trial.spec
-        graph = self._neighbours(spec.graph, world.positions, spec.comm_range)
+        graph = self._graph or self._neighbours(spec.graph, world.positions, spec.comm_range)
         report = self.stepper.step(self._k, graph, spec.max_rounds)
         self._k += 1
         if report.commands is not None:

@@ -16,21 +16,23 @@ teams, frames, graphs and densities); the two paths are each deterministic.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wrap_angle
 from ..geometry._parallel import spans_for
 from ..geometry.polygon import FloatArray, IntArray
-from ..geometry.regions import square_geometry
+from ..geometry.regions import square_sides
 from .agent import AgentConfig
 from .anchor_estimate import estimate_anchors, new_estimate_state, variance_weight
 from .consensus import ConsensusMethod
 from .gossip import fresh_points, gossip_ages
 from .observation import TeamObservation
-from .safety import SafetyStats, safe_command
+from .safety import RELAXED, STOPPED, UNCHANGED, SafetyStats, reach, safe_commands
 from .team_act import (
     centroids_and_commands,
     observe_offsets,
@@ -46,6 +48,10 @@ __all__ = ["BatchedTeam", "Gossip", "RobotView", "TeamArrays", "batch_problem"]
 
 #: Consensus methods the batched path runs (the others go through the agents).
 BATCHED_CONSENSUS = (None, ConsensusMethod.LINEAR)
+
+#: The safety filter's neighbour search compares every (robot, position in use) pair up to
+#: this many pairs, and searches a k-d tree above (the brute force's arrays grow as N²).
+_BRUTE_PAIRS = 20_000
 
 #: AgentConfig fields that must be equal across the team for the batched path.
 _SHARED = (
@@ -200,8 +206,14 @@ class BatchedTeam:
         self.gossip = None if complete_graph else Gossip(n, a.cap)
         self._obs: TeamObservation | None = None
         self._cells: tuple[FloatArray, IntArray] | None = None
-        #: Per robot, what the safety filter did so far (all zero without one).
-        self.safety_stats = [SafetyStats() for _ in range(n)]
+        # Per robot, the safety filter's counts (steps, filtered, infeasible, failures).
+        self._safety_counts = np.zeros((n, 4), dtype=np.int64)
+
+    @property
+    def safety_stats(self) -> list[SafetyStats]:
+        """Per robot, what the safety filter did so far (all zero without one); fresh
+        objects, as each :class:`CoverageAgent`'s ``safety_stats``."""
+        return [SafetyStats(*map(int, row)) for row in self._safety_counts]
 
     # -- observe ---------------------------------------------------------------------------
     def weigh(self, variance: FloatArray) -> None:
@@ -279,9 +291,8 @@ class BatchedTeam:
         """Every robot's cell and centroid; returns the body-frame commands ``(N, 3)``."""
         obs = self._require_obs()
         a = self.arrays
-        flat, offsets, half = team_cells(
-            a.boundary, a.radius_min, *self.cell_inputs(obs.step), a.spans
-        )
+        inputs = self.cell_inputs(obs.step)
+        flat, offsets, half = team_cells(a.boundary, a.radius_min, *inputs, a.spans)
         density = obs.density
         commands = np.empty((self.n, 3))
         if isinstance(density, Uniform | GaussianMixture):
@@ -305,36 +316,146 @@ class BatchedTeam:
             )  # fmt: skip
         self._cells = (flat, offsets)
         if self.config.safety is not None:
-            self.filter_commands(commands)
+            self.filter_commands(commands, inputs[:3])
         return commands
 
-    def filter_commands(self, commands: FloatArray) -> None:
-        """The safety filter (:func:`~anchorcov.agent.safety.safe_command`, the agents' own),
-        robot by robot in Python on the ``(N, 3)`` body-frame ``commands``, in place: each
-        robot against the team it knows (:meth:`team_of`) in its own workspace
-        (:meth:`workspace_of`), at its odometry pose."""
+    def filter_commands(
+        self, commands: FloatArray, known: tuple[FloatArray, IntArray, IntArray] | None = None
+    ) -> None:
+        """The safety filter on the ``(N, 3)`` body-frame ``commands``, in place: the agents'
+        own :func:`~anchorcov.agent.safety.safe_commands` for the whole team at once, each
+        robot against the team it knows (:meth:`team_of`, with the age of each position) in
+        its own workspace (:meth:`workspace_of`), at its odometry pose. ``known``: the
+        positions in use, ``(points, key, stamp)`` of :meth:`cell_inputs` (recomputed when
+        None).
+
+        Only the rows that can bind are gathered (:meth:`_nearby`); a robot with a broken row
+        that needs its QP reads its whole view (:meth:`_view`), as the filter requires."""
         obs = self._require_obs()
         safety, law = self.config.safety, self.config.law
         assert safety is not None
         a = self.arrays
-        for i in range(self.n):
-            points, own, _ = self.team_of(i)
-            sides = None
-            if safety.boundary:
-                # workspace_of(i)'s sides, without building (and checking) the Square.
-                r, theta = a.boundary[i]
-                half = max(float(r), a.radius_min)
-                angle = float(wrap_angle(float(theta) - a.delta[i]))
-                _, normals, offsets = square_geometry(a.anchor_estimate[i], half, angle)
-                sides = (normals, offsets)
-            pose = obs.odometry[i]
-            command, status = safe_command(
-                (float(commands[i, 0]), float(commands[i, 1]), float(commands[i, 2])),
-                (float(pose[0]), float(pose[1]), float(pose[2])),
-                np.delete(points, own, axis=0), sides, law, safety,
-            )  # fmt: skip
-            commands[i] = command
-            self.safety_stats[i].count(status)
+        if known is None:
+            known = self.cell_inputs(obs.step)[:3]
+        sides = None
+        if safety.boundary:
+            # workspace_of(i)'s sides for every robot, without building (and checking) Squares
+            # (the angle unwrapped: only its cosine and sine enter).
+            half = np.maximum(a.boundary[:, 0], a.radius_min)
+            sides = square_sides(a.anchor_estimate, half, a.boundary[:, 1] - a.delta)
+        owner, ages, neighbours = self._nearby(commands, known)
+        out, status = safe_commands(
+            commands, obs.odometry, owner, neighbours, ages, sides, law, safety, self._view
+        )
+        commands[:] = out
+        counts = self._safety_counts
+        counts[:, 0] += 1
+        for i in [i for i, st in enumerate(status) if st != UNCHANGED]:
+            counts[i, 1] += 1
+            counts[i, 2] += status[i] == RELAXED
+            counts[i, 3] += status[i] == STOPPED
+
+    def _nearby(
+        self, commands: FloatArray, known: tuple[FloatArray, IntArray, IntArray]
+    ) -> tuple[IntArray, IntArray, FloatArray]:
+        """Every robot's rows that can bind, as ``(owner, ages, neighbours)`` sorted by owner
+        then id (:meth:`team_of`'s order, less itself): the positions within each robot's
+        :func:`~anchorcov.agent.safety.reach`, in its own frame. Distances are the same in
+        every frame, so they are found among the anchor-relative offsets in use: every
+        (robot, position) pair at once for a small team, one k-d tree of the current offsets
+        for a large one."""
+        safety, law = self.config.safety, self.config.law
+        assert safety is not None
+        a = self.arrays
+        points, key, stamp = known
+        n = self.n
+        # ‖û‖ without the frame change: a rotation keeps it; a unicycle's is ‖(v, l ω)‖.
+        if law.dynamics == "unicycle":
+            ahead = safety.projection
+            speed = np.hypot(commands[:, 0], ahead * commands[:, 2])
+        else:
+            ahead = 0.0
+            speed = np.hypot(commands[:, 0], commands[:, 1])
+        farthest = safety.distance + ahead + float(stamp.max(initial=0)) * law.max_speed * safety.dt
+        # The robot's point is within l of p_i, and p_i is o_i in the anchor-relative frame
+        # up to the rounding of the frame change (the slack).
+        slack = 1e-9 * (1.0 + float(np.abs(points).max(initial=0.0)))
+        radius = reach(speed, farthest, safety.gain) + ahead + slack
+        if not (np.isfinite(points).all() and np.isfinite(radius).all()):
+            # A non-finite position or command: no search; every row (the filter stops the
+            # robots it concerns).
+            parts = [self._view_offsets(i) for i in range(n)]
+            owner, ages, rows = (np.concatenate(column) for column in zip(*parts, strict=True))
+            return owner, ages, self._own_frames(owner, rows)
+        if n * points.shape[0] <= _BRUTE_PAIRS:
+            dx = a.offset[:, 0, None] - points[None, :, 0]
+            dy = a.offset[:, 1, None] - points[None, :, 1]
+            d2 = dx * dx + dy * dy
+            # By owner, then entry: by id (fresh_points' order, one age per robot a view uses).
+            owner, entry = np.nonzero(d2 <= (radius * radius)[:, None])
+            keep = key[entry] != owner
+            if self.gossip is not None:
+                keep &= self.gossip.ages[owner, key[entry]] == stamp[entry]
+            owner, entry = owner[keep], entry[keep]
+            return owner, stamp[entry], self._own_frames(owner, points[entry])
+        # A large team: a k-d tree of the N current offsets, searched out to each radius plus
+        # the farthest any position in use lies from its robot's current one (entries come by
+        # robot, its own current one among them), every pair at once, then the exact test on
+        # the position each robot holds: the same pairs as the brute force's, by owner and id.
+        drift = points - a.offset[key]
+        spread = math.sqrt(float((drift[:, 0] * drift[:, 0] + drift[:, 1] * drift[:, 1]).max()))
+        pairs = cKDTree(a.offset).query_pairs(float(radius.max()) + spread, output_type="ndarray")
+        both = np.concatenate([pairs, pairs[:, ::-1]])
+        both = both[np.argsort(both[:, 0] * n + both[:, 1])]
+        owner, other = both[:, 0], both[:, 1]
+        if self.gossip is None:
+            ages = np.zeros(other.size, dtype=np.int64)
+            held = a.offset[other]
+        else:
+            ages = self.gossip.ages[owner, other].astype(np.int64)
+            depth = a.history.shape[0]
+            held = a.history[(self._require_obs().step - ages) % depth, other]
+        gap = a.offset[owner] - held
+        near = gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] <= (radius * radius)[owner]
+        keep = near & (other != owner) & (ages <= a.max_age)
+        owner = owner[keep]
+        return owner, ages[keep], self._own_frames(owner, held[keep])
+
+    def _own_frames(self, owner: IntArray, rows: FloatArray) -> FloatArray:
+        """Anchor-relative ``rows`` into the frames of their ``owner`` robots (sorted)."""
+        self._require_obs()
+        a = self.arrays
+        indptr = np.searchsorted(owner, np.arange(self.n + 1))
+        return to_own_frames(rows, indptr, a.anchor_estimate, a.delta)
+
+    def _view(self, i: int) -> tuple[FloatArray, IntArray]:
+        """Robot *i*'s every known position but its own, in its own frame (:meth:`team_of`'s),
+        and the age of each."""
+        owner, ages, offsets = self._view_offsets(i)
+        self._require_obs()
+        a = self.arrays
+        points = to_own_frames(
+            np.ascontiguousarray(offsets), np.array([0, owner.size]), a.anchor_estimate[i : i + 1],
+            a.delta[i : i + 1],
+        )  # fmt: skip
+        return points, ages
+
+    def _view_offsets(self, i: int) -> tuple[IntArray, IntArray, FloatArray]:
+        """Robot *i*'s whole view but itself, anchor-relative: ``(owner, ages, offsets)``
+        (:meth:`team_of`'s positions before the frame change), by id."""
+        a = self.arrays
+        if self.gossip is None:
+            known = np.arange(self.n)
+            ages = np.zeros(self.n, dtype=np.int64)
+            offsets = a.offset
+        else:
+            row = self.gossip.ages[i]
+            known = np.flatnonzero(row <= a.max_age)
+            ages = row[known].astype(np.int64)
+            depth = a.history.shape[0]
+            offsets = a.history[(self._require_obs().step - ages) % depth, known]
+        other = known != i
+        return np.full(int(other.sum()), i, dtype=np.int64), ages[other], offsets[other]
 
     def cell_inputs(self, step: int) -> tuple[FloatArray, IntArray, IntArray, IntArray, np.ndarray]:
         """``(points, key, stamp, sites, view)`` of

@@ -146,6 +146,25 @@ def square_geometry(
     return corners, normals, offsets
 
 
+def square_sides(
+    center: FloatArray, half_width: FloatArray, angle: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The sides ``(normals (N, 4, 2), offsets (N, 4))`` of N squares at once, unchecked:
+    :func:`square_geometry`'s, for arrays of centres ``(N, 2)``, half-widths and angles
+    ``(N,)`` (the batched team's safety filter builds every robot's each step). The normals
+    are the rotated axes ``R(φ)(0, −1), R(φ)(1, 0), …``; a side lies ``r`` out from the
+    centre along its normal, so its offset is ``r + nᵀc`` (equal to :func:`square_geometry`'s
+    ``nᵀ corner`` to rounding)."""
+    c, s = np.cos(angle), np.sin(angle)
+    normals = np.empty((c.shape[0], 4, 2))
+    normals[:, 0, 0], normals[:, 0, 1] = s, -c
+    normals[:, 1, 0], normals[:, 1, 1] = c, s
+    normals[:, 2, 0], normals[:, 2, 1] = -s, c
+    normals[:, 3, 0], normals[:, 3, 1] = -c, -s
+    offsets = normals @ center[:, :, None]
+    return normals, offsets[..., 0] + np.asarray(half_width, dtype=np.float64)[:, None]
+
+
 class Square(ConvexPolygon):
     """The anchor-centred square workspace ``ⁱQ`` of eq. (5).
 
