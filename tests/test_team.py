@@ -76,6 +76,13 @@ ESTIMATOR_CASES = [
     ("small", "aoc-kf", ["network.graph=line", "robots.count=6", "network.max_age=3"]),
     ("large", "aoc-kf", ["robots.dynamics=unicycle", "sensors.odometry_drift=0.02"]),
     ("dynamic-anchor", "aoc-kf", ["plot.frames=[]", "sensors.anchor_sigma=0.2"]),
+    # With the safety filter too: its rows and sides are in the frame the estimate sets.
+    ("swap", "aoc-kf", ["safety.enabled=true", "sensors.anchor_sigma=0.2"]),
+    (
+        "swap",
+        "aoc-kf",
+        ["safety.enabled=true", "sensors.anchor_sigma=0.2", "robots.dynamics=unicycle"],
+    ),
 ]
 
 

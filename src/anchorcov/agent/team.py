@@ -21,7 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..geometry import GaussianMixture, Square, Uniform, cell_moments_packed, wrap_angle
 from ..geometry._parallel import spans_for
@@ -404,6 +403,9 @@ class BatchedTeam:
         # the position each robot holds: the same pairs as the brute force's, by owner and id.
         drift = points - a.offset[key]
         spread = math.sqrt(float((drift[:, 0] * drift[:, 0] + drift[:, 1] * drift[:, 1]).max()))
+        # Imported here: a small team, and every robot process, never needs SciPy's spatial.
+        from scipy.spatial import cKDTree
+
         pairs = cKDTree(a.offset).query_pairs(float(radius.max()) + spread, output_type="ndarray")
         both = np.concatenate([pairs, pairs[:, ::-1]])
         both = both[np.argsort(both[:, 0] * n + both[:, 1])]
