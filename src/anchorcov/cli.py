@@ -67,6 +67,7 @@ from ._terminal import console as terminal_console
 from .errors import ConfigError, ResultsError, SimulationError
 from .limits import MAX_JOBS, MAX_SEED, MAX_STEPS, MAX_TRIALS
 from .runtime import cli as runtime_cli
+from .runtime import node_cli
 
 if TYPE_CHECKING:
     from .experiments.config import Scenario
@@ -915,6 +916,9 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         "robot": runtime_cli.robot_command,
         "world": runtime_cli.world_command,
         "launch": runtime_cli.launch_command,
+        "node": node_cli.node_command,
+        "sim-robot": node_cli.sim_robot_command,
+        "fleet": node_cli.fleet_command,
         "warm": _cmd_warm,
         "robotarium": _cmd_robotarium,
     }

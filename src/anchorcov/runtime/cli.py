@@ -1,4 +1,5 @@
-"""The command line of the network runtime: ``anchorcov robot``, ``world`` and ``launch``.
+"""The command line of the network runtime: ``anchorcov robot``, ``world`` and ``launch`` (and,
+from :mod:`.node_cli`, ``node``, ``sim-robot`` and ``fleet``).
 
 :func:`add_parsers` adds their arguments to the ``anchorcov`` parser; ``robot_command``,
 ``world_command`` and ``launch_command`` run them (see :mod:`anchorcov.cli` for the rest and
@@ -209,6 +210,11 @@ def add_parsers(sub: Any) -> None:
         help="write each process's output here (default: not written)",
     )
     launch.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    # The wall-clock robot (no world): node, sim-robot, fleet (runtime/node_cli.py).
+    from . import node_cli
+
+    node_cli.add_parsers(sub, common, zenoh_opts, run_id)
 
 
 def _runtime_key(args: argparse.Namespace) -> tuple[bytes | None, str | None]:

@@ -124,6 +124,7 @@ __all__ = [
     "rmw_qos_keyexpr",
     "ros_node_liveliness_key",
     "ros_publisher_liveliness_key",
+    "ros_subscription_liveliness_key",
     "ros_topic_key",
 ]
 
@@ -454,6 +455,32 @@ def ros_publisher_liveliness_key(
     if not isinstance(qos_text, str) or qos_text.count(":") != 5 or "/" in qos_text:
         raise ValueError(f"qos must be a string from rmw_qos_keyexpr(), got {qos_text!r}")
     return "/".join([*parts, _mangle(name), dds, rihs, qos_text])
+
+
+def ros_subscription_liveliness_key(
+    zid: str,
+    node_id: int,
+    subscription_id: int,
+    node_name: str,
+    topic: str,
+    namespace: str = "/",
+    *,
+    enclave: str = "/",
+    domain_id: int = 0,
+    type_name: str = POSE_STAMPED_TYPE_NAME,
+    type_hash: str = POSE_STAMPED_TYPE_HASH,
+    qos: str | None = None,
+) -> str:
+    """The liveliness token key rmw_zenoh declares for a subscription (entity kind ``MS``):
+    :func:`ros_publisher_liveliness_key`'s layout with ``MS`` for ``MP`` (``liveliness_utils.cpp``
+    writes both from one ``Entity``), so ``ros2 topic info`` counts the subscription."""
+    key = ros_publisher_liveliness_key(
+        zid, node_id, subscription_id, node_name, topic, namespace, enclave=enclave,
+        domain_id=domain_id, type_name=type_name, type_hash=type_hash, qos=qos,
+    )  # fmt: skip
+    parts = key.split("/")
+    parts[5] = "MS"
+    return "/".join(parts)
 
 
 def _node_parts(

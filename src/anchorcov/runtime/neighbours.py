@@ -1,0 +1,137 @@
+"""Who a wall-clock robot node hears, and how old what they said is: no step numbers on the wire.
+
+The lock-stepped runtime numbers every message with the world's control step. A robot node
+(:mod:`.node`) has no world and no team-wide counter, so its gossip carries **times** instead,
+in the same envelope and :class:`~anchorcov.agent.messages.AgentMessage` layout (wire.py, HMAC
+tags included):
+
+* ``step`` = the sender's wall clock when it sent the message, in milliseconds since the Unix
+  epoch modulo 2³² (it wraps every 49.7 days; comparisons are serial-number arithmetic,
+  RFC 1982, so a wrap is harmless). Receivers never compare it with their own clock: no clock
+  synchronisation is assumed. It orders one sender's messages (newest wins, a copy or an older
+  one is dropped and counted) and anchors the ages below.
+* ``round`` = the sender's own tick count modulo 2¹⁶ (diagnostics only).
+* each relayed position's ``step`` = the sender's clock when that position was measured, so
+  ``message.step − entry.step`` is the entry's **age** on the sender's clock.
+
+Inside the receiver, :class:`~anchorcov.agent.agent.CoverageAgent` keeps counting in its own
+ticks (its ``Observation.step``), which start at ``max_age + 1`` so that every age the agent
+still uses can be written as a tick. :meth:`NeighbourTable.current` turns each neighbour's latest
+message into one of the receiver's current tick: its own position stamped now minus the ticks
+since it arrived, relayed positions that much older again. A message heard within ``window``
+seconds makes its sender a neighbour (paper-notes §2's ``N_i``, asynchronous); the agent
+receives the latest one of every neighbour once per tick, the same message again if nothing
+newer came (linear consensus stays a contraction on stale values: the team still agrees, on a
+value that late and lost messages can shift, as a lost link shifts it, consensus.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from ..agent.messages import AgentMessage
+
+__all__ = ["CLOCK_MODULUS", "NeighbourTable", "clock_ms", "serial_newer", "to_wire"]
+
+#: The wire's time field is a uint32 of milliseconds.
+CLOCK_MODULUS = 2**32
+_HALF = CLOCK_MODULUS // 2
+
+
+def clock_ms(time_ns: int) -> int:
+    """Wall-clock nanoseconds as the wire's time field (ms modulo 2³²)."""
+    return (int(time_ns) // 1_000_000) % CLOCK_MODULUS
+
+
+def serial_newer(a: int, b: int) -> bool:
+    """Whether wire time ``a`` is after ``b`` (RFC 1982 serial arithmetic on 32 bits)."""
+    d = (a - b) % CLOCK_MODULUS
+    return 0 < d < _HALF
+
+
+def _age_ms(now: int, then: int) -> int:
+    return (now - then) % CLOCK_MODULUS
+
+
+def to_wire(msg: AgentMessage, now_ms: int, tick_period_s: float) -> AgentMessage:
+    """The agent's message of its tick ``msg.step`` as it goes on the wire: ``step`` = the clock
+    ``now_ms``, each relayed entry stamped with the clock at its (tick) age. An entry older than
+    the clock field can hold since its last wrap is written at 0 (a wrap every 49.7 days makes
+    at most ``max_age`` ticks of entries look younger than they are)."""
+    period_ms = 1e3 * tick_period_s
+    relay = tuple(
+        (j, max(0, now_ms - round((msg.step - stamp) * period_ms)), ox, oy)
+        for j, stamp, ox, oy in msg.relay
+    )
+    return dataclasses.replace(msg, step=now_ms, round=msg.round % 2**16, relay=relay)
+
+
+@dataclass
+class _Heard:
+    message: AgentMessage
+    #: The receiver's monotonic clock (s) when it arrived.
+    received: float
+
+
+class NeighbourTable:
+    """The latest message of every robot heard, by sender; counts copies and late ones.
+
+    ``window`` (s): a robot heard within it is a neighbour. A message older than the one held
+    (wire time, :func:`serial_newer`) is ``late``, an equal one a ``duplicate``; both are dropped.
+    One that is older by more than ``window`` is taken as the sender's clock having been set
+    back (a restart after a clock change), not as a straggler, and replaces the held one.
+    """
+
+    def __init__(self, window: float) -> None:
+        if not (math.isfinite(window) and window > 0):
+            raise ValueError(f"neighbour window: must be a number of seconds > 0; got {window}")
+        self.window = window
+        self._heard: dict[int, _Heard] = {}
+        self.duplicates = 0
+        self.late = 0
+
+    def accept(self, msg: AgentMessage, received: float) -> str:
+        """Take one neighbour message that arrived at ``received`` (monotonic s): ``"new"``,
+        ``"duplicate"`` or ``"late"``."""
+        held = self._heard.get(msg.robot_id)
+        if held is not None:
+            old = held.message.step
+            if msg.step == old:
+                self.duplicates += 1
+                return "duplicate"
+            if not serial_newer(msg.step, old) and _age_ms(old, msg.step) <= 1e3 * self.window:
+                self.late += 1
+                return "late"
+        self._heard[msg.robot_id] = _Heard(msg, received)
+        return "new"
+
+    def neighbours(self, now: float) -> list[int]:
+        """The robots heard within ``window`` of ``now``, by id."""
+        return sorted(j for j, h in self._heard.items() if now - h.received <= self.window)
+
+    def silent(self, now: float) -> list[int]:
+        """The robots once heard but not within ``window``; they are dropped from the table."""
+        gone = [j for j, h in self._heard.items() if now - h.received > self.window]
+        for j in gone:
+            del self._heard[j]
+        return sorted(gone)
+
+    def current(self, now: float, tick: int, tick_period_s: float) -> list[AgentMessage]:
+        """Every neighbour's latest message as one of the receiver's tick ``tick`` (module
+        docstring): ``step = tick``, relayed stamps moved to the receiver's ticks, entries
+        older than the receiver's tick 0 left out (the agent has aged them out anyway)."""
+        out = []
+        period_ms = 1e3 * tick_period_s
+        for j in self.neighbours(now):
+            h = self._heard[j]
+            m = h.message
+            waited = round((now - h.received) / tick_period_s)
+            relay = []
+            for r, stamp, ox, oy in m.relay:
+                ticks = tick - waited - round(_age_ms(m.step, stamp) / period_ms)
+                if ticks >= 0:
+                    relay.append((r, min(ticks, tick), ox, oy))
+            out.append(dataclasses.replace(m, step=tick, relay=tuple(relay)))
+        return out
