@@ -243,12 +243,23 @@ def pose_stamped_cdr(x: float, y: float, theta: float, stamp_ns: int, frame_id: 
     heading = real("theta", theta)
     stamp = integer("stamp_ns", stamp_ns, 0, (_INT32_MAX + 1) * _NS_PER_S - 1)
     name = _frame_id(frame_id) + b"\x00"
-    sec, nanosec = divmod(stamp, _NS_PER_S)
-    head = _HEAD.pack(sec, nanosec, len(name)) + name
-    padding = b"\x00" * (-len(head) % 8)
+    # The bytes come from rosbags' serializer (the table above is what it writes, and what
+    # rmw_zenoh's Fast-CDR writes); only the checks are ours.
+    from . import rosmsg
+
     half = 0.5 * heading
-    pose = _POSE.pack(px, py, 0.0, 0.0, 0.0, math.sin(half), math.cos(half))
-    return _ENCAPSULATION + head + padding + pose
+    msg = rosmsg.message(
+        POSE_STAMPED_TYPE,
+        header=rosmsg.header(stamp, name[:-1].decode("ascii")),
+        pose=rosmsg.message(
+            "geometry_msgs/msg/Pose",
+            position=rosmsg.point(px, py),
+            orientation=rosmsg.message(
+                "geometry_msgs/msg/Quaternion", z=math.sin(half), w=math.cos(half)
+            ),
+        ),
+    )
+    return rosmsg.encode(msg, POSE_STAMPED_TYPE)
 
 
 def decode_pose_stamped(data: bytes) -> tuple[float, float, float, int, str]:
