@@ -258,7 +258,7 @@ def fleet_command(args: argparse.Namespace) -> int:
     if warning is not None:
         log(warning)
     n = scenario.robots.count
-    if 2 * n > 2 * MAX_LAUNCH_ROBOTS:
+    if n > MAX_LAUNCH_ROBOTS:
         fail(f"fleet: at most {MAX_LAUNCH_ROBOTS} robots on one host; got robots.count = {n}")
     if scenario.density.kind != "uniform" or args.method == "cvt":
         fail("fleet: the nodes take density.kind = 'uniform' and --method aoc or aoc-nc only")
