@@ -355,3 +355,4 @@ class WorldNode:
         """Close the session within about ``timeout`` seconds (:func:`close_session`)."""
         self._heartbeat.stop(min(timeout, 0.5))
         return close_session(self.session, self._token, self._subs, timeout)
+
