@@ -33,13 +33,16 @@ import numpy as np
 from scipy import stats
 
 from ..experiments.reading import FinishedTask, PointSpec, Results, ScenarioResults, load_results
+from ._numbers import pm as _pm
+from ._numbers import values as _values
+from .beyond import beyond_section
 from .figures import (
+    FILTER_TAG,
     PAPER_FIGURES,
     FigureFile,
     draw_figures,
     growth_method,
     method_label,
-    nan_mean_std,
     noise_growth,
 )
 from .summary import scenario_summary
@@ -71,23 +74,6 @@ _COLUMNS = (
 
 
 # --- numbers ----------------------------------------------------------------------------------
-
-
-def _values(tasks: Sequence[FinishedTask], key: str) -> np.ndarray:
-    v = np.array([t.value(key) for t in tasks], dtype=np.float64)
-    return v[np.isfinite(v)]
-
-
-def _pm(values: np.ndarray, digits: int = 4) -> str:
-    """``mean ± std`` (sample std, ddof 1) or ``—`` without data."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return "—"
-    mean, std = nan_mean_std(v)
-    if v.size == 1:
-        return f"{float(mean):.{digits}g}"
-    return f"{float(mean):.{digits}g} ± {float(std):.2g}"
 
 
 def _pm_angle(values: np.ndarray) -> str:
@@ -500,6 +486,7 @@ def _markdown(results: Results, figures: Sequence[FigureFile], root: Path) -> st
     if not results.scenarios:
         return "\n".join([*lines, "This directory records no scenario yet."])
     lines += _claims_section(ctx)
+    lines += beyond_section(results, figures)
     if finished:
         lines += [*_boundary_section(results), ""]
         lines += _safety_section(results)
@@ -526,7 +513,8 @@ def _markdown(results: Results, figures: Sequence[FigureFile], root: Path) -> st
             f"{', '.join(map(str, data.seeds))}; {len(data.points)} sweep point(s)).",
             "",
         ]
-        for fig in (f for f in figures if f.scenario == name):
+        # The filtered anchor's figures are shown in "Beyond the paper".
+        for fig in (f for f in figures if f.scenario == name and FILTER_TAG not in f.name):
             path = _report_image(fig)
             if path is not None:
                 rel = path.relative_to(root).as_posix()

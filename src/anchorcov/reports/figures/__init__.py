@@ -8,6 +8,10 @@ The paper's scenarios (the shipped names, :data:`PAPER_FIGURES`) keep the paper'
   (Figs. 6, 7), drawn from a re-simulation (:mod:`.replay`);
 - :mod:`.sweeps`: ``scalability`` (Fig. 8), ``noise`` (Fig. 9).
 
+Beyond the paper, :mod:`.beyond` (:data:`BEYOND_FIGURES`) draws the filtered anchor estimate
+(``aoc-kf``) on ``noise`` and ``dynamic-anchor`` beside the paper's figures, which keep the
+paper's methods, and the shipped ``drift`` sweep.
+
 Any other scenario, a file of your own whatever its name, gets the figures its results have
 content for (:mod:`.content`): coverage panels, the H(t)/r(t)/R(t) curves, frames at
 ``[plot] frames``, own-frame views of ``[plot] own_frame_robots`` and, for a sweep, the final
@@ -30,6 +34,7 @@ from pathlib import Path
 from ...experiments.config import ConfigError
 from ...experiments.reading import Results, ScenarioResults, load_results
 from ...sim.engine import SimulationError
+from .beyond import FILTER_TAG, plot_drift, plot_filter_noise, plot_filter_tracking
 from .content import plot_scenario
 from .coverage import plot_coverage
 from .frames import plot_frames, plot_orientation
@@ -54,6 +59,8 @@ from .style import (
 from .sweeps import plot_noise, plot_scalability
 
 __all__ = [
+    "BEYOND_FIGURES",
+    "FILTER_TAG",
     "METHOD_COLORS",
     "METHOD_LABELS",
     "METHOD_ORDER",
@@ -98,6 +105,13 @@ PAPER_FIGURES: dict[str, Drawer] = {
     "dynamic-density": plot_frames,
     "dynamic-anchor": plot_frames,
 }
+# Beyond the paper: the filtered anchor's figures, drawn after a paper experiment's own (each
+# draws nothing when aoc-kf did not run), and the figures of the shipped drift sweep.
+BEYOND_FIGURES: dict[str, Drawer] = {
+    "noise": plot_filter_noise,
+    "dynamic-anchor": plot_filter_tracking,
+    "drift": plot_drift,
+}
 
 
 def draw_figures(
@@ -125,8 +139,10 @@ def draw_figures(
         if not data.tasks:
             log.info("%s: no finished tasks; no figure", name)
             continue
+        drawers = [d for d in (PAPER_FIGURES.get(name), BEYOND_FIGURES.get(name)) if d]
         try:
-            files.extend(PAPER_FIGURES.get(name, plot_scenario)(data, out_dir, formats))
+            for drawer in drawers or [plot_scenario]:
+                files.extend(drawer(data, out_dir, formats))
         except (ConfigError, SimulationError) as exc:
             # A manifest written by another package version may hold a scenario this one can
             # no longer validate or re-run; the other figures and the report still stand.

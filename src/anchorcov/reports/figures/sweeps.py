@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ...experiments.reading import ScenarioResults
+from ...experiments.reading import PAPER_ORDER, ScenarioResults
 from ...geometry.polygon import FloatArray
 from .stats import growth_method, nan_mean_std, noise_growth, stack_series
 from .style import (
@@ -86,13 +86,15 @@ def _final_against(
     xlabel: str,
     title: str,
     log_x: bool = False,
+    methods: Sequence[str] | None = None,
 ) -> Figure:
-    """Summary values (``final_cost``, …) against the swept quantity, mean ± std per method."""
+    """Summary values (``final_cost``, …) against the swept quantity, mean ± std per method
+    (``methods``, default every method that ran)."""
     fig = new_figure(6 * len(panels), 4.6)
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     order = sorted(values, key=lambda i: values[i])
     for ax, (key, ylabel) in zip(axes, panels, strict=True):
-        for method in data.run_methods():
+        for method in data.run_methods() if methods is None else methods:
             xs, means, stds = [], [], []
             for index in order:
                 v = np.array([t.value(key) for t in data.tasks_for(method, index)])
@@ -203,6 +205,9 @@ def plot_noise(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) -> 
         [("final_regret", f"final regret r(T) = H(T) − H* ({unit})")],
         "anchor noise σ_AP (m per axis)",
         f"{data.name}: final regret against σ_AP (mean ± 1 std)",
+        # Fig. 9 compares the paper's methods; the filtered anchor has its own figures
+        # (:mod:`.beyond`).
+        methods=[m for m in data.run_methods() if m in PAPER_ORDER],
     )
     caption = f"{data.name}: final regret against σ_AP per method, mean ± 1 std over trials"
     files.append(save_figure(data, fig, out_dir, f"{data.name}_regret", caption, formats))
