@@ -562,3 +562,38 @@ def test_the_safety_case_reports_its_ratio_to_the_unfiltered_step_and_its_slope(
     report = {"cases": rows, "slopes": [slope]}
     row50 = next(r for r in table_rows(report) if r[:2] == ["safety", "50"])
     assert row50[7] == "×4.00 of unfiltered 50.0 µs, 4.0 µs/robot, ≤ ×2 ✗"
+
+
+def test_the_filtered_step_case_reports_its_ratio_to_the_unfiltered_step() -> None:
+    """``aoc-kf-step`` rows: the filtered median against the unfiltered one of the same team,
+    with the target ×1.1 at every N, and the table's ratio column."""
+    from anchorcov.bench import ESTIMATOR_RATIO_TARGET, estimator_record
+
+    fast = estimator_record(50, [1.0e-4, 1.05e-4, 1.2e-4], [1.0e-4] * 3)
+    slow = estimator_record(4, [2e-5, 3e-5, 4e-5], [2e-5] * 3)
+    assert fast["ratio"] == pytest.approx(1.05) and fast["met"] is True
+    assert slow["ratio"] == pytest.approx(1.5) and slow["met"] is False
+    assert fast["target_ratio"] == slow["target_ratio"] == ESTIMATOR_RATIO_TARGET == 1.1
+    assert fast["per_robot_s"] == pytest.approx(1.05e-4 / 50)
+    row = next(r for r in table_rows({"cases": [fast, slow], "slopes": []}) if r[1] == "50")
+    assert (
+        row[0] == "aoc-kf-step" and row[7] == "×1.05 of unfiltered 100.0 µs, 2.1 µs/robot, ≤ ×1.1 ✓"
+    )
+    # Beside aoc-step, before the slow cases.
+    assert CASES.index("aoc-kf-step") == CASES.index("aoc-step") + 1
+
+
+def test_the_filtered_step_case_steps_both_teams(monkeypatch) -> None:
+    """One size, a few steps: both methods timed in every block, each its own team."""
+    made: list[str] = []
+    real = bench._TeamStepper
+
+    def counting(n: int, method: str = "aoc") -> object:
+        made.append(method)
+        return real(n, method)
+
+    monkeypatch.setattr(bench, "_TeamStepper", counting)
+    (rec,) = bench.bench_estimator(2, sizes=(4,))
+    assert sorted(made) == ["aoc", "aoc-kf"]
+    assert rec["case"] == "aoc-kf-step" and rec["n"] == 4
+    assert rec["runs"] == bench.ESTIMATOR_BLOCKS and np.isfinite(rec["ratio"]) and rec["ratio"] > 0

@@ -8,6 +8,7 @@ import re
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from anchorcov.experiments import METHODS
@@ -120,7 +121,8 @@ def test_scalability_grid() -> None:
 def test_noise_grid() -> None:
     s = load_scenario("noise")
     assert (s.robots.count, s.workspace.radius, s.steps) == (10, 5.0, 60)
-    assert s.methods == ("cvt", "aoc", "aoc-nc") and s.metrics.restarts == 3
+    # The paper's three, and the filtered anchor beyond the paper (docs/estimator.md).
+    assert s.methods == ("cvt", "aoc", "aoc-nc", "aoc-kf") and s.metrics.restarts == 3
     sigmas = [p.scenario.sensors.anchor_sigma for p in sweep_points(s)]
     assert len(sigmas) == 6
     side = 2 * s.workspace.radius
@@ -157,8 +159,24 @@ def test_dynamic_anchor_scenario() -> None:
     assert x0 > 0 < y0 and x1 < 0 > y1  # top-right to bottom-left
     arrival = math.dist((x0, y0), (x1, y1)) / s.anchor.speed
     assert arrival <= s.duration
-    assert s.plot.frames == (0, 30, 60, 90, 120) and s.methods == ("cvt", "aoc")
-    assert (s.steps, s.dt, s.robots.gain) == (150, 1.0, 0.5)
+    assert s.plot.frames == (0, 30, 60, 90, 120) and s.methods == ("cvt", "aoc", "aoc-kf")
+    assert (s.steps, s.dt, s.robots.gain, s.trials) == (150, 1.0, 0.5, 10)
+
+
+def test_drift_scenario_is_noise_at_one_sigma_with_the_drift_swept() -> None:
+    """Beyond the paper: `noise`'s set-up at σ_AP = 1 m, AOC against the filtered anchor, the
+    odometry drift swept from exact odometry up to where the filter's steady-state variance
+    P∞ = (−q + √(q² + 4qσ²))/2, q = drift² dt, nearly reaches σ² (docs/estimator.md)."""
+    s, noise = load_scenario("drift"), load_scenario("noise")
+    assert s.methods == ("aoc", "aoc-kf") and s.trials == 10 and s.sensors.anchor_sigma == 1.0
+    drifts = [p.scenario.sensors.odometry_drift for p in sweep_points(s)]
+    assert drifts == [0.0, 0.1, 0.3, 1.0, 3.0]
+    sigma2 = s.sensors.anchor_sigma**2
+    q = np.array(drifts[1:]) ** 2 * s.dt
+    ratio = (-q + np.sqrt(q * q + 4 * q * sigma2)) / 2 / sigma2
+    assert ratio == pytest.approx([0.0683, 0.191, 0.5, 0.842], abs=1e-3)  # the file's header
+    for key in ("steps", "dt", "robots", "workspace", "boundary", "network", "density"):
+        assert getattr(s, key) == getattr(noise, key), key
 
 
 # --- the sweep grid -------------------------------------------------------------------------------

@@ -11,6 +11,10 @@ repetitions):
    round with consensus and gossip, every robot's own workspace, cell and centroid with the
    density in its own frame, the commands and the motion), Gaussian mixture, disk graph for
    N ≥ 200 (:class:`~anchorcov.agent.team.BatchedTeam`).
+   ``aoc-kf-step``: the same step of the same team with each robot's anchor estimate filtered
+   (method ``aoc-kf``, docs/estimator.md), beside the unfiltered step timed in the same case, in
+   alternating blocks so that the host's other work falls on both alike; the ratio filtered /
+   unfiltered against :data:`ESTIMATOR_RATIO_TARGET` at every N.
 3. ``cvt-step``: one global (GPS) Lloyd step for the same N and density: one diagram, every
    centroid, every robot moves.
 4. ``reproduce``: wall time of ``anchorcov reproduce --trials 10`` (``--quick``: 2 trials) in a
@@ -85,6 +89,7 @@ __all__ = ["CASES", "TARGETS", "machine_info", "peak_rss_mb", "run_bench"]
 CASES = (
     "cells",
     "aoc-step",
+    "aoc-kf-step",
     "cvt-step",
     "reproduce",
     "memory",
@@ -118,6 +123,10 @@ TARGETS: dict[tuple[str, int | None, str | None], float] = {
 SAFETY_RATIO_TARGET = 2.0
 SAFETY_RATIO_AT = 50
 SAFETY_SIZES = (4, 50, 200, 1000)
+#: ``aoc-kf-step``: the filtered step at most this many times the unfiltered one (issue 19).
+ESTIMATOR_RATIO_TARGET = 1.10
+#: Alternating blocks of the ``aoc-kf-step`` case: each method's samples are spread over them.
+ESTIMATOR_BLOCKS = 5
 #: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
 SLOPE_TARGET = 1.2
 DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
@@ -324,6 +333,35 @@ def bench_aoc_step(
         stepper = _TeamStepper(n)
         times = _times(stepper.step, runs, 1, budget_s)
         out.append(_record("aoc-step", n, "gaussian_mixture", times))
+    return out
+
+
+def estimator_record(n: int, filtered: Sequence[float], unfiltered: Sequence[float]) -> dict:
+    """One ``aoc-kf-step`` row: the filtered step's median (min, max), the unfiltered one's,
+    their ratio against :data:`ESTIMATOR_RATIO_TARGET` and the filtered time per robot."""
+    rec = _record("aoc-kf-step", n, "gaussian_mixture", filtered)
+    rec["unfiltered_median_s"] = statistics.median(unfiltered)
+    rec["ratio"] = rec["median_s"] / rec["unfiltered_median_s"]
+    rec["per_robot_s"] = rec["median_s"] / n
+    rec["target_ratio"] = ESTIMATOR_RATIO_TARGET
+    rec["met"] = rec["ratio"] <= ESTIMATOR_RATIO_TARGET
+    return rec
+
+
+def bench_estimator(
+    runs: int, sizes: Sequence[int] = STEP_SIZES, budget_s: float = 0.0
+) -> list[dict]:
+    """``aoc-kf`` and ``aoc`` steps of the ``aoc-step`` team, timed in alternating blocks (a
+    burst of the host's other work would otherwise land on one of them only)."""
+    out = []
+    for n in sizes:
+        steppers = {"aoc-kf": _TeamStepper(n, "aoc-kf"), "aoc": _TeamStepper(n, "aoc")}
+        times: dict[str, list[float]] = {m: [] for m in steppers}
+        per_block = max(1, math.ceil(runs / ESTIMATOR_BLOCKS))
+        for _ in range(ESTIMATOR_BLOCKS):
+            for method, stepper in steppers.items():
+                times[method] += _times(stepper.step, per_block, 1, budget_s / ESTIMATOR_BLOCKS)
+        out.append(estimator_record(n, times["aoc-kf"], times["aoc"]))
     return out
 
 
@@ -991,6 +1029,8 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += bench_cells(plan.runs, budget_s=plan.budget_s)
         elif case == "aoc-step":
             cases += bench_aoc_step(plan.runs, budget_s=plan.budget_s)
+        elif case == "aoc-kf-step":
+            cases += bench_estimator(plan.runs, budget_s=plan.budget_s)
         elif case == "cvt-step":
             cases += bench_cvt_step(plan.runs, budget_s=plan.budget_s)
         elif case == "reproduce":

@@ -1,0 +1,218 @@
+"""The report's section "Beyond the paper" (anchorcov.reports.beyond) and its fitted law.
+
+A tiny results directory in the sweep runner's format (short ``small`` runs, as
+``tests/test_reports.py`` writes them) holds ``noise``, ``dynamic-anchor`` and ``drift`` with
+the filtered method; the section's numbers are recomputed here from the stored summaries and
+per-state tables, and the law is checked against an exact power law.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from scipy import stats
+
+from anchorcov.experiments.reading import FinishedTask, PointSpec, ScenarioResults, load_results
+from anchorcov.reports import draw_figures, write_report
+from anchorcov.reports.figures.beyond import LAW_START_FRACTION, fit_regret_law
+from test_reports import _write_manifest, _write_scenario
+
+SIGMAS = (0.0, 0.3, 0.6)
+DRIFTS = (0.0, 2.0)
+
+
+@pytest.fixture(scope="module")
+def beyond(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    out = tmp_path_factory.mktemp("beyond")
+    scenarios = {
+        "noise": _write_scenario(
+            out,
+            "noise",
+            [],
+            [[("sensors.anchor_sigma", s)] for s in SIGMAS],
+            ("cvt", "aoc", "aoc-kf"),
+            (0, 1, 2),
+        ),
+        "dynamic-anchor": _write_scenario(
+            out,
+            "dynamic-anchor",
+            ["anchor.waypoints=[[-0.5, -0.5]]", "anchor.speed=0.1", "sensors.anchor_sigma=0.1"],
+            [[]],
+            ("aoc", "aoc-kf"),
+            (0, 1),
+        ),
+        "drift": _write_scenario(
+            out,
+            "drift",
+            ["sensors.anchor_sigma=0.5"],
+            [[("sensors.odometry_drift", d)] for d in DRIFTS],
+            ("aoc", "aoc-kf"),
+            (0, 1, 2),
+        ),
+    }
+    _write_manifest(out, {"package_version": "0.1.0", "scenarios": scenarios, "runs": []})
+    md, _ = write_report(out, draw_figures(out, ("png",)))
+    return out, md.read_text(encoding="utf-8")
+
+
+def _part(text: str, heading: str) -> str:
+    start = text.index(heading)
+    end = text.find("\n#", start + len(heading))
+    return text[start : end if end >= 0 else len(text)]
+
+
+def _pm(v: np.ndarray) -> str:
+    return f"{v.mean():.3g} ± {np.std(v, ddof=1):.2g}"
+
+
+def test_the_noise_table_is_the_stored_summaries(beyond: tuple[Path, str]) -> None:
+    out, text = beyond
+    part = _part(text, "### Anchor noise")
+    data = load_results(out).scenarios["noise"]
+    regrets = {}
+    for k, sigma in enumerate(SIGMAS):
+        row = next(line for line in part.splitlines() if line.startswith(f"| {sigma:g} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        for j, method in enumerate(("cvt", "aoc", "aoc-kf"), start=1):
+            v = np.array([t.summary["final_regret"] for t in data.tasks_for(method, k)])
+            assert cells[j] == _pm(v)
+            regrets[method, k] = v
+        assert cells[4] == f"{regrets['aoc', k].mean() / regrets['aoc-kf', k].mean():.3g}"
+    top = regrets["aoc", 2].mean() / regrets["aoc-kf", 2].mean()
+    assert f"mean r(T) is {top:.3g}× lower" in part
+    assert ("target ≥ 10×: met" in part) == (top >= 10)
+    # σ_AP = 0: the filter is the recursive mean of exact detections, the same as AOC.
+    assert np.array_equal(regrets["aoc", 0], regrets["aoc-kf", 0])
+    assert "differ by at most 0 (relative, 3 paired seeds" in part
+
+
+def test_the_law_is_an_independent_least_squares_fit(beyond: tuple[Path, str]) -> None:
+    out, text = beyond
+    part = _part(text, "### Anchor noise")
+    for method, label in (("aoc", "AOC (consensus)"), ("aoc-kf", "AOC (filtered anchor)")):
+        rows = []
+        for k in (1, 2):
+            for seed in (0, 1, 2):
+                table = pq.read_table(out / "noise" / "tasks" / method / f"p{k}-s{seed}.parquet")
+                r = table.column("cumulative_regret").to_numpy()
+                t = np.arange(r.size)
+                keep = (t >= LAW_START_FRACTION * (r.size - 1)) & (t > 0) & (r > 0)
+                rows += [(1.0, math.log(SIGMAS[k]), math.log(ti), math.log(ri))
+                         for ti, ri in zip(t[keep], r[keep], strict=True)]  # fmt: skip
+        x = np.array(rows)
+        (log_c, a, b), *_ = np.linalg.lstsq(x[:, :3], x[:, 3], rcond=None)
+        line = next(s for s in part.splitlines() if s.startswith(f"- {label}: R(T) ≈"))
+        assert f"{math.exp(log_c):.3g} · σ^{a:.2f} · T^{b:.2f}" in line
+        lo, hi = map(float, re.search(r"b ∈ \[([-\d.]+), ([-\d.]+)\]", line).groups())
+        assert lo <= round(b, 2) <= hi and "6 trials at σ_AP = 0.3, 0.6 m" in line
+
+
+def _synthetic(tmp_path: Path, law: tuple[float, float, float], scatter: float) -> ScenarioResults:
+    """A noise sweep whose every trial's R(T) is c σ^a T^b times exp(trial offset)."""
+    c, a, b = law
+    rng = np.random.default_rng(1)
+    points, tasks = [], []
+    for k, sigma in enumerate((0.5, 1.0, 2.0)):
+        points.append(PointSpec(k, "", (), {"sensors": {"anchor_sigma": sigma}}))
+        for seed in range(4):
+            t = np.arange(41, dtype=np.float64)
+            r = c * sigma**a * t**b * math.exp(scatter * rng.standard_normal())
+            path = tmp_path / f"p{k}-s{seed}.parquet"
+            pq.write_table(pa.table({"step": t.astype(np.int64), "cumulative_regret": r}), path)
+            tasks.append(FinishedTask("noise", "aoc", k, seed, {}, path))
+    return ScenarioResults("noise", {}, ["aoc"], list(range(4)), points, tasks)
+
+
+def test_the_law_recovers_an_exact_power_law_with_an_interval_of_zero_width(tmp_path: Path):
+    law = fit_regret_law(_synthetic(tmp_path, (3.0, 1.7, 0.4), 0.0), "aoc")
+    assert law is not None
+    assert (math.exp(law.log_c), law.a, law.b) == pytest.approx((3.0, 1.7, 0.4), rel=1e-9)
+    assert law.a_ci == pytest.approx((1.7, 1.7), rel=1e-9) and law.rms < 1e-9
+    assert (law.trials, law.points) == (12, 12 * 21)
+
+
+def test_trial_scatter_widens_the_interval_around_the_exponents(tmp_path: Path):
+    law = fit_regret_law(_synthetic(tmp_path, (3.0, 1.7, 0.4), 0.3), "aoc")
+    assert law is not None
+    # A per-trial factor moves the level, not the slope in T: b stays exact, a gets an interval.
+    assert law.b_ci == pytest.approx((0.4, 0.4), rel=1e-9)
+    assert law.a_ci[0] < law.a < law.a_ci[1] and law.a_ci[1] - law.a_ci[0] > 0.05
+    assert fit_regret_law(_synthetic(tmp_path, (3.0, 1.7, 0.4), 0.0), "aoc-kf") is None
+
+
+def test_the_centre_lag_is_the_team_centre_to_the_true_anchor(beyond: tuple[Path, str]) -> None:
+    out, text = beyond
+    part = _part(text, "### Moving anchor")
+    means = {}
+    for method, label in (("aoc", "AOC (consensus)"), ("aoc-kf", "AOC (filtered anchor)")):
+        lags = []
+        for seed in (0, 1):
+            table = pq.read_table(out / "dynamic-anchor" / "tasks" / method / f"p0-s{seed}.parquet")
+            x = np.array(table.column("x").to_pylist()).mean(axis=1)
+            y = np.array(table.column("y").to_pylist()).mean(axis=1)
+            ax, ay = (table.column(c).to_numpy() for c in ("anchor_x", "anchor_y"))
+            lags.append(np.hypot(x - ax, y - ay)[1:].mean())
+        row = next(s for s in part.splitlines() if s.startswith(f"| {label} |"))
+        assert row.split("|")[4].strip() == f"{np.mean(lags):.3g} ± {np.std(lags, ddof=1):.2g}"
+        means[method] = np.mean(lags)
+    assert f"mean centre lag {means['aoc-kf']:.3g} m against {means['aoc']:.3g} m" in part
+
+
+def test_the_drift_sweep_says_where_filtering_stops_helping(beyond: tuple[Path, str]) -> None:
+    out, text = beyond
+    part = _part(text, "### Odometry drift")
+    data = load_results(out).scenarios["drift"]
+    stops = None
+    for k, drift in enumerate(DRIFTS):
+        a, b = (
+            np.array([t.summary["final_regret"] for t in data.tasks_for(m, k)])
+            for m in ("aoc", "aoc-kf")
+        )
+        p = stats.ttest_rel(a, b, alternative="greater").pvalue
+        row = next(s for s in part.splitlines() if s.startswith(f"| {drift:g} |"))
+        assert row.split("|")[5].strip() == f"{p:.2g}"
+        if stops is None and p >= 0.05:
+            stops = drift
+    if stops is None:
+        assert "lowers the final regret significantly at every drift swept" in part
+    else:
+        assert f"Filtering stops helping at drift {stops:g} m/√s" in part
+
+
+def test_the_filter_figures_are_in_the_section_and_not_beside_the_papers(beyond):
+    out, text = beyond
+    section = text[text.index("## Beyond the paper") : text.index("## Boundary agreement")]
+    experiments = text[text.index("## Experiments") :]
+    for name in ("noise_filter_regret", "noise_filter_growth", "dynamic-anchor_filter_tracking"):
+        assert f"(figures/{name}.png)" in section and name not in experiments
+        assert (out / "figures" / f"{name}.png").is_file()
+    assert "(figures/drift_filter_regret.png)" in section
+    assert "(figures/noise_regret.png)" in experiments  # the paper's Fig. 9 stays where it was
+
+
+def test_the_section_is_absent_without_its_experiments(tmp_path: Path) -> None:
+    """noise and dynamic-anchor without the filtered method: no section, no filter figure."""
+    scenarios = {
+        "noise": _write_scenario(
+            tmp_path, "noise", [], [[("sensors.anchor_sigma", 0.3)]], ("aoc",), (0,)
+        ),
+        "dynamic-anchor": _write_scenario(
+            tmp_path,
+            "dynamic-anchor",
+            ["anchor.waypoints=[[-0.5, -0.5]]", "anchor.speed=0.1"],
+            [[]],
+            ("aoc",),
+            (0,),
+        ),
+    }
+    _write_manifest(tmp_path, {"package_version": "0.1.0", "scenarios": scenarios, "runs": []})
+    figures = draw_figures(tmp_path, ("png",))
+    md, _ = write_report(tmp_path, figures)
+    text = md.read_text(encoding="utf-8")
+    assert "Beyond the paper" not in text and not any("_filter_" in f.name for f in figures)
