@@ -146,22 +146,32 @@ def test_trial_scatter_widens_the_interval_around_the_exponents(tmp_path: Path):
     assert fit_regret_law(_synthetic(tmp_path, (3.0, 1.7, 0.4), 0.0), "aoc-kf") is None
 
 
-def test_the_centre_lag_is_the_team_centre_to_the_true_anchor(beyond: tuple[Path, str]) -> None:
+def test_the_centre_lag_is_the_team_centre_behind_the_true_anchor(beyond) -> None:
+    """Lag along the anchor's motion and distance, from the stored true positions and anchor;
+    the verdict's paired test recomputed with scipy."""
     out, text = beyond
     part = _part(text, "### Moving anchor")
-    means = {}
+    lags = {}
     for method, label in (("aoc", "AOC (consensus)"), ("aoc-kf", "AOC (filtered anchor)")):
-        lags = []
+        behind, dist = [], []
         for seed in (0, 1):
             table = pq.read_table(out / "dynamic-anchor" / "tasks" / method / f"p0-s{seed}.parquet")
             x = np.array(table.column("x").to_pylist()).mean(axis=1)
             y = np.array(table.column("y").to_pylist()).mean(axis=1)
             ax, ay = (table.column(c).to_numpy() for c in ("anchor_x", "anchor_y"))
-            lags.append(np.hypot(x - ax, y - ay)[1:].mean())
-        row = next(s for s in part.splitlines() if s.startswith(f"| {label} |"))
-        assert row.split("|")[4].strip() == f"{np.mean(lags):.3g} ± {np.std(lags, ddof=1):.2g}"
-        means[method] = np.mean(lags)
-    assert f"mean centre lag {means['aoc-kf']:.3g} m against {means['aoc']:.3g} m" in part
+            # The anchor moves at constant speed towards (-0.5, -0.5) from (0, 0) and stops.
+            u = -np.array([1.0, 1.0]) / math.sqrt(2)
+            moves = [k for k in range(1, x.size - 1) if (ax[k + 1], ay[k + 1]) != (ax[k], ay[k])]
+            behind.append(-np.mean([(x[k] - ax[k]) * u[0] + (y[k] - ay[k]) * u[1] for k in moves]))
+            dist.append(np.hypot(x - ax, y - ay)[1:].mean())
+        cells = next(s for s in part.splitlines() if s.startswith(f"| {label} |")).split("|")
+        assert cells[4].strip() == f"{np.mean(behind):.3g} ± {np.std(behind, ddof=1):.2g}"
+        assert cells[5].strip() == f"{np.mean(dist):.3g} ± {np.std(dist, ddof=1):.2g}"
+        lags[method] = np.array(behind)
+    p = stats.ttest_rel(lags["aoc-kf"], lags["aoc"], alternative="greater").pvalue
+    assert f"mean lag {lags['aoc-kf'].mean():.3g} m against {lags['aoc'].mean():.3g} m" in part
+    assert f"larger with p = {p:.2g}" in part
+    assert f"met unless p < 0.05: {'not met' if p < 0.05 else 'met'})" in part
 
 
 def test_the_drift_sweep_says_where_filtering_stops_helping(beyond: tuple[Path, str]) -> None:

@@ -10,8 +10,8 @@ ran):
   ``R(T) ≈ c · σ^a · T^b`` with bootstrap intervals for AOC and the filtered method, and the
   issue's targets (≥ :data:`GAIN_TARGET` × lower r(T) at the largest σ_AP, exponent ≤
   :data:`EXPONENT_TARGET` at every σ_AP, the same results at σ_AP = 0);
-- ``dynamic-anchor``: r(T), R(T) and the team centre's lag behind the true anchor, with and
-  without the filter;
+- ``dynamic-anchor``: r(T), R(T) and the team centre's lag behind the moving anchor, with and
+  without the filter (no worse: the paired lag difference not significantly positive);
 - ``drift``: r(T) of both against the odometry drift, and the drift from which the filtered
   final regret is no longer significantly lower (a paired one-sided t-test over seeds).
 """
@@ -48,7 +48,8 @@ EXPONENT_TARGET = 0.5
 # "The filter changes nothing at σ_AP = 0": paired final regrets equal to this relative tolerance.
 IDENTICAL_RTOL = 1e-9
 BASELINE = "aoc"
-# The drift sweep: filtering helps where the paired test finds its final regret lower at this level.
+# Paired one-sided t-tests over seeds at this level: on the drift sweep, whether the filter still
+# lowers the final regret; on dynamic-anchor, whether it lags more than AOC.
 SIGNIFICANCE = 0.05
 
 
@@ -69,18 +70,23 @@ def _mean(data: ScenarioResults, method: str, point: int, key: str = "final_regr
     return float(v.mean()) if v.size else math.nan
 
 
+def _greater_p(diff: np.ndarray) -> float:
+    """p of a one-sided t-test that the mean of paired differences ``diff`` is above 0 (NaN
+    with fewer than two; 0 or 1 for a constant positive or non-positive difference)."""
+    if diff.size < 2:
+        return math.nan
+    if np.ptp(diff) == 0:
+        return 0.0 if diff[0] > 0 else 1.0
+    return float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
+
+
 def _lower_p(data: ScenarioResults, point: int) -> float:
     """p of a paired one-sided t-test that the filtered final regret is below AOC's, over the
     seeds both finished at ``point`` (NaN with fewer than two)."""
     a = {t.seed: t.value("final_regret") for t in data.tasks_for(BASELINE, point)}
     b = {t.seed: t.value("final_regret") for t in data.tasks_for(FILTERED, point)}
     seeds = sorted(s for s in set(a) & set(b) if math.isfinite(a[s]) and math.isfinite(b[s]))
-    if len(seeds) < 2:
-        return math.nan
-    diff = np.array([a[s] - b[s] for s in seeds])
-    if np.ptp(diff) == 0:
-        return 0.0 if diff[0] > 0 else 1.0
-    return float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
+    return _greater_p(np.array([a[s] - b[s] for s in seeds]))
 
 
 def _met(ok: bool) -> str:
@@ -176,33 +182,46 @@ def _anchor_part(data: ScenarioResults, figures: Sequence[FigureFile]) -> list[s
     lines = [
         "### Moving anchor (`dynamic-anchor`)",
         "",
-        "The lag is the distance from the team's centre (the mean of the true positions) to the "
-        "true anchor, averaged over the run's states after the first: for a uniform density and "
-        "equal cells the team at its centroids is centred on the workspace it realises, so this "
-        "is the agreed workspace's lag behind the anchor, plus the team's own.",
+        "The team's centre is the mean of the true positions: for a uniform density and equal "
+        "cells a team at its centroids is centred on the workspace it realises, so the centre "
+        "follows the agreed workspace, plus the team's own lag (CVT, on the true workspace, "
+        "shows that part). The lag is the centre's distance behind the anchor along its motion, "
+        "over the states from which the anchor moves on; the distance is ‖centre − anchor‖ over "
+        "every state after the first.",
         "",
-        "| method | final r | R(T) | centre lag (m) | n trials |",
-        "|---|---|---|---|---|",
+        "| method | final r | R(T) | lag behind the moving anchor (m) | centre distance (m) "
+        "| n trials |",
+        "|---|---|---|---|---|---|",
     ]
-    lag: dict[str, np.ndarray] = {}
+    lags: dict[str, dict[int, tuple[float, float]]] = {}
     for method in data.run_methods():
         tasks = data.tasks_for(method)
-        lag[method] = np.array([centre_lag(t) for t in tasks if t.has_series])
+        lags[method] = {t.seed: centre_lag(t) for t in tasks if t.has_series}
+        lag = np.array([v[0] for v in lags[method].values()])
+        dist = np.array([v[1] for v in lags[method].values()])
         lines.append(
             f"| {method_label(method)} | {pm(values(tasks, 'final_regret'), 3)} | "
-            f"{pm(values(tasks, 'cumulative_regret'), 3)} | {pm(lag[method], 3)} | {len(tasks)} |"
+            f"{pm(values(tasks, 'cumulative_regret'), 3)} | {pm(lag, 3)} | {pm(dist, 3)} "
+            f"| {len(tasks)} |"
         )
     lines.append("")
-    if BASELINE in lag:
+    if BASELINE in lags:
         r_kf, r_aoc = (
             values(data.tasks_for(m), "final_regret").mean() for m in (FILTERED, BASELINE)
         )
-        l_kf, l_aoc = lag[FILTERED].mean(), lag[BASELINE].mean()
+        seeds = sorted(set(lags[FILTERED]) & set(lags[BASELINE]))
+        worse = np.array([lags[FILTERED][s][0] - lags[BASELINE][s][0] for s in seeds])
+        worse = worse[np.isfinite(worse)]
+        p = _greater_p(worse)
+        l_kf = np.nanmean([lags[FILTERED][s][0] for s in seeds]) if seeds else math.nan
+        l_aoc = np.nanmean([lags[BASELINE][s][0] for s in seeds]) if seeds else math.nan
         lines += [
             f"Target (issue 19): {method_label(FILTERED)} no worse than "
             f"{method_label(BASELINE)}: mean final regret {r_kf:.3g} against {r_aoc:.3g} "
-            f"({_met(bool(r_kf <= r_aoc))}), mean centre lag {l_kf:.3g} m against {l_aoc:.3g} m "
-            f"({_met(bool(l_kf <= l_aoc))}).",
+            f"({_met(bool(r_kf <= r_aoc))}); mean lag {l_kf:.3g} m against {l_aoc:.3g} m, "
+            f"paired difference {worse.mean() if worse.size else math.nan:+.2g} m over "
+            f"{worse.size} seeds, larger with p = {p:.2g} (one-sided paired t-test; met unless "
+            f"p < {SIGNIFICANCE:g}: {_met(not p < SIGNIFICANCE)}).",
             "",
         ]
     return lines + _figures(figures, data.name)

@@ -130,11 +130,26 @@ def fit_regret_law(data: ScenarioResults, method: str) -> RegretLaw | None:
     coef = _solve(every)
     design = np.column_stack([np.ones(every.shape[0]), every[:, 0], every[:, 1]])
     rms = float(np.sqrt(np.mean((design @ coef - every[:, 2]) ** 2)))
+    # The bootstrap on each trial's normal equations: a resample's X^T X and X^T y are the
+    # count-weighted sums of its trials' (the same least squares, 3 x 3 solves instead of
+    # thousands of row-wise fits).
+    trials = [r for g in groups for r in g]
+    gram = np.empty((len(trials), 3, 3))
+    moment = np.empty((len(trials), 3))
+    for k, rows in enumerate(trials):
+        x = np.column_stack([np.ones(rows.shape[0]), rows[:, 0], rows[:, 1]])
+        gram[k], moment[k] = x.T @ x, x.T @ rows[:, 2]
     rng = np.random.default_rng(LAW_SEED)
-    boot = np.empty((LAW_RESAMPLES, 3))
-    for k in range(LAW_RESAMPLES):
-        picked = [g[i] for g in groups for i in rng.integers(0, len(g), len(g))]
-        boot[k] = _solve(np.concatenate(picked))
+    counts = np.zeros((LAW_RESAMPLES, len(trials)))
+    start = 0
+    for g in groups:
+        picks = rng.integers(0, len(g), (LAW_RESAMPLES, len(g)))
+        for j in range(len(g)):
+            counts[:, start + j] = (picks == j).sum(axis=1)
+        start += len(g)
+    boot = np.linalg.solve(
+        np.einsum("rk,kij->rij", counts, gram), np.einsum("rk,ki->ri", counts, moment)[..., None]
+    )[..., 0]
     tail = 100 * (1 - LAW_LEVEL) / 2
     lo, hi = np.percentile(boot, [tail, 100 - tail], axis=0)
     return RegretLaw(
@@ -166,10 +181,24 @@ def centre_lag_series(task: FinishedTask) -> FloatArray:
     return np.hypot(*(centre - anchor).T)
 
 
-def centre_lag(task: FinishedTask) -> float:
-    """The mean of :func:`centre_lag_series` over the run's states after the first (m)."""
-    lag = centre_lag_series(task)
-    return float(lag[1:].mean()) if lag.size > 1 else math.nan
+def centre_lag(task: FinishedTask) -> tuple[float, float]:
+    """``(lag, distance)`` of the team's centre behind the true anchor, both in metres over
+    the states after the first: ``lag`` is the mean of ``−(p̄ − p_AP) · u`` over the states
+    from which the anchor moves on (``u`` its direction of motion to the next state; positive:
+    behind; NaN for an anchor that never moves), ``distance`` the mean of
+    :func:`centre_lag_series`."""
+    robots = task.robots()
+    centre = np.column_stack([robots["x"].mean(axis=1), robots["y"].mean(axis=1)])
+    anchor = np.column_stack([task.series["anchor_x"], task.series["anchor_y"]])
+    if centre.shape[0] < 2:
+        return math.nan, math.nan
+    step = np.diff(anchor, axis=0)
+    speed = np.hypot(*step.T)
+    moving = np.flatnonzero(speed > 0)
+    moving = moving[moving >= 1]
+    ahead = np.einsum("ij,ij->i", (centre - anchor)[moving], step[moving] / speed[moving, None])
+    lag = float(-ahead.mean()) if moving.size else math.nan
+    return lag, float(np.hypot(*(centre - anchor)[1:].T).mean())
 
 
 # --- figures --------------------------------------------------------------------------------
