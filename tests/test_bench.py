@@ -569,15 +569,17 @@ def test_the_filtered_step_case_reports_its_ratio_to_the_unfiltered_step() -> No
     with the target ×1.1 at every N, and the table's ratio column."""
     from anchorcov.bench import ESTIMATOR_RATIO_TARGET, estimator_record
 
-    fast = estimator_record(50, [1.0e-4, 1.05e-4, 1.2e-4], [1.0e-4] * 3)
+    fast = estimator_record(50, [1.0e-4, 1.05e-4, 1.2e-4], [1.0e-4] * 3, ([2.0] * 3, [1.6] * 3))
     slow = estimator_record(4, [2e-5, 3e-5, 4e-5], [2e-5] * 3)
     assert fast["ratio"] == pytest.approx(1.05) and fast["met"] is True
     assert slow["ratio"] == pytest.approx(1.5) and slow["met"] is False
     assert fast["target_ratio"] == slow["target_ratio"] == ESTIMATOR_RATIO_TARGET == 1.1
     assert fast["per_robot_s"] == pytest.approx(1.05e-4 / 50)
     row = next(r for r in table_rows({"cases": [fast, slow], "slopes": []}) if r[1] == "50")
-    assert (
-        row[0] == "aoc-kf-step" and row[7] == "×1.05 of unfiltered 100.0 µs, 2.1 µs/robot, ≤ ×1.1 ✓"
+    assert fast["exact_anchor_ratio"] == pytest.approx(1.25) and "exact_anchor_ratio" not in slow
+    assert row[0] == "aoc-kf-step"
+    assert row[7] == (
+        "×1.05 of unfiltered 100.0 µs, 2.1 µs/robot, ×1.25 with exact detections, ≤ ×1.1 ✓"
     )
     # Beside aoc-step, before the slow cases.
     assert CASES.index("aoc-kf-step") == CASES.index("aoc-step") + 1
@@ -588,12 +590,14 @@ def test_the_filtered_step_case_steps_both_teams(monkeypatch) -> None:
     made: list[str] = []
     real = bench._TeamStepper
 
-    def counting(n: int, method: str = "aoc") -> object:
-        made.append(method)
-        return real(n, method)
+    def counting(n: int, method: str = "aoc", overrides=()) -> object:
+        made.append((method, tuple(overrides)))
+        return real(n, method, overrides)
 
     monkeypatch.setattr(bench, "_TeamStepper", counting)
     (rec,) = bench.bench_estimator(2, sizes=(4,))
-    assert sorted(made) == ["aoc", "aoc-kf"]
+    exact = ("sensors.anchor_sigma=0",)
+    assert sorted(made) == [("aoc", ()), ("aoc", exact), ("aoc-kf", ()), ("aoc-kf", exact)]
     assert rec["case"] == "aoc-kf-step" and rec["n"] == 4
-    assert rec["runs"] == bench.ESTIMATOR_BLOCKS and np.isfinite(rec["ratio"]) and rec["ratio"] > 0
+    assert rec["runs"] == bench.ESTIMATOR_BLOCKS
+    assert all(np.isfinite(rec[k]) and rec[k] > 0 for k in ("ratio", "exact_anchor_ratio"))

@@ -14,7 +14,8 @@ repetitions):
    ``aoc-kf-step``: the same step of the same team with each robot's anchor estimate filtered
    (method ``aoc-kf``, docs/estimator.md), beside the unfiltered step timed in the same case, in
    alternating blocks so that the host's other work falls on both alike; the ratio filtered /
-   unfiltered against :data:`ESTIMATOR_RATIO_TARGET` at every N.
+   unfiltered against :data:`ESTIMATOR_RATIO_TARGET` at every N, and the same ratio with exact
+   detections, where both teams take the same path: the filter's own cost.
 3. ``cvt-step``: one global (GPS) Lloyd step for the same N and density: one diagram, every
    centroid, every robot moves.
 4. ``reproduce``: wall time of ``anchorcov reproduce --trials 10`` (``--quick``: 2 trials) in a
@@ -126,7 +127,7 @@ SAFETY_SIZES = (4, 50, 200, 1000)
 #: ``aoc-kf-step``: the filtered step at most this many times the unfiltered one (issue 19).
 ESTIMATOR_RATIO_TARGET = 1.10
 #: Alternating blocks of the ``aoc-kf-step`` case: each method's samples are spread over them.
-ESTIMATOR_BLOCKS = 5
+ESTIMATOR_BLOCKS = 20
 #: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
 SLOPE_TARGET = 1.2
 DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
@@ -294,13 +295,13 @@ class _TeamStepper:
     """One steady-state AOC team, stepped exactly as the engine does: the batched team and the
     world in one compiled call per step (:class:`~anchorcov.sim.fused.FusedStep`)."""
 
-    def __init__(self, n: int, method: str = "aoc") -> None:
+    def __init__(self, n: int, method: str = "aoc", overrides: Sequence[str] = ()) -> None:
         from .agent.team import BatchedTeam
         from .experiments.runner import prepare
         from .sim.fused import FusedStep
         from .sim.network import neighbours
 
-        s = team_scenario(n)
+        s = team_scenario(n, overrides=overrides)
         self.trial = prepare(s, method, 0)
         spec = self.trial.spec
         self.team = BatchedTeam(
@@ -336,32 +337,53 @@ def bench_aoc_step(
     return out
 
 
-def estimator_record(n: int, filtered: Sequence[float], unfiltered: Sequence[float]) -> dict:
+def estimator_record(
+    n: int,
+    filtered: Sequence[float],
+    unfiltered: Sequence[float],
+    exact: tuple[Sequence[float], Sequence[float]] | None = None,
+) -> dict:
     """One ``aoc-kf-step`` row: the filtered step's median (min, max), the unfiltered one's,
-    their ratio against :data:`ESTIMATOR_RATIO_TARGET` and the filtered time per robot."""
+    their ratio against :data:`ESTIMATOR_RATIO_TARGET` and the filtered time per robot;
+    ``exact``: (filtered, unfiltered) times of the same team with exact anchor detections, whose
+    ratio is the filter's own cost (both teams then take the same path)."""
     rec = _record("aoc-kf-step", n, "gaussian_mixture", filtered)
     rec["unfiltered_median_s"] = statistics.median(unfiltered)
     rec["ratio"] = rec["median_s"] / rec["unfiltered_median_s"]
     rec["per_robot_s"] = rec["median_s"] / n
     rec["target_ratio"] = ESTIMATOR_RATIO_TARGET
     rec["met"] = rec["ratio"] <= ESTIMATOR_RATIO_TARGET
+    if exact is not None:
+        rec["exact_anchor_ratio"] = statistics.median(exact[0]) / statistics.median(exact[1])
     return rec
 
 
 def bench_estimator(
     runs: int, sizes: Sequence[int] = STEP_SIZES, budget_s: float = 0.0
 ) -> list[dict]:
-    """``aoc-kf`` and ``aoc`` steps of the ``aoc-step`` team, timed in alternating blocks (a
-    burst of the host's other work would otherwise land on one of them only)."""
+    """``aoc-kf`` and ``aoc`` steps of the ``aoc-step`` team (σ_AP = 0.1 m), and of the same
+    team with exact detections (σ_AP = 0), timed in alternating blocks (a burst of the host's
+    other work would otherwise land on one of them only).
+
+    With noisy detections the two teams reach different steady states (the filtered workspace
+    settles, the unfiltered one jitters by σ_AP every step), so their ratio is the cost of the
+    filtered method as a user runs it; with exact ones they take the same path, and the ratio
+    is the filter's own arithmetic."""
+    exact = ("sensors.anchor_sigma=0",)
     out = []
     for n in sizes:
-        steppers = {"aoc-kf": _TeamStepper(n, "aoc-kf"), "aoc": _TeamStepper(n, "aoc")}
-        times: dict[str, list[float]] = {m: [] for m in steppers}
+        steppers = {
+            (m, e): _TeamStepper(n, m, exact if e else ())
+            for e in (False, True)
+            for m in ("aoc-kf", "aoc")
+        }
+        times: dict[tuple[str, bool], list[float]] = {k: [] for k in steppers}
         per_block = max(1, math.ceil(runs / ESTIMATOR_BLOCKS))
         for _ in range(ESTIMATOR_BLOCKS):
-            for method, stepper in steppers.items():
-                times[method] += _times(stepper.step, per_block, 1, budget_s / ESTIMATOR_BLOCKS)
-        out.append(estimator_record(n, times["aoc-kf"], times["aoc"]))
+            for key, stepper in steppers.items():
+                times[key] += _times(stepper.step, per_block, 1, budget_s / ESTIMATOR_BLOCKS)
+        pair = (times["aoc-kf", True], times["aoc", True])
+        out.append(estimator_record(n, times["aoc-kf", False], times["aoc", False], pair))
     return out
 
 
@@ -1101,6 +1123,8 @@ def table_rows(report: dict) -> list[list[str]]:
                 f"×{c['ratio']:.2f} of unfiltered {_seconds(c['unfiltered_median_s'])}, "
                 f"{_seconds(c['per_robot_s'])}/robot"
             )
+            if "exact_anchor_ratio" in c:
+                target += f", ×{c['exact_anchor_ratio']:.2f} with exact detections"
             if "target_ratio" in c:
                 target += f", ≤ ×{c['target_ratio']:g}"
         elif "ratio" in c:
