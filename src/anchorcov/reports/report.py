@@ -15,7 +15,9 @@ experiments it rests on ran; results of your own scenarios alone get no such sec
    step: the exponent is measured, not assumed.
 
 Each claim gets "holds" or "does not hold", with its numbers and its source (a sweep point
-without the methods a claim compares says so). The HTML
+without the methods a claim compares says so). Where the filtered anchor estimate (``aoc-kf``)
+ran on ``noise`` or ``dynamic-anchor``, or the ``drift`` sweep ran, the section "Beyond the
+paper" (:mod:`.beyond`) follows, with the figures of :mod:`.figures.beyond`. The HTML
 is converted here from the Markdown this module writes (headings, paragraphs, lists, tables,
 images), with every image embedded as a base64 data URI, so the file travels alone.
 """
