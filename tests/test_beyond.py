@@ -204,6 +204,9 @@ def test_the_filter_figures_are_in_the_section_and_not_beside_the_papers(beyond)
         assert (out / "figures" / f"{name}.png").is_file()
     assert "(figures/drift_filter_regret.png)" in section
     assert "(figures/noise_regret.png)" in experiments  # the paper's Fig. 9 stays where it was
+    # The paper's claims cite the paper's figures only.
+    claims = text[text.index("## The paper's claims") : text.index("## Beyond the paper")]
+    assert "figure `noise_regret`" in claims and "_filter_" not in claims
 
 
 def test_the_section_is_absent_without_its_experiments(tmp_path: Path) -> None:

@@ -136,7 +136,8 @@ class _Context:
 
     def __init__(self, results: Results, figures: Sequence[FigureFile]) -> None:
         self.results = results
-        self.figures = figures
+        # The paper's claims cite the paper's figures, not the filtered anchor's.
+        self.figures = [f for f in figures if FILTER_TAG not in f.name]
 
     def figure(self, scenario: str, suffix: str = "") -> str:
         names = [f.name for f in self.figures if f.scenario == scenario]
