@@ -15,7 +15,9 @@ experiments it rests on ran; results of your own scenarios alone get no such sec
    step: the exponent is measured, not assumed.
 
 Each claim gets "holds" or "does not hold", with its numbers and its source (a sweep point
-without the methods a claim compares says so). The HTML
+without the methods a claim compares says so). Where the filtered anchor estimate (``aoc-kf``)
+ran on ``noise`` or ``dynamic-anchor``, or the ``drift`` sweep ran, the section "Beyond the
+paper" (:mod:`.beyond`) follows, with the figures of :mod:`.figures.beyond`. The HTML
 is converted here from the Markdown this module writes (headings, paragraphs, lists, tables,
 images), with every image embedded as a base64 data URI, so the file travels alone.
 """
@@ -33,13 +35,16 @@ import numpy as np
 from scipy import stats
 
 from ..experiments.reading import FinishedTask, PointSpec, Results, ScenarioResults, load_results
+from ._numbers import pm as _pm
+from ._numbers import values as _values
+from .beyond import beyond_section
 from .figures import (
+    FILTER_TAG,
     PAPER_FIGURES,
     FigureFile,
     draw_figures,
     growth_method,
     method_label,
-    nan_mean_std,
     noise_growth,
 )
 from .summary import scenario_summary
@@ -71,23 +76,6 @@ _COLUMNS = (
 
 
 # --- numbers ----------------------------------------------------------------------------------
-
-
-def _values(tasks: Sequence[FinishedTask], key: str) -> np.ndarray:
-    v = np.array([t.value(key) for t in tasks], dtype=np.float64)
-    return v[np.isfinite(v)]
-
-
-def _pm(values: np.ndarray, digits: int = 4) -> str:
-    """``mean ± std`` (sample std, ddof 1) or ``—`` without data."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return "—"
-    mean, std = nan_mean_std(v)
-    if v.size == 1:
-        return f"{float(mean):.{digits}g}"
-    return f"{float(mean):.{digits}g} ± {float(std):.2g}"
 
 
 def _pm_angle(values: np.ndarray) -> str:
@@ -148,7 +136,8 @@ class _Context:
 
     def __init__(self, results: Results, figures: Sequence[FigureFile]) -> None:
         self.results = results
-        self.figures = figures
+        # The paper's claims cite the paper's figures, not the filtered anchor's.
+        self.figures = [f for f in figures if FILTER_TAG not in f.name]
 
     def figure(self, scenario: str, suffix: str = "") -> str:
         names = [f.name for f in self.figures if f.scenario == scenario]
@@ -500,6 +489,7 @@ def _markdown(results: Results, figures: Sequence[FigureFile], root: Path) -> st
     if not results.scenarios:
         return "\n".join([*lines, "This directory records no scenario yet."])
     lines += _claims_section(ctx)
+    lines += beyond_section(results, figures)
     if finished:
         lines += [*_boundary_section(results), ""]
         lines += _safety_section(results)
@@ -526,7 +516,8 @@ def _markdown(results: Results, figures: Sequence[FigureFile], root: Path) -> st
             f"{', '.join(map(str, data.seeds))}; {len(data.points)} sweep point(s)).",
             "",
         ]
-        for fig in (f for f in figures if f.scenario == name):
+        # The filtered anchor's figures are shown in "Beyond the paper".
+        for fig in (f for f in figures if f.scenario == name and FILTER_TAG not in f.name):
             path = _report_image(fig)
             if path is not None:
                 rel = path.relative_to(root).as_posix()
