@@ -601,3 +601,24 @@ def test_the_filtered_step_case_steps_both_teams(monkeypatch) -> None:
     assert rec["case"] == "aoc-kf-step" and rec["n"] == 4
     assert rec["runs"] == bench.ESTIMATOR_BLOCKS
     assert all(np.isfinite(rec[k]) and rec[k] > 0 for k in ("ratio", "exact_anchor_ratio"))
+
+
+def test_the_safety_case_times_the_filter_itself_and_gives_it_a_slope() -> None:
+    """The ``safety-filter`` rows time the filter alone (``BatchedTeam.filter_commands``) at
+    each step the ``safety`` row times, and get a slope of their own."""
+    from anchorcov.bench import _SafeTeamStepper, bench_safety
+
+    safe = _SafeTeamStepper(4)
+    assert safe.filter_s == []  # the warm-up steps are not counted
+    safe.step()
+    safe.step()
+    assert len(safe.filter_s) == 2 and all(t > 0 for t in safe.filter_s)
+    rows = bench_safety(3, sizes=(4,))
+    assert [r["case"] for r in rows] == ["safety", "safety-filter"]
+    assert rows[1]["runs"] >= 3 and rows[1]["median_s"] <= rows[0]["max_s"]
+    fake = [
+        {"case": "safety-filter", "n": n, "density": "gaussian_mixture", "median_s": 1e-6 * n}
+        for n in (200, 1000)
+    ]
+    (slope,) = slopes(fake)
+    assert slope["case"] == "safety-filter" and slope["slope"] == pytest.approx(1.0)

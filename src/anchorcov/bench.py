@@ -38,7 +38,9 @@ repetitions):
    being closed to it) at N = 4, 50, 200 and 1000 (the ``aoc-step``
    team: Gaussian mixture, disk graph from N = 200), beside the unfiltered ``aoc-step`` of the
    same team timed in the same case; the ratio filtered / unfiltered (target ≤ 2 at N = 50), the
-   time per robot, and the slope for N ≥ 200.
+   time per robot, and the slope for N ≥ 200. Its ``safety-filter`` rows are the filter's own
+   time within those steps (``BatchedTeam.filter_commands``), with their own slope: the
+   filtered step's also holds the batched path's gossip, whose ages are N × N.
 9. ``under-load``: ``aoc-step`` N = 4 and 50 and ``cells`` N = 1000 (both densities), each timed
    quietly and then while one busy pure-Python process per core (``os.cpu_count()``) competes;
    both medians and their ratio, loaded over quiet (a threaded kernel whose idle threads spin
@@ -430,9 +432,23 @@ class _SafeTeamStepper:
         self._graph = (
             neighbours(t.spec.graph, t.world.positions) if t.spec.graph in STATIC_GRAPHS else None
         )
+        #: Seconds spent in the filter itself (``BatchedTeam.filter_commands``) at each step.
+        self.filter_s: list[float] = []
+        team = getattr(self.stepper, "team", None)
+        if team is not None:
+            team.filter_commands = self._timed(team.filter_commands)
         self._k = 0
         for _ in range(3 if t.spec.graph == "complete" else 40):  # steady state, as _TeamStepper
             self.step()
+        self.filter_s.clear()
+
+    def _timed(self, call: Callable[..., None]) -> Callable[..., None]:
+        def timed(*args: Any, **kw: Any) -> None:
+            start = time.perf_counter()
+            call(*args, **kw)
+            self.filter_s.append(time.perf_counter() - start)
+
+        return timed
 
     def step(self) -> None:
         world, spec = self.trial.world, self.trial.spec
@@ -469,6 +485,12 @@ def bench_safety(
         filtered = _times(safe.step, runs, 1, budget_s)
         unfiltered = _times(_TeamStepper(n).step, runs, 1, budget_s)
         out.append(safety_record(n, filtered, unfiltered, safe.path))
+        if safe.filter_s:
+            # The filter's own time within those steps (the issue's "time per robot per
+            # step" of the filter): its slope apart from the batched path's.
+            rec = _record("safety-filter", n, "gaussian_mixture", safe.filter_s)
+            rec["per_robot_s"] = rec["median_s"] / n
+            out.append(rec)
     return out
 
 
@@ -1003,7 +1025,7 @@ def slopes(cases: Sequence[dict], from_n: int = DISK_FROM) -> list[dict]:
     out = []
     groups: dict[tuple[str, str], list[tuple[int, float]]] = {}
     for c in cases:
-        timed = c["case"] in ("cells", "aoc-step", "cvt-step", "safety")
+        timed = c["case"] in ("cells", "aoc-step", "cvt-step", "safety", "safety-filter")
         if c.get("n") and "median_s" in c and timed:
             groups.setdefault((c["case"], c["density"]), []).append((c["n"], c["median_s"]))
     for (case, density), pts in groups.items():
