@@ -8,17 +8,16 @@ STAMP := $(VENV)/.installed
 
 .PHONY: reproduce test lint warm clean
 
-# pip byte-compiles what it installs one file at a time, two thirds of the install's time on 2
-# cores; compileall does it on every core (-j 0), for anchorcov's sources too, which no import
-# writes where PYTHONDONTWRITEBYTECODE is set. Then the kernels are compiled ahead (`anchorcov
-# warm`, on every core), so that the first `make reproduce` or `make test` finds the kernel
-# cache warm. Both are only optimisations: if one fails, the commands compile what they need
-# themselves (and the tests say what is wrong).
+# anchorcov's own sources are byte-compiled after installing: no import writes them where
+# PYTHONDONTWRITEBYTECODE is set, and every process (the tests start some 150) would compile
+# them again. Then the kernels are compiled ahead (`anchorcov warm`), so that the first
+# `make reproduce` or `make test` finds the kernel cache warm. Both are only optimisations: if
+# one fails, the commands compile what they need themselves (and the tests say what is wrong).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --no-compile --upgrade pip
-	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
-	-$(BIN)/python -m compileall -qq -j 0 $(VENV)/lib src
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	-$(BIN)/python -m compileall -qq src
 	-$(BIN)/anchorcov warm --quiet
 	touch $(STAMP)
 
