@@ -213,3 +213,27 @@ def test_cvt_runs_on_the_robotarium_as_run_s_cvt():
     assert robo["final_cost"] == pytest.approx(ours["final_cost"], rel=0.02)
     assert np.abs(np.subtract(robo["final_positions"], ours["final_positions"])).max() < 0.03
     assert robo["robotarium_collision_steps"] == robo["robotarium_boundary_steps"] == 0
+
+
+def test_a_start_closer_than_a_robot_is_wide_is_refused_in_one_line(capsys):
+    """No testbed could place two robots closer than one is wide: seed 1 of `small` starts
+    robots 2 and 3 at 0.068 m in the arena (the Robotarium's robots are 0.11 m across), and
+    its certificate then spent 16 steps pushing them apart, each flagged as a collision. The
+    run is refused before it starts; the next seeds run without a flagged step."""
+    with pytest.raises(SystemExit) as exc:
+        main(["robotarium", "small", "--seed", "1", "--quiet"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert "robots 2 and 3 start 0.068 m apart" in err and "(0.110 m)" in err, err
+    assert "another --seed, or robots.positions" in err
+
+
+def test_the_start_check_against_analytic_gaps():
+    from anchorcov.robotarium.compat import RobotariumError
+    from anchorcov.robotarium.runner import _check_start
+
+    _check_start(np.array([[0.0, 0.11], [0.0, 0.0]]), 0.11)  # exactly a robot's width: placeable
+    _check_start(np.zeros((2, 1)), 0.11)  # a team of one
+    with pytest.raises(RobotariumError, match=r"robots 1 and 2 start 0\.050 m apart"):
+        _check_start(np.array([[0.0, 1.0, 1.0], [0.0, 0.0, 0.05]]), 0.11)

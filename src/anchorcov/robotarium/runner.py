@@ -67,6 +67,24 @@ def _min_distance(points: FloatArray) -> float:
     return float(np.hypot(points[0, i] - points[0, j], points[1, i] - points[1, j]).min())
 
 
+def _check_start(points: FloatArray, diameter: float) -> None:
+    """Refuse a start (arena metres, (2, N)) that puts two robots closer than a robot is wide:
+    no testbed could place them there, and the certificate would spend the first steps pushing
+    them apart, a collision the Robotarium flags at every one of those steps."""
+    n = points.shape[1]
+    if n < 2:
+        return
+    i, j = np.triu_indices(n, 1)
+    gaps = np.hypot(points[0, i] - points[0, j], points[1, i] - points[1, j])
+    k = int(np.argmin(gaps))
+    if gaps[k] < diameter:
+        raise RobotariumError(
+            f"start: robots {i[k]} and {j[k]} start {gaps[k]:.3f} m apart in the arena, closer "
+            f"than the Robotarium's robots are wide ({diameter:.3f} m); allowed: a start whose "
+            "robots are at least that far apart (another --seed, or robots.positions)"
+        )
+
+
 class RobotariumStepper:
     """:class:`~anchorcov.sim.engine.AgentStepper`'s step, then the Robotarium moves the
     robots (module docstring); it moves the world itself (its report's ``commands`` is None)."""
@@ -96,6 +114,7 @@ class RobotariumStepper:
         self.poses = np.array(self.robotarium.get_poses(), dtype=np.float64)
         self.barrier_failures = 0
         self.min_separation = _min_distance(self.poses[:2])
+        _check_start(self.poses[:2], sim.robot_diameter)
 
     @property
     def messages(self) -> tuple[int, int]:
