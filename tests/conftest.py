@@ -36,3 +36,30 @@ def cli_here(capfd: pytest.CaptureFixture[str]) -> Callable[..., subprocess.Comp
         return subprocess.CompletedProcess(["anchorcov", *args], code, out, err)
 
     return run
+
+
+# The longest tests (each 10-30 s: a run with an empty cache, team launches, wall-clock fleets),
+# started first: `make test` spreads the suite over the cores, and one of these drawn last would
+# keep a core busy after the others ran out of work. Only an order; a name that no longer
+# matches moves nothing.
+_LONGEST_FIRST = (
+    "tests/test_first_use.py::",
+    "tests/test_runtime.py::test_a_restarted_robot_rejoins",
+    "tests/test_node.py::test_fleet_converges",
+    "tests/test_runtime.py::test_a_recording_of_an_earlier_run",
+    "tests/test_runtime.py::test_a_rogue_without_the_team_key",
+    "tests/test_warm.py::test_warm_writes_its_profile",
+    "tests/test_runtime.py::test_the_team_converges_under_message_loss",
+    "tests/test_runtime.py::test_launch_equals_run_on_a_ring",
+    "tests/test_limits.py::test_the_memory_estimate_bounds_a_real_run",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        for k, prefix in enumerate(_LONGEST_FIRST):
+            if item.nodeid.startswith(prefix):
+                return k
+        return len(_LONGEST_FIRST)
+
+    items.sort(key=rank)  # stable: every other test keeps its place
