@@ -432,3 +432,30 @@ def test_fleet_converges_as_run_does_with_loss() -> None:
     assert sum(n["dropped_at_sender"] for n in got["nodes"]) > 0
     for key in ("final_cost", "optimal_cost", "final_regret", "agreed_radius", "seed"):
         assert key in ref and key in got
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        # Refused before a session opens: the process ends after its one line (it hung with
+        # the session's threads alive when the name was refused after the session opened).
+        (["node", "--scenario", "small", "--id", "0", "--odom-topic", "1bad"], "1bad"),
+        # A held detection would count as new at every tick (no predict-only step yet).
+        (["node", "--scenario", "small", "--id", "0", "--method", "aoc-kf"],
+         "estimator.kind 'kalman' (method 'aoc-kf') is not supported yet"),
+        (["fleet", "small", "--method", "aoc-kf"], "--method aoc or aoc-nc only"),
+        # Its cost is measured around the anchor's start.
+        (["fleet", "dynamic-anchor"], "fleet: the anchor must be static"),
+    ],
+    ids=["bad-topic", "node-estimator", "fleet-estimator", "fleet-moving-anchor"],
+)  # fmt: skip
+def test_refusals_end_the_process_in_one_line(args: list[str], needle: str) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "anchorcov", *args, "--listen", f"tcp/127.0.0.1:{free_port()}"]
+        if args[0] == "node"
+        else [sys.executable, "-m", "anchorcov", *args],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2, (done.returncode, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], lines

@@ -94,22 +94,31 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
             return
         for st in msg.status:
             if st.message == "covering":
-                robot = int(st.hardware_id.rsplit("_", 1)[-1])
+                # Another tool's diagnostics on the same topic name no robot of the team.
+                tail = st.hardware_id.rsplit("_", 1)[-1]
+                if not tail.isdecimal() or int(tail) >= n:
+                    continue
+                robot = int(tail)
                 with lock:
                     covering.add(robot)
                     lock.notify_all()
 
-    subs = [
-        router.declare_subscriber(
-            ros_topic_key(
-                resolve_topic("coverage/diagnostics", default_namespace(opts.team, i)),
-                type_name=t.dds_name,
-                type_hash=t.hash,
-            ),
-            on_diagnostics,
-        )
-        for i in range(n)
-    ]
+    try:
+        subs = [
+            router.declare_subscriber(
+                ros_topic_key(
+                    resolve_topic("coverage/diagnostics", default_namespace(opts.team, i)),
+                    type_name=t.dds_name,
+                    type_hash=t.hash,
+                ),
+                on_diagnostics,
+            )
+            for i in range(n)
+        ]
+    except BaseException:
+        # A refusal (a team name no topic takes) must not leave the router's threads running.
+        router.close()
+        raise
     procs: dict[str, subprocess.Popen[str]] = {}
     outputs: dict[str, list[str]] = {}
     threads: list[threading.Thread] = []

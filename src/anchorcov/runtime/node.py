@@ -48,7 +48,7 @@ from ..agent.observation import Command, Observation
 from ..geometry import SE2, Uniform
 from . import rosmsg, wire
 from .neighbours import NeighbourTable, clock_ms, to_wire
-from .rosgraph import RosGraphNode
+from .rosgraph import RosGraphNode, resolve_topic
 from .session import NodeOptions, TeamKeys, close_session, open_node_session
 
 __all__ = [
@@ -159,13 +159,38 @@ class CoverageNode:
                 "(a robot has no density sensor here)"
             )
         if opts.method == "cvt":
-            raise ValueError("node: --method cvt needs global positions (GPS); use aoc or aoc-nc")
+            raise ValueError(
+                "node: --method cvt needs global positions (GPS); allowed: aoc, aoc-nc"
+            )
+        self.namespace = opts.namespace or default_namespace(opts.team, opts.robot_id)
+        # Every topic name checked before a session opens: a refusal after it would leave the
+        # session (and its threads) running, the process alive after its error line.
+        for topic in (
+            opts.odom_topic, opts.anchor_topic, opts.imu_topic, opts.cmd_topic,
+            opts.markers_topic, opts.boundary_topic, opts.diagnostics_topic,
+        ):  # fmt: skip
+            resolve_topic(topic, self.namespace)
         self.opts = opts
         self.log = log
         self.id = opts.robot_id
         self.rate = 1.0 / s.dt if opts.rate is None else opts.rate
         self.period = 1.0 / self.rate
         config = agent_config(s, opts.method, opts.seed, opts.robot_id)
+        if config.estimator.filtering:
+            # The node gives the agent its latest detection at every tick, held or new, and
+            # the agent's estimator takes each as a fresh measurement: a held detection would
+            # pull the estimate to itself and shrink its variance (a predict-only step for
+            # ticks without a new detection is still to come, docs/robots.md).
+            raise ValueError(
+                f"node: estimator.kind {config.estimator.kind!r} (method {opts.method!r}) is "
+                "not supported yet; allowed: estimator.kind = 'none' with aoc or aoc-nc"
+            )
+        if config.safety is not None:
+            # The filter's margin for a position heard a ticks ago is a·v_max·dt: a node's
+            # tick is its own period, not the scenario's dt.
+            config = dataclasses.replace(
+                config, safety=dataclasses.replace(config.safety, dt=self.period)
+            )
         if config.consensus in _ROUND_METHODS:
             # Their conservation needs both ends of a link to step in the same round; gossip
             # on wall clock has no rounds, so the team would agree on a shifted boundary
@@ -199,7 +224,6 @@ class CoverageNode:
         }  # fmt: skip
         self.rejected = wire.DropCounter()
         self._next_viz = 0.0
-        self.namespace = opts.namespace or default_namespace(opts.team, opts.robot_id)
         self.session = open_node_session(
             opts, log, f"node {self.id}", "--listen tcp/127.0.0.1:PORT or --mode client"
         )
@@ -254,7 +278,12 @@ class CoverageNode:
             with self._lock:
                 self.counts["input_rejected"] += 1
             return
-        sigma = math.sqrt(max(float(cov[8]), 0.0))
+        variance = float(cov[8])
+        if not math.isfinite(variance):
+            with self._lock:
+                self.counts["input_rejected"] += 1
+            return
+        sigma = math.sqrt(max(variance, 0.0))
         with self._lock:
             self._imu = _Latest((yaw, sigma), time.monotonic())
 

@@ -260,8 +260,14 @@ def fleet_command(args: argparse.Namespace) -> int:
     n = scenario.robots.count
     if n > MAX_LAUNCH_ROBOTS:
         fail(f"fleet: at most {MAX_LAUNCH_ROBOTS} robots on one host; got robots.count = {n}")
-    if scenario.density.kind != "uniform" or args.method == "cvt":
-        fail("fleet: the nodes take density.kind = 'uniform' and --method aoc or aoc-nc only")
+    if scenario.density.kind != "uniform" or args.method not in ("aoc", "aoc-nc"):
+        fail(
+            "fleet: the nodes take density.kind = 'uniform' and --method aoc or aoc-nc only; "
+            f"got {scenario.density.kind!r} and {args.method!r}"
+        )
+    if not scenario.anchor.is_static:
+        # Its cost is measured on the workspace around the anchor's start (fleet.py).
+        fail("fleet: the anchor must be static (anchor.waypoints empty); got a moving anchor")
     opts = FleetOptions(
         scenario=args.scenario,
         overrides=list(args.overrides),
@@ -274,7 +280,7 @@ def fleet_command(args: argparse.Namespace) -> int:
     )
     try:
         summary = fleet(opts, log=log)
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError) as exc:
         fail(str(exc).splitlines()[0])
     if args.json:
         print(json.dumps(summary), flush=True)
