@@ -15,7 +15,7 @@ import contextlib
 import json
 import sys
 import traceback
-from typing import Any
+from typing import Any, NoReturn
 
 from .._terminal import (
     EXIT_USAGE,
@@ -316,9 +316,14 @@ def robot_command(args: argparse.Namespace) -> int:
         world_silence=args.world_silence,
         **options,
     )
-    node = _start_node(RobotNode, opts)
+    serve(_start_node(RobotNode, opts), warning)
+
+
+def serve(node: Any, warning: str | None) -> NoReturn:
+    """Run a robot, node or driver until it ends or a signal comes: its one-line report on
+    stdout, then the end of the process (:mod:`.ending`)."""
     ending = Ending()
-    ending.report = node.summary  # the report, even if the watchdog has to end the robot
+    ending.report = node.summary  # the report, even if the watchdog has to end the process
     ending.arm(node.stop)
     if warning is not None:
         say(warning)

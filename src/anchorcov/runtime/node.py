@@ -58,6 +58,7 @@ __all__ = [
     "ODOMETRY_TYPE",
     "CoverageNode",
     "CoverageNodeOptions",
+    "RobotTopics",
     "default_namespace",
     "gossip_key",
     "saturate",
@@ -105,24 +106,33 @@ def saturate(command: Command, dynamics: str, max_speed: float, max_turn_rate: f
 
 
 @dataclass(kw_only=True)
-class CoverageNodeOptions(NodeOptions):
-    """How one robot node runs (``anchorcov node``): :class:`.session.NodeOptions` and these."""
+class RobotTopics(NodeOptions):
+    """What a robot's node and its driver (``anchorcov sim-robot``) share, so that both speak
+    the same topics by default: :class:`.session.NodeOptions`, the robot, its ROS 2 namespace
+    and domain, its rate, the driver's topics and frames."""
 
     robot_id: int
     #: ROS 2 namespace of its topics; None: :func:`default_namespace`.
     namespace: str | None = None
     domain_id: int = 0
-    #: Control ticks per second; None: 1 / the scenario's dt.
+    #: Ticks (a node's control steps, a driver's steps and publications) per second; None:
+    #: 1 / the scenario's dt.
     rate: float | None = None
     odom_topic: str = "odom"
     anchor_topic: str = "anchor_detection"
     imu_topic: str = "imu"
     cmd_topic: str = "cmd_vel"
+    odom_frame: str = "odom"
+    base_frame: str = "base_link"
+
+
+@dataclass(kw_only=True)
+class CoverageNodeOptions(RobotTopics):
+    """How one robot node runs (``anchorcov node``): :class:`RobotTopics` and these."""
+
     markers_topic: str = "coverage/markers"
     boundary_topic: str = "coverage/boundary"
     diagnostics_topic: str = "coverage/diagnostics"
-    odom_frame: str = "odom"
-    base_frame: str = "base_link"
     #: Seconds after which odometry or heading is stale (zero velocity).
     stale: float = 0.5
     #: Seconds after which the anchor detection is held (last one, odometry frame).

@@ -11,12 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from collections.abc import Callable
 from typing import Any
 
 from .._terminal import fail, integer_option, log, number_option, print_table
-from .ending import Ending, say
 
 __all__ = ["add_parsers", "fleet_command", "node_command", "sim_robot_command"]
 
@@ -192,30 +190,9 @@ def _scenario_and_options(args: argparse.Namespace) -> tuple[Any, dict[str, Any]
     return scenario, {**options, **ros, "robot_id": args.robot_id}, warning
 
 
-def _serve(node: Any, warning: str | None) -> None:
-    """Run a node or driver until a signal: its report on stdout, then the process ends."""
-    from .cli import _crash
-
-    ending = Ending()
-    ending.report = node.summary
-    ending.arm(node.stop)
-    if warning is not None:
-        say(warning)
-    try:
-        node.run()
-    except BaseException as exc:
-        ending.note(exc)
-        if ending.signum is None:
-            _crash(ending, node)
-    ending.report = None
-    say(node.summary(), stream=sys.stdout)
-    node.close()
-    ending.finish(0)
-
-
 def node_command(args: argparse.Namespace) -> int:
     """``anchorcov node``: one robot until SIGINT / SIGTERM (:mod:`.node`)."""
-    from .cli import _start_node
+    from .cli import _start_node, serve
     from .node import CoverageNode, CoverageNodeOptions
 
     _, options, warning = _scenario_and_options(args)
@@ -231,20 +208,18 @@ def node_command(args: argparse.Namespace) -> int:
         neighbour_range=args.neighbour_range,
         viz_period=args.viz_period,
     )
-    _serve(_start_node(CoverageNode, opts), warning)
-    return 0
+    serve(_start_node(CoverageNode, opts), warning)
 
 
 def sim_robot_command(args: argparse.Namespace) -> int:
     """``anchorcov sim-robot``: one simulated driver until SIGINT / SIGTERM (:mod:`.simrobot`)."""
-    from .cli import _start_node
+    from .cli import _start_node, serve
     from .simrobot import SimRobot, SimRobotOptions
 
     _, options, warning = _scenario_and_options(args)
     options.pop("key")  # a driver's topics are the robot's own stack: not team-signed
     opts = SimRobotOptions(**options, cmd_timeout=args.cmd_timeout)
-    _serve(_start_node(SimRobot, opts), warning)
-    return 0
+    serve(_start_node(SimRobot, opts), warning)
 
 
 def fleet_command(args: argparse.Namespace) -> int:

@@ -34,9 +34,16 @@ from typing import Any
 import numpy as np
 
 from . import rosmsg
-from .node import ANCHOR_TYPE, HEADING_TYPE, ODOMETRY_TYPE, TWIST_TYPE, default_namespace
+from .node import (
+    ANCHOR_TYPE,
+    HEADING_TYPE,
+    ODOMETRY_TYPE,
+    TWIST_TYPE,
+    RobotTopics,
+    default_namespace,
+)
 from .rosgraph import RosGraphNode
-from .session import NodeOptions, close_session, open_node_session
+from .session import close_session, open_node_session
 
 __all__ = ["NODE_NAME", "SimRobot", "SimRobotOptions"]
 
@@ -45,20 +52,10 @@ NODE_NAME = "anchorcov_sim_robot"
 
 
 @dataclass(kw_only=True)
-class SimRobotOptions(NodeOptions):
-    """How one simulated robot runs (``anchorcov sim-robot``)."""
+class SimRobotOptions(RobotTopics):
+    """How one simulated robot runs (``anchorcov sim-robot``): the node's :class:`RobotTopics`
+    and this."""
 
-    robot_id: int
-    namespace: str | None = None
-    domain_id: int = 0
-    #: Steps (and publications) per second; None: 1 / the scenario's dt.
-    rate: float | None = None
-    odom_topic: str = "odom"
-    anchor_topic: str = "anchor_detection"
-    imu_topic: str = "imu"
-    cmd_topic: str = "cmd_vel"
-    odom_frame: str = "odom"
-    base_frame: str = "base_link"
     #: Seconds after which the last command no longer drives the robot.
     cmd_timeout: float = 0.5
 
