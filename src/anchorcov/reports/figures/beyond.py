@@ -37,6 +37,7 @@ from .style import (
     save_figure,
     shade,
 )
+from .sweeps import summary_errorbars
 
 __all__ = [
     "FILTERED",
@@ -204,30 +205,6 @@ def centre_lag(task: FinishedTask) -> tuple[float, float]:
 # --- figures --------------------------------------------------------------------------------
 
 
-def _errorbars(ax, data: ScenarioResults, x: dict[int, float], methods: Sequence[str]) -> None:
-    for method in methods:
-        xs, means, stds = [], [], []
-        for index in sorted(x, key=lambda i: x[i]):
-            v = np.array([t.value("final_regret") for t in data.tasks_for(method, index)])
-            v = v[np.isfinite(v)]
-            if v.size:
-                m, s = nan_mean_std(v)
-                xs.append(x[index])
-                means.append(float(m))
-                stds.append(float(s))
-        if xs:
-            ax.errorbar(
-                xs,
-                means,
-                yerr=stds,
-                color=method_color(method),
-                marker="o",
-                capsize=3,
-                ls=METHOD_STYLE.get(method, "-."),
-                label=method_label(method),
-            )
-
-
 def plot_filter_noise(
     data: ScenarioResults, out_dir: Path, formats: Sequence[str]
 ) -> list[FigureFile]:
@@ -239,7 +216,7 @@ def plot_filter_noise(
     sigma = {p.index: p.anchor_sigma for p in data.run_points()}
     fig = new_figure(7, 5)
     ax = fig.subplots()
-    _errorbars(ax, data, sigma, data.run_methods())
+    summary_errorbars(ax, data, sigma, data.run_methods(), "final_regret")
     ax.set_yscale("log")
     ax.set_xlabel("anchor noise σ_AP (m per axis)")
     ax.set_ylabel(f"final regret r(T) ({unit})")
@@ -356,7 +333,7 @@ def plot_drift(data: ScenarioResults, out_dir: Path, formats: Sequence[str]) -> 
     drift = drift_values(data)
     fig = new_figure(7, 5)
     ax = fig.subplots()
-    _errorbars(ax, data, drift, data.run_methods())
+    summary_errorbars(ax, data, drift, data.run_methods(), "final_regret")
     positive = [d for d in drift.values() if d > 0]
     if positive:
         ax.set_xscale("symlog", linthresh=min(positive))

@@ -79,6 +79,39 @@ def _sweep_curves(
     return fig
 
 
+def summary_errorbars(
+    ax: Axes,
+    data: ScenarioResults,
+    values: Mapping[int, float],
+    methods: Sequence[str],
+    key: str,
+) -> None:
+    """Summary value ``key`` (``final_cost``, ``final_regret``, …) of each sweep point's
+    trials against the swept quantity ``values`` (point → x), mean ± std per method, the
+    non-finite left out; a method with no finite value draws nothing."""
+    for method in methods:
+        xs, means, stds = [], [], []
+        for index in sorted(values, key=lambda i: values[i]):
+            v = np.array([t.value(key) for t in data.tasks_for(method, index)])
+            v = v[np.isfinite(v)]
+            if v.size:
+                m, s = nan_mean_std(v)
+                xs.append(values[index])
+                means.append(float(m))
+                stds.append(float(s))
+        if xs:
+            ax.errorbar(
+                xs,
+                means,
+                yerr=stds,
+                color=method_color(method),
+                marker="o",
+                capsize=3,
+                ls=METHOD_STYLE.get(method, "-."),
+                label=method_label(method),
+            )
+
+
 def _final_against(
     data: ScenarioResults,
     values: Mapping[int, float],
@@ -92,29 +125,8 @@ def _final_against(
     (``methods``, default every method that ran)."""
     fig = new_figure(6 * len(panels), 4.6)
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
-    order = sorted(values, key=lambda i: values[i])
     for ax, (key, ylabel) in zip(axes, panels, strict=True):
-        for method in data.run_methods() if methods is None else methods:
-            xs, means, stds = [], [], []
-            for index in order:
-                v = np.array([t.value(key) for t in data.tasks_for(method, index)])
-                v = v[np.isfinite(v)]
-                if v.size:
-                    m, s = nan_mean_std(v)
-                    xs.append(values[index])
-                    means.append(float(m))
-                    stds.append(float(s))
-            if xs:
-                ax.errorbar(
-                    xs,
-                    means,
-                    yerr=stds,
-                    color=method_color(method),
-                    marker="o",
-                    capsize=3,
-                    ls=METHOD_STYLE.get(method, "-."),
-                    label=method_label(method),
-                )
+        summary_errorbars(ax, data, values, data.run_methods() if methods is None else methods, key)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         if log_x:
