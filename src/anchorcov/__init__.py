@@ -18,8 +18,9 @@ numba until something needs a compiled kernel (see ``_jitcache.prepare``).
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from . import _lazy
 
 __version__ = "0.1.0"
 
@@ -108,14 +109,4 @@ if TYPE_CHECKING:
     from .sim.engine import RunResult, SimulationError
 
 
-def __getattr__(name: str) -> object:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module 'anchorcov' has no attribute {name!r}")
-    value = getattr(importlib.import_module(home, __name__), name)
-    globals()[name] = value  # the next look-up is an ordinary attribute
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_HOMES})
+__getattr__, __dir__ = _lazy.exports(__name__, _HOMES, globals())

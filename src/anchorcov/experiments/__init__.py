@@ -7,8 +7,9 @@ compiled kernels and SciPy, which ``simulate`` and the runner need.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from .. import _lazy
 
 _CONFIG = (
     "Anchor",
@@ -87,14 +88,4 @@ if TYPE_CHECKING:
     from .runner import METHODS, build_density, preflight, simulate, trial_start
 
 
-def __getattr__(name: str) -> object:
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(home, __name__), name)
-    globals()[name] = value  # the next look-up is an ordinary attribute
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_HOMES})
+__getattr__, __dir__ = _lazy.exports(__name__, _HOMES, globals())
