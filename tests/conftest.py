@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 from collections.abc import Callable
 
@@ -14,6 +15,14 @@ settings.register_profile(
 )
 settings.register_profile("thorough", max_examples=500, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+# A shell without job control starts a background command with SIGINT ignored (`make test &`,
+# `nohup`), and every process the tests start would inherit that: the Ctrl-C tests would then
+# see their signal ignored, which is what anchorcov does with an ignored signal (_signals), and
+# fail. The tests are about a terminal's Ctrl-C, so they get Python's own SIGINT handler, whose
+# disposition a child process gets back as the default at exec.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture
