@@ -260,6 +260,28 @@ def test_pngs_are_valid_images(figures: list[Path]):
             assert im.format == "PNG" and im.size[0] > 200 and im.size[1] > 200
 
 
+def test_a_slow_legend_search_is_not_a_warning(tmp_path: Path, monkeypatch, recwarn):
+    """matplotlib warns when its search for the best legend place took over a second of wall
+    time, as it does on a busy machine: a written figure's warnings must not depend on load.
+    Here every clock reading is two seconds after the last."""
+    from matplotlib.legend import time as legend_time
+
+    from anchorcov.reports.figures.style import new_figure, save_figure
+
+    clock = iter(range(0, 10**6, 2))
+    monkeypatch.setattr(legend_time, "perf_counter", lambda: float(next(clock)))
+    fig = new_figure(3, 2)
+    ax = fig.add_subplot()
+    ax.plot(np.arange(2000.0), label="H(t)")
+    ax.legend()  # loc="best", matplotlib's default
+    named = type("Named", (), {"name": "x"})()  # all save_figure reads of the results
+    save_figure(named, fig, tmp_path, "legend", "a legend", ["png"])  # type: ignore[arg-type]
+    assert not [w for w in recwarn if "legend" in str(w.message)], [str(w.message) for w in recwarn]
+    # The same figure without the filter does warn: the clock above is what triggers it.
+    with pytest.warns(UserWarning, match="can be slow"):
+        fig.savefig(tmp_path / "again.png", dpi=20)
+
+
 def test_plot_results_and_write_report_on_their_own(tmp_path: Path):
     """The public entry points: PNG and SVG on request, and a report that draws its figures."""
     manifest = {

@@ -8,6 +8,7 @@ screen, no pyplot state) and :func:`save_figure` writes it in each format as the
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,6 +78,9 @@ class FigureFile:
     panels: tuple[str, ...] = ()
 
 
+_SLOW_LEGEND = 'Creating legend with loc="best" can be slow'
+
+
 def new_figure(width: float, height: float) -> Figure:
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
@@ -96,7 +100,12 @@ def save_figure(
     paths = []
     for fmt in formats:
         path = out_dir / f"{stem}.{fmt}"
-        fig.savefig(path, format=fmt, dpi=110)
+        with warnings.catch_warnings():
+            # matplotlib says so when its search for the best legend place took over a second
+            # of wall time: on a busy machine a figure of a few hundred points, so a warning
+            # line (and a test's clean stderr) would depend on the load, not on the figure.
+            warnings.filterwarnings("ignore", message=_SLOW_LEGEND, category=UserWarning)
+            fig.savefig(path, format=fmt, dpi=110)
         paths.append(path)
     panels = tuple(title for ax in fig.axes if (title := ax.get_title()))
     return FigureFile(data.name, stem, caption, tuple(paths), panels)
