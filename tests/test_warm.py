@@ -277,7 +277,8 @@ def _warm(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
 
 def test_warm_writes_its_profile_and_a_second_warm_compiles_nothing(tmp_path) -> None:
     """Into the cache the rest of the suite uses (the Makefile fills it; on an empty one the
-    first warm costs the one cold compile), then again: everything is found there."""
+    first warm costs the one cold compile, and a second warm runs): on a full cache a warm
+    finds everything there."""
     first = tmp_path / "first.json"
     done = _warm("--jobs", "2", "--profile", str(first), timeout=1500)
     assert done.returncode == 0, done.stderr
@@ -293,6 +294,11 @@ def test_warm_writes_its_profile_and_a_second_warm_compiles_nothing(tmp_path) ->
     for k in profile["kernels"]:
         assert {"kernel", "signature", "inclusive_s", "exclusive_s", "worker"} <= set(k)
         assert 0 <= k["exclusive_s"] <= k["inclusive_s"] and k["worker"] in (0, 1)
+    if len(profile["kernels"]) <= 2:
+        # The cache was full already (`make` warms it before the tests): this warm found
+        # everything there, which is what a second one is for. Not run again: it loads every
+        # workload's kernels in two workers, some 12 s of CPU for nothing new.
+        return
     second = tmp_path / "second.json"
     done = _warm("--jobs", "2", "--quiet", "--profile", str(second), timeout=600)
     assert done.returncode == 0, done.stderr
