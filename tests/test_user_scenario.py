@@ -166,17 +166,6 @@ def test_sweep_writes_every_task_of_the_grid(swept: Path):
     }
 
 
-def test_plot_draws_the_figures_its_results_hold(swept: Path, cli_here: Cli):
-    result = cli_here("plot", str(swept))
-    assert result.returncode == 0, result.stderr
-    assert result.stderr == ""  # nothing left out, nothing warned
-    printed = [Path(line) for line in result.stdout.splitlines()]
-    assert sorted(p.stem for p in printed) == EXPECTED_FIGURES
-    assert sorted(p.stem for p in (swept / "figures").glob("*.png")) == EXPECTED_FIGURES
-    for path in printed:
-        _valid_png(path)
-
-
 def test_frames_and_own_frame_robots_are_honoured(swept: Path, tmp_path: Path):
     """The frames figure has one panel per ``[plot] frames`` state and the own-frames figure
     one per robot of ``own_frame_robots`` beside the initial view (titles of the drawn axes)."""
@@ -222,11 +211,20 @@ def test_own_frame_robots_outside_the_team_are_left_out_with_one_warning(
     assert len(own.panels) == 2 and own.panels[1].startswith("Robot 1's frame")
 
 
-def test_report_is_about_the_users_runs(swept: Path, scenario_file: Path, cli_here: Cli):
+def test_report_draws_the_figures_its_results_hold_and_is_about_the_users_runs(
+    swept: Path, scenario_file: Path, cli_here: Cli
+):
+    """``report`` draws what ``plot`` draws (the figures, then the two report files): one test
+    of both, as drawing the figures is most of either's time (``plot`` alone: test_cli)."""
     result = cli_here("report", str(swept), "--only", str(scenario_file))
     assert result.returncode == 0, result.stderr
+    assert result.stderr == ""  # nothing left out, nothing warned
     written = [Path(line) for line in result.stdout.splitlines()]
     assert [p.name for p in written[-2:]] == ["REPORT.md", "REPORT.html"]
+    assert sorted(p.stem for p in written[:-2]) == EXPECTED_FIGURES
+    assert sorted(p.stem for p in (swept / "figures").glob("*.png")) == EXPECTED_FIGURES
+    for path in written[:-2]:
+        _valid_png(path)
     text = (swept / "REPORT.md").read_text(encoding="utf-8")
     # No paper-claims filler: none of the paper's experiments ran here.
     assert "claims" not in text.lower() and "not run" not in text.lower()
