@@ -26,7 +26,7 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from ..sim.engine import EngineSpec, RunResult, SimulationError, check_initial_g
 from ..sim.world import World, WorldParams
 from .config import Scenario
 
+if TYPE_CHECKING:
+    from .reading import PointSpec
+
 __all__ = [
     "CONSENSUS_METHODS",
     "METHODS",
@@ -62,10 +65,13 @@ __all__ = [
     "check_memory",
     "preflight",
     "prepare",
+    "reference_boundary",
     "robot_radius",
     "run_memory_bytes",
+    "scenario_boundary",
     "simulate",
     "trial_start",
+    "truth_boundary",
 ]
 
 METHODS = ("cvt", "aoc", "aoc-nc", "aoc-kf")
@@ -134,6 +140,27 @@ def reference_boundary(s: Scenario, start: TrialStart) -> tuple[float, float]:
         r, theta = weighted_circular_mean(radii, angles, start.weights)
         return float(r), float(theta)
     return s.workspace.radius, s.workspace.angle
+
+
+def scenario_boundary(s: Scenario, seed: int) -> tuple[float, float]:
+    """``(r, θ)`` of the workspace truth is measured on in trial ``seed`` of ``s``:
+    :func:`reference_boundary` of the trial's start (drawn only for ``"agreed"``, which needs
+    the trial's proposals)."""
+    if getattr(s.metrics, "workspace", "nominal") == "nominal":
+        return s.workspace.radius, s.workspace.angle
+    r, theta = reference_boundary(s, trial_start(s, seed))
+    return float(r), float(theta)
+
+
+def truth_boundary(point: PointSpec, seed: int) -> tuple[float, float]:
+    """:func:`scenario_boundary` of a stored sweep point (its resolved configuration, as a
+    results directory records it): for ``"nominal"`` (the default) read from the configuration
+    without validating it, so that figures of a directory written by another version still
+    draw."""
+    if point.get("metrics.workspace", "nominal") == "nominal":
+        ws = point.config.get("workspace") or {}
+        return float(ws.get("radius", 1.0)), math.radians(ws.get("angle_deg", 0.0))
+    return scenario_boundary(point.scenario(), seed)
 
 
 def _world_params(s: Scenario, start: TrialStart) -> WorldParams:

@@ -3,12 +3,12 @@
 The stored tables hold true positions and costs, not what each robot believed; figures that show
 a robot's own frame or the density at a step re-run the task (:func:`record_run`, deterministic
 from its seed) with an observer that keeps :class:`Snapshot` records. :func:`truth_boundary` is
-the workspace the metrics are measured on, as the runner defines it.
+the workspace the metrics are measured on, defined in :mod:`anchorcov.experiments.runner` (the
+MCAP export draws it too) and re-exported here.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -16,10 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from ...experiments import runner
 from ...experiments.config import Scenario, scenario_from_dict, scenario_to_dict
 from ...experiments.reading import PointSpec
-from ...experiments.runner import build_density, simulate
+from ...experiments.runner import build_density, scenario_boundary, simulate, truth_boundary
 from ...geometry import Square, voronoi_cells
 from ...geometry.polygon import FloatArray
 
@@ -34,28 +33,6 @@ __all__ = [
     "truth_boundary",
     "truth_name",
 ]
-
-
-def truth_boundary(point: PointSpec, seed: int) -> tuple[float, float]:
-    """``(r, θ)`` of the workspace truth is measured on (and CVT covers) in one trial.
-
-    ``metrics.workspace = "nominal"`` (the default): the scenario's ``(r*, θ*)``. ``"agreed"``:
-    the boundary exact consensus reaches from the trial's proposals, as the runner defines it.
-    """
-    if point.get("metrics.workspace", "nominal") == "nominal":
-        ws = point.config.get("workspace") or {}
-        return float(ws.get("radius", 1.0)), math.radians(ws.get("angle_deg", 0.0))
-    return scenario_boundary(point.scenario(), seed)
-
-
-def scenario_boundary(s: Scenario, seed: int) -> tuple[float, float]:
-    """:func:`truth_boundary` of a validated scenario."""
-    reference = getattr(runner, "reference_boundary", None)
-    if getattr(s.metrics, "workspace", "nominal") == "nominal" or reference is None:
-        # (A runner without the option measures on the nominal workspace.)
-        return s.workspace.radius, s.workspace.angle
-    r, theta = reference(s, runner.trial_start(s, seed))
-    return float(r), float(theta)
 
 
 def truth_name(point: PointSpec) -> str:
