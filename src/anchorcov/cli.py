@@ -18,6 +18,9 @@
   RESULTS_DIR [--only NAME_OR_FILE …]``: the figures; the figures and REPORT.md/REPORT.html.
 - ``anchorcov animate SCENARIO --method M [--seed S] -o FILE.gif|.mp4 [--robot I] [--fps N]
   [--stride K] [--set KEY=VALUE …]``.
+- ``anchorcov export RESULTS_DIR [SCENARIO] [--method M] [--point P] [--seed S] -o FILE.mcap``:
+  one task of a results directory as an MCAP file for Foxglove (docs/export.md; needs the
+  ``mcap`` extra).
 - ``anchorcov bench [--quick] [--json] [--out DIR] [--only CASE …]``: medians of the hot paths
   on this machine (:mod:`anchorcov.bench`), a table, ``DIR/bench.json`` and ``DIR/bench.png``.
 - ``anchorcov warm [--jobs N] [--bench] [--quiet] [--profile FILE]``: compile ahead of need,
@@ -65,7 +68,7 @@ from ._terminal import (
 )
 from ._terminal import console as terminal_console
 from .errors import ConfigError, ResultsError, SimulationError
-from .limits import MAX_JOBS, MAX_SEED, MAX_STEPS, MAX_TRIALS
+from .limits import MAX_JOBS, MAX_SEED, MAX_STEPS, MAX_SWEEP_POINTS, MAX_TRIALS
 from .runtime import cli as runtime_cli
 from .runtime import node_cli
 
@@ -147,6 +150,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     runtime_cli.add_parsers(sub)
     _add_robotarium_parser(sub)
+    _add_export_parser(sub)
 
     sub.add_parser("list", help="list the shipped scenarios")
     show = sub.add_parser(
@@ -432,6 +436,78 @@ def _cmd_robotarium(args: argparse.Namespace) -> int:
         print(json.dumps(summary), flush=True)
     else:
         print_table(f"{scenario.name} (robotarium)", [summary])
+    return 0
+
+
+def _add_export_parser(sub: Any) -> None:
+    export = sub.add_parser(
+        "export",
+        help="write one run of a results directory as an MCAP file for Foxglove (needs the "
+        "mcap extra)",
+    )
+    export.add_argument("results_dir", help="a directory written by `sweep` or `reproduce`")
+    export.add_argument(
+        "scenario",
+        nargs="?",
+        default=None,
+        help="a scenario of the directory (default: its only one)",
+    )
+    export.add_argument(
+        "--method",
+        default=None,
+        help="the task's method (default: the scenario's only one)",
+    )
+    export.add_argument(
+        "--point",
+        type=integer_option(0, MAX_SWEEP_POINTS - 1),
+        default=None,
+        metavar="P",
+        help="the sweep point (default: the first with a finished task of the method)",
+    )
+    export.add_argument(
+        "--seed",
+        type=integer_option(0, MAX_SEED),
+        default=None,
+        metavar="S",
+        help="the trial seed (default: the smallest finished at that point)",
+    )
+    export.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="FILE",
+        help="FILE.mcap, in an existing directory (replaced if it exists)",
+    )
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    """``anchorcov export``: one finished task as MCAP (:mod:`anchorcov.export`); the file
+    appears whole or not at all, and every refusal is one line, exit 2."""
+    output = Path(args.output)
+    if output.suffix != ".mcap":
+        fail(f"-o: {str(output)!r} must end in .mcap (Foxglove opens files by their suffix)")
+    if output.is_dir():
+        fail(f"-o: {output} is a directory; allowed: a .mcap file to write")
+    if not output.parent.is_dir():
+        fail(f"-o: no directory {output.parent}; allowed: a file in an existing directory")
+    folder = Path(args.results_dir)
+    _results_scenarios(folder, None)
+    from .experiments.reading import load_results
+    from .export.mcap_file import load_packages, write_mcap
+    from .export.states import run_states, select_task
+
+    load_packages()  # a missing extra is refused before the results are read
+    data, task = select_task(
+        load_results(folder), args.scenario, args.method, args.point, args.seed
+    )
+    states = run_states(data, task)
+    if states.unrecorded:
+        log(f"anchorcov: note: {states.task_id} records no {' and no '.join(states.unrecorded)}")
+    try:
+        write_mcap(states, output)
+    except OSError as exc:
+        fail(f"-o: cannot write {output}: {exc.strerror or type(exc).__name__}")
+    print(output)
     return 0
 
 
@@ -835,6 +911,7 @@ _NOTICE_KEEPS = {
     "plot": False,  # frames and own-frame views re-simulate a task
     "report": False,
     "robotarium": True,
+    "export": False,  # the cells' kernels
 }
 
 
@@ -921,6 +998,7 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         "fleet": node_cli.fleet_command,
         "warm": _cmd_warm,
         "robotarium": _cmd_robotarium,
+        "export": _cmd_export,
     }
     try:
         with _first_use(args):
