@@ -384,16 +384,27 @@ def test_a_missing_extra_names_the_install_command(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_refusal_in_a_process_of_its_own(results: Path, tmp_path: Path) -> None:
-    """What only a fresh process shows: exit status 2 and nothing but the one line."""
+def test_a_refusal_in_a_process_of_its_own_loads_nothing_of_the_extra(tmp_path: Path) -> None:
+    """What only a fresh process shows: ``python -m anchorcov export`` on a directory that is
+    no results directory exits 2 with its one line, having imported neither the mcap extra's
+    packages nor matplotlib (printed at exit, the only output on stdout)."""
+    heavy = ("mcap", "mcap_protobuf", "foxglove_schemas_protobuf", "zstandard", "matplotlib")
+    argv = ["anchorcov", "export", str(tmp_path), "-o", str(tmp_path / "a.mcap")]
+    code = (
+        "import atexit, runpy, sys\n"
+        f"heavy = {heavy!r}\n"
+        "loaded = lambda: sorted(m for m in sys.modules if m.split('.')[0] in heavy)\n"
+        "atexit.register(lambda: print(loaded()))\n"
+        f"sys.argv = {argv!r}\n"
+        "runpy.run_module('anchorcov', run_name='__main__', alter_sys=True)\n"
+    )
     done = subprocess.run(
-        [sys.executable, "-m", "anchorcov", "export", str(results), "-o", str(tmp_path / "a.mcap")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
     )
-    assert done.returncode == 2 and done.stdout == ""
+    assert done.returncode == 2
     assert done.stderr == (
-        "anchorcov: error: --method: small has tasks of 2 methods; name one: cvt, aoc\n"
+        f"anchorcov: error: {tmp_path}: no manifest.json; allowed: a directory written by "
+        "`anchorcov sweep`\n"
     )
+    assert done.stdout == "[]\n"
+    assert list(tmp_path.iterdir()) == []
