@@ -1,21 +1,26 @@
 """The wall-clock robot node (``anchorcov node``), its driver stand-in (``sim-robot``) and
 ``anchorcov fleet``: no world process, ROS 2 topics in rmw_zenoh's layout.
 
-Pure parts first (the gossip's ages, saturation, names); then one node process fed by this
-test acting as the robot's drivers, then by a ``sim-robot`` process that is killed; then one
-fleet. Every process runs on 127.0.0.1 with explicit endpoints (multicast scouting off, free
-ports) and is ended in a ``finally``; every wait is bounded.
+Pure parts first (the gossip's ages, replays, saturation, names, the bench's pairing); then
+one node in this process, stepped by hand, fed forged gossip; then one node process fed by this
+test acting as the robot's drivers, then by a ``sim-robot`` process that is killed; then two
+fleets (loss and a restart; a killed driver). Every process runs on 127.0.0.1 with explicit
+endpoints (multicast scouting off, free ports) and is ended in a ``finally``; every wait is
+bounded.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -58,8 +63,9 @@ def _message(robot: int, step: int, relay: tuple = ()) -> AgentMessage:
 def test_relayed_ages_survive_the_wire_in_the_receivers_ticks() -> None:
     """Sender at its tick 100 relays robot 7 measured at its tick 96 (4 ticks = 0.4 s old at
     10 Hz). On the wire that is the clock 400 ms before the message's; the receiver, at its
-    tick 60 and 0.2 s (2 ticks) after it arrived, holds robot 7 at 60 − 2 − 4 = 54 and the
-    sender itself at 60 (heard within the window counts as current)."""
+    tick 60 and 0.2 s (2 ticks) after it arrived, holds robot 7 at 60 − 2 − 4 = 54, and the
+    sender's message as one of tick 60 (its consensus round) whose own position is 2 ticks
+    old."""
     wired = to_wire(_message(3, 100, ((7, 96, 0.1, 0.2),)), now_ms=5_000_000, tick_period_s=0.1)
     assert wired.step == 5_000_000 and wired.relay == ((7, 5_000_000 - 400, 0.1, 0.2),)
     table = NeighbourTable(window=1.0)
@@ -67,9 +73,68 @@ def test_relayed_ages_survive_the_wire_in_the_receivers_ticks() -> None:
     (current,) = table.current(now=10.2, tick=60, tick_period_s=0.1)
     assert current.step == 60 and current.robot_id == 3
     assert current.relay == ((7, 54, 0.1, 0.2),)
-    # An entry older than the receiver's first tick is left out (it has aged out anyway).
+    assert table.ages(now=10.2, tick=60, tick_period_s=0.1) == {3: 2}
+    # An entry older than the receiver's first tick is left out (it has aged out anyway), and
+    # no age goes past the receiver's tick 0.
     (old,) = table.current(now=10.2, tick=5, tick_period_s=0.1)
     assert old.relay == ()
+    assert table.ages(now=10.9, tick=5, tick_period_s=0.1) == {3: 5}
+
+
+def test_a_directly_heard_neighbour_is_kept_as_old_as_its_message() -> None:
+    """``receive(…, ages)``: a neighbour's message of this step whose position is 4 steps old
+    is kept at step − 4, which is what the agent relays (and what its safety rows' ages are
+    computed from); without ages (the lock-stepped paths) it is current. A relayed copy of a
+    forgotten robot no newer than what the agent held does not bring it back; a fresher one
+    does."""
+    from anchorcov.agent.agent import CoverageAgent
+    from anchorcov.agent.observation import Observation
+    from anchorcov.experiments import load_scenario
+    from anchorcov.experiments.runner import agent_config
+    from anchorcov.geometry import SE2, Uniform
+
+    def observe(agent: CoverageAgent, step: int) -> CoverageAgent:
+        agent.observe(
+            Observation(
+                step=step, time=0.1 * step, pose=SE2(0.0, 0.0, 0.0),
+                anchor=np.array([1.0, 0.0]), anchor_sigma=0.1, heading=0.0, heading_sigma=0.0,
+                density=Uniform(),
+            )
+        )  # fmt: skip
+        return agent
+
+    def new_agent() -> CoverageAgent:
+        return observe(CoverageAgent(agent_config(load_scenario("small"), "aoc", 0, 0)), 60)
+
+    heard = _message(3, 60, ((5, 50, -0.5, 0.5),))
+    aged, fresh = new_agent(), new_agent()
+    aged.receive([heard], {3: 4})
+    fresh.receive([heard])
+    assert {j: stamp for j, stamp, _, _ in aged.message(0).relay} == {3: 56, 5: 50}
+    assert {j: stamp for j, stamp, _, _ in fresh.message(0).relay} == {3: 60, 5: 50}
+    # Robot 5 is reported gone; at the next step robot 3, which has not noticed yet, relays
+    # the same position again; at the one after, a fresher one.
+    aged.forget(5)
+    observe(aged, 61).receive([_message(3, 61, ((5, 50, -0.5, 0.5),))], {3: 0})
+    assert aged.team_in_own_frame()[2] == [0, 3]
+    observe(aged, 62).receive([_message(3, 62, ((5, 51, -0.5, 0.5),))], {3: 0})
+    assert aged.team_in_own_frame()[2] == [0, 3, 5]
+
+
+def test_with_a_key_a_replay_is_dropped_and_counted_even_after_silence() -> None:
+    """``guard_replays``: the newest wire time of each sender is kept after it falls silent;
+    an older message is ``late`` within the window and ``replayed`` beyond it, never taken."""
+    table = NeighbourTable(window=1.0, guard_replays=True)
+    assert table.accept(_message(1, 10_000), 0.0) == "new"
+    assert table.accept(_message(1, 9_500), 0.1) == "late"
+    assert table.accept(_message(1, 4_000), 0.2) == "replayed"
+    assert table.silent(5.0) == [1] and table.neighbours(5.0) == []
+    # Silent, forgotten as a neighbour: a recording of it is still no news.
+    assert table.accept(_message(1, 10_000), 5.1) == "duplicate"
+    assert table.accept(_message(1, 8_000), 5.2) == "replayed"
+    assert table.neighbours(5.2) == []
+    assert table.accept(_message(1, 10_100), 5.3) == "new" and table.neighbours(5.3) == [1]
+    assert (table.duplicates, table.late, table.replayed) == (1, 1, 2)
 
 
 def test_copies_and_late_messages_are_dropped_and_counted() -> None:
@@ -83,6 +148,78 @@ def test_copies_and_late_messages_are_dropped_and_counted() -> None:
     assert (table.duplicates, table.late) == (1, 1)
     assert table.neighbours(0.5) == [1]
     assert table.neighbours(1.5) == [] and table.silent(1.5) == [1]
+
+
+def test_the_bench_pairs_each_odometry_with_the_next_command() -> None:
+    from anchorcov.bench import TARGETS, node_record
+    from anchorcov.runtime.node_latency import LatencyProbe
+
+    probe = LatencyProbe(2)
+    probe.answered(0, 0.5)  # before sampling: a timer tick's command, no odometry waiting
+    probe.keep = True
+    probe.sent(0, 1.0)
+    probe.sent(1, 1.05)
+    probe.answered(1, 1.053)
+    probe.answered(0, 1.002)
+    probe.answered(0, 1.09)  # a timer tick: nothing waiting
+    probe.sent(0, 1.1)
+    probe.sent(0, 1.2)  # the one at 1.1 was never answered
+    probe.answered(0, 1.204)
+    assert probe.samples == pytest.approx([0.003, 0.002, 0.004])
+    assert probe.unanswered == 1
+    rec = node_record(10, probe.samples, {"rate_hz": 10.0, "unanswered": 1})
+    assert (rec["case"], rec["n"], rec["density"], rec["runs"]) == ("node", 10, "uniform", 3)
+    assert rec["median_s"] == pytest.approx(0.003) and rec["p99_s"] == pytest.approx(0.004)
+    assert rec["target_s"] == TARGETS[("node", 10, "uniform")] == 5e-3 and rec["met"] is True
+
+
+def test_fleet_faults_are_checked_in_one_line() -> None:
+    import argparse
+
+    from anchorcov.runtime.fleet import check_faults
+    from anchorcov.runtime.node_cli import _fault
+
+    assert _fault("2@1.5") == (2, 1.5)
+    for bad in ("2", "@1", "a@1", "-1@1", "1@-2", "1@nan", "1@inf"):
+        with pytest.raises(argparse.ArgumentTypeError, match="must be ROBOT@SECONDS"):
+            _fault(bad)
+    assert check_faults("--restart", [(1, 5.0), (0, 2.0)], 4, 10.0) == [(0, 2.0), (1, 5.0)]
+    for faults, needle in (
+        ([(4, 1.0)], "--restart 4@1: the robot must be in [0, 3]"),
+        ([(1, 10.0)], "--restart 1@10: the time must be in [0, 10) s"),
+        ([(1, 1.0), (1, 2.0)], "robot 1 is named twice"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            check_faults("--restart", faults, 4, 10.0)
+
+
+def test_fleet_history_samples_the_drivers_tracks_every_dt() -> None:
+    """Two robots at (±0.5, 0) in ``small``'s 2 m square: each Voronoi cell is a 1 × 2 m
+    rectangle about its robot, whose cost is ½ · a·b·(a² + b²)/12 = 5/12 each (the ½ of
+    H = ½ Σ ∫ ‖q − p_i‖², as H* = 1/3 for four 1 m squares). Ten samples after the first
+    (1 s at dt = 0.1) against H* = 0.5 sum to 10 · (5/6 − 1/2). Robot 1 moving from x = 0.5
+    to 0.7 over the second is interpolated (the closest approach stays the first sample's
+    1 m); a pass within 2ρ = 0.1 m of robot 0 is one collision; the stopping rule holds for
+    both from 100.45 s to 100.65 s: the sample at 100.5 s, step 5."""
+    from anchorcov.experiments import load_scenario
+    from anchorcov.runtime.fleet import fleet_history
+
+    s = load_scenario("small")
+    still = [[100.0, -0.5, 0.0], [101.0, -0.5, 0.0]]
+    got = fleet_history(
+        s, 0, [still, [[100.0, 0.5, 0.0], [101.0, 0.5, 0.0]]], 100.0, 1.0, 0.5,
+        [[100.25], [100.45, 100.65, 100.85]],
+    )  # fmt: skip
+    assert got["steps"] == 10
+    assert got["cumulative_regret"] == pytest.approx(10 * (5 / 6 - 0.5), rel=1e-9)
+    assert got["min_distance"] == pytest.approx(1.0) and got["collisions"] == 0
+    assert got["converged_step"] == 5
+    moving = [[100.0, 0.5, 0.0], [101.0, 0.7, 0.0]]
+    assert fleet_history(s, 0, [still, moving], 100.0, 1.0, 0.5)["min_distance"] == 1.0
+    close = [[100.0, 0.5, 0.0], [100.45, -0.45, 0.0], [100.55, -0.45, 0.0], [101.0, 0.5, 0.0]]
+    got = fleet_history(s, 0, [still, close], 100.0, 1.0, 0.5, [[100.25], None])
+    assert got["collisions"] == 1 and got["min_distance"] == pytest.approx(0.05)
+    assert got["converged_step"] is None  # a node left no report
 
 
 def test_wire_times_compare_across_the_wrap() -> None:
@@ -409,29 +546,221 @@ def test_node_on_ros_topics_watchdog_and_wire_layout() -> None:
         _end(node)
 
 
+# -- one node in this process, stepped by hand ---------------------------------------------------
+
+
+class _LockedWrites(dict):
+    """A node's counters that note every write made without the node's lock held."""
+
+    def __init__(self, counts: dict[str, int], lock: Any) -> None:
+        super().__init__(counts)
+        self.lock = lock
+        self.unlocked: list[str] = []
+
+    def __setitem__(self, key: str, value: int) -> None:
+        if not self.lock.locked():
+            self.unlocked.append(key)
+        super().__setitem__(key, value)
+
+
+def test_forged_gossip_changes_nothing_and_a_heard_position_ages() -> None:
+    """A node with a team key (this test its robot's drivers and its team-mates, the node
+    stepped here by hand):
+
+    - a genuine message of robot 1 is taken; a wrong key, no tag, another run's tag and a
+      message naming another sender are refused, by reason, and a recording of robot 1 older
+      than the window is dropped as ``replayed``, a copy as a ``duplicate``: the agreed
+      boundary is the weighted mean (eq. (7)) of its own and robot 1's proposals alone, and
+      the diagnostics and the report count every one;
+    - robot 1's position, heard some 0.45 s before the tick, is relayed as that old (it was
+      relayed as current before: no age margin for a directly heard neighbour);
+    - every counter is written with the node's lock held."""
+    from anchorcov.experiments import load_scenario
+    from anchorcov.runtime import wire
+    from anchorcov.runtime.neighbours import clock_ms
+    from anchorcov.runtime.node import CoverageNode, CoverageNodeOptions, gossip_key
+
+    key, run = b"team-secret-0123456789", "run-a"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    opts = CoverageNodeOptions(
+        scenario=load_scenario("small"), robot_id=0, key=key, run_id=run, mode="router",
+        listen=[endpoint], window=5.0, stale=5.0, anchor_timeout=5.0,
+    )  # fmt: skip
+    node = CoverageNode(opts)
+    counts = node.counts = _LockedWrites(node.counts, node._lock)
+    driver: _Driver | None = None
+    try:
+        driver = _Driver(endpoint, node.namespace)
+        d = driver
+        sent: list[bytes] = []
+        d.handles.append(
+            d.z.declare_subscriber(
+                gossip_key("team", 0), lambda smp: sent.append(smp.payload.to_bytes())
+            )
+        )
+
+        def covering() -> bool:
+            d.publish((ODOMETRY_TYPE, HEADING_TYPE, ANCHOR_TYPE))
+            time.sleep(0.05)
+            node.step(time.monotonic())
+            return node.status == "covering"
+
+        _wait(covering, 20.0, "the node covers")
+        own_r = node.agent.config.radius
+        weight = node.agent.message(0).weight  # its own: the detection's σ² = 0.01 (eq. (6))
+
+        def packet(step_ms: int, k: Any, radius: float = 1.5, sender: int = 1) -> bytes:
+            msg = AgentMessage(
+                robot_id=sender, step=step_ms, round=0, anchor_offset=(0.5, -0.25),
+                radius=radius, angle=0.0, weight=weight, flood=((sender, radius, 0.0, weight),),
+            )  # fmt: skip
+            return wire.encode_state(msg, 0, k)
+
+        team = wire.TeamKey(key, "team", run)
+        now_ms = clock_ms(time.time_ns())
+        genuine = packet(now_ms, team)
+        d.z.put(gossip_key("team", 1), genuine)
+        _wait(lambda: node.counts["gossip_received"] == 1, 10.0, "the genuine message")
+        heard_at = time.monotonic()
+        forged = [
+            (1, packet(now_ms + 50, wire.TeamKey(b"x" * 22, "team", run), radius=9.0)),
+            (1, packet(now_ms + 60, None, radius=9.0)),
+            (1, packet(now_ms + 70, wire.TeamKey(key, "team", "run-b"), radius=9.0)),
+            (2, packet(now_ms + 80, team, radius=9.0)),  # robot 1's, put as robot 2's
+            (1, packet(now_ms - 6000, team, radius=9.0)),  # a recording, 6 s older
+            (1, genuine),
+        ]
+        for robot, data in forged:
+            d.z.put(gossip_key("team", robot), data)
+        _wait(
+            lambda: node.rejected.total == 4 and node.table.replayed == 1
+            and node.table.duplicates == 1,
+            10.0, "the forged messages counted",
+        )  # fmt: skip
+        assert node.rejected.as_dict() == {"bad-tag": 2, "sender": 1, "untagged": 1}
+        assert node.counts["gossip_received"] == 3  # the genuine one, the copy, the recording
+
+        time.sleep(max(0.0, heard_at + 0.45 - time.monotonic()))
+        d.publish((ODOMETRY_TYPE, HEADING_TYPE, ANCHOR_TYPE))
+        time.sleep(0.05)
+        node._next_viz = 0.0  # the diagnostics with this tick
+        node.step(time.monotonic())
+        r, theta = node.agent.boundary
+        assert r == pytest.approx(0.5 * (own_r + 1.5), rel=1e-12) and theta == 0.0
+        assert node.table.neighbours(time.monotonic()) == [1]
+        node.step(time.monotonic())
+        _wait(lambda: len(sent) >= 2, 5.0, "the node's gossip")
+        msg = wire.decode(sent[-1], team).message
+        (age_ms,) = [(msg.step - stamp) % 2**32 for j, stamp, _, _ in msg.relay if j == 1]
+        assert age_ms >= 350, msg.relay
+
+        report = json.loads(node.summary())
+        assert (report["replayed"], report["duplicates"], report["rejected_total"]) == (1, 1, 4)
+        assert report["neighbours"] == [1]
+        _wait(
+            lambda: bool(d.of("coverage/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")),
+            5.0, "diagnostics",
+        )  # fmt: skip
+        data = d.of("coverage/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")[-1][0]
+        (status,) = rosmsg.decode(data, "diagnostic_msgs/msg/DiagnosticArray").status
+        values = {kv.key: kv.value for kv in status.values}
+        assert (values["rejected"], values["replayed"], values["duplicates"]) == ("4", "1", "1")
+        assert counts.unlocked == []
+        assert counts["ticks"] == counts["commands"] + counts["zero_commands"]
+    finally:
+        if driver is not None:
+            driver.close()
+        node.close()
+
+
 # -- the fleet ----------------------------------------------------------------------------------
 
 
-def test_fleet_converges_as_run_does_with_loss() -> None:
-    """``fleet small`` (4 sim-robots, 4 nodes, no world) with 10 % gossip loss: the nodes agree
-    on ``run``'s boundary (the proposals' weighted mean, eq. (7)) and the drivers' true final
-    positions cost within 5 % of ``run small --method aoc`` on the same dynamics (unicycle) and
-    noise. σ_AP is lowered to 0.02 m in both so that the cost of one final state is a stable
-    quantity (with 0.1 m it moves by ±6 % from step to step of one run)."""
+def test_fleet_converges_as_run_does_with_loss_and_a_restart() -> None:
+    """``fleet small`` (4 sim-robots, 4 nodes, no world) with 10 % gossip loss and node 1
+    killed (SIGKILL) and started again 4 s in: the restarted node catches up (its new
+    instance covers on the team's boundary again), the nodes agree on ``run``'s boundary (the
+    proposals' weighted mean, eq. (7)) and the drivers' true final positions cost within 5 %
+    of ``run small --method aoc`` on the same dynamics (unicycle) and noise. σ_AP is lowered
+    to 0.02 m in both so that the cost of one final state is a stable quantity (with 0.1 m it
+    moves by ±6 % from step to step of one run)."""
     from anchorcov.experiments import load_scenario, simulate
     from anchorcov.runtime.fleet import FleetOptions, fleet
 
     overrides = ["robots.dynamics=unicycle", "steps=150", "sensors.anchor_sigma=0.02"]
     ref = simulate(load_scenario("small", overrides), "aoc", 0).summary()
-    got = fleet(FleetOptions(scenario="small", overrides=overrides, seed=0, drop=0.1))
+    got = fleet(
+        FleetOptions(scenario="small", overrides=overrides, seed=0, drop=0.1, restart=[(1, 4.0)])
+    )
     assert got["team_path"] == "fleet" and len(got["drivers"]) == 4
     assert got["agreed_radius"] == pytest.approx(ref["agreed_radius"], rel=1e-9)
     assert got["consensus_error"] == pytest.approx(0.0, abs=1e-9)
     assert got["optimal_cost"] == pytest.approx(ref["optimal_cost"], rel=1e-6)
     assert got["final_cost"] == pytest.approx(ref["final_cost"], rel=0.05)
     assert sum(n["dropped_at_sender"] for n in got["nodes"]) > 0
+    # The history, from the drivers' tracks sampled every dt.
+    assert got["steps"] == ref["steps"] == 150
+    assert got["collisions"] == ref["collisions"] and got["min_distance"] > 0.1
+    assert got["cumulative_regret"] == pytest.approx(ref["cumulative_regret"], rel=0.2)
+    ((restart,),) = [got["restarts"]]
+    assert restart["robot"] == 1 and restart["rejoined_s"] is not None
+    # The report is the new instance's, which ran the shorter time.
+    assert got["nodes"][1]["ticks"] < min(got["nodes"][i]["ticks"] for i in (0, 2, 3))
+    assert all(n["neighbours"] == [j for j in range(4) if j != i]
+               for i, n in enumerate(got["nodes"]))  # fmt: skip
+    for key, value in got.items():
+        if key in ref and isinstance(value, int | float) and not isinstance(value, bool):
+            assert isinstance(ref[key], int | float), key
     for key in ("final_cost", "optimal_cost", "final_regret", "agreed_radius", "seed"):
         assert key in ref and key in got
+
+
+def test_fleet_survivors_recover_a_killed_robots_area(tmp_path: Path) -> None:
+    """``fleet small`` with a team key and robot 3's driver killed 1 s in (the robot dies):
+    its node commands zero from then on and stops gossiping, the others drop it from their
+    neighbours after ``--window`` and their relays stop bringing it back, and the three
+    survivors cover the whole workspace again: on their own Voronoi partition of the agreed
+    square (``metrics.workspace = agreed``, the square the robots cover) their final cost is
+    within 3 % of the three-robot optimum H* and each is within 10 cm of its cell's centroid.
+    The bounds can fail: three of the four robots of the four-robot optimum, which is where a
+    team that still partitioned against the dead robot would stay, cost about 26 % more and
+    stand 0.48 m from their centroids (computed here)."""
+    from anchorcov.experiments import load_scenario
+    from anchorcov.experiments.runner import build_density, reference_boundary, trial_start
+    from anchorcov.geometry import Square
+    from anchorcov.runtime.fleet import FleetOptions, fleet
+    from anchorcov.sim.metrics import coverage_state, optimal_cost
+
+    key = tmp_path / "team.key"
+    key.write_bytes(os.urandom(32))
+    key.chmod(0o600)
+    overrides = [
+        "robots.dynamics=unicycle",
+        "sensors.anchor_sigma=0.02",
+        "metrics.workspace=agreed",
+    ]
+    got = fleet(
+        FleetOptions(
+            scenario="small", overrides=overrides, seed=0, key_file=str(key), duration=10.0,
+            kill_driver=[(3, 1.0)],
+        )
+    )  # fmt: skip
+    assert got["survivors"] == [0, 1, 2] and len(got["final_positions"]) == 3
+    assert got["final_cost"] <= 1.03 * got["optimal_cost"]
+    assert got["final_centroid_distance"] <= 0.10
+    dead = got["nodes"][3]
+    assert dead["status"] == "stale odometry: zero velocity"
+    assert dead["zero_commands"] > 0 and dead["commands"] < got["nodes"][0]["commands"]
+    assert all(got["nodes"][i]["neighbours"] == [j for j in range(3) if j != i] for i in range(3))
+    assert all(n["rejected_total"] == 0 for n in got["nodes"])  # the team's own tags pass
+    # The control: the four-robot optimum without robot 3, on the same square.
+    s = load_scenario("small", overrides)
+    start = trial_start(s, 0)
+    region = Square(np.zeros(2), *reference_boundary(s, start))
+    density = build_density(s)
+    _, four, _ = optimal_cost(start.poses[:, :2], region, density, 0, np.random.default_rng(0))
+    stay, dist = coverage_state(four[:3], region, density)
+    assert stay > 1.2 * got["optimal_cost"] and dist.max() > 0.3
 
 
 @pytest.mark.parametrize(

@@ -32,6 +32,10 @@ repetitions):
    (:func:`~anchorcov.runtime.launch.launch`, scenario ``small``, AOC), as each robot times it;
    the steady-state steps (≥ 1) of all robots pooled, median and p99 (nearest rank). 60 steps
    (``--quick``: 20).
+   ``node``: the latency from odometry in to ``cmd_vel`` out of N = 4 and 10 wall-clock robot
+   nodes (``anchorcov node``) on 127.0.0.1, this process as every robot's drivers
+   (:mod:`~anchorcov.runtime.node_latency`): median and p99 (nearest rank) of every answer
+   after a warm-up, 15 s of ticks at 10 Hz (``--quick``: 5 s); target median ≤ 5 ms.
 8. ``safety``: one AOC control step with the barrier-certificate filter on (``[safety]
    enabled``, :mod:`anchorcov.agent.safety`: the whole team's rows and check as arrays, a QP
    only for a robot whose command breaks a row, on the batched team's path, the one-call step
@@ -99,6 +103,7 @@ CASES = (
     "memory",
     "cold-start",
     "runtime",
+    "node",
     "safety",
     "under-load",
     "first-run",
@@ -118,6 +123,8 @@ TARGETS: dict[tuple[str, int | None, str | None], float] = {
     ("reproduce", None, None): 60.0,
     ("cold-start", None, "cached"): 3.0,
     ("runtime", 10, "uniform"): 20e-3,
+    ("node", 4, "uniform"): 5e-3,
+    ("node", 10, "uniform"): 5e-3,
     ("under-load", None, None): 3.0,
     ("first-run", None, None): 20.0,
     ("first-run-gauss", None, None): 30.0,
@@ -136,6 +143,7 @@ SLOPE_TARGET = 1.2
 DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
 DISK_RANGE = 3.0  # m, with one robot per m² about 28 neighbours
 RUNTIME_ROBOTS = 10  # robot processes of the runtime case
+NODE_SIZES = (4, 10)  # robot nodes of the node case
 
 
 # -- the set-ups -----------------------------------------------------------------------------
@@ -661,6 +669,36 @@ def bench_runtime(steps: int, robots: int = RUNTIME_ROBOTS) -> list[dict]:
     return [runtime_record(reports, steps)]
 
 
+def node_record(n: int, latencies: Sequence[float], extra: Mapping[str, Any]) -> dict:
+    """One ``node`` row: :func:`_record` of the odometry-to-``cmd_vel`` latencies of N nodes,
+    their p99 (nearest rank), the rate and the odometry messages left unanswered."""
+    if not latencies:
+        raise BenchError(f"bench node: no command answered an odometry message at N = {n}")
+    rec = _record("node", n, "uniform", latencies)
+    rec["p99_s"] = nearest_rank(latencies, 0.99)
+    rec["rate_hz"] = float(extra["rate_hz"])
+    rec["unanswered"] = int(extra["unanswered"])
+    return rec
+
+
+def bench_node(seconds: float, sizes: Sequence[int] = NODE_SIZES) -> list[dict]:
+    """N robot nodes on 127.0.0.1 fed by this process, for ``seconds`` of ticks each
+    (:func:`~anchorcov.runtime.node_latency.measure_latency`)."""
+    from .experiments import load_scenario, simulate
+    from .runtime.node_latency import measure_latency
+
+    # The kernels compiled (or loaded) once here, not by N processes at once.
+    simulate(load_scenario("small", ["steps=2", "robots.count=3"]), "aoc", 0, batched=False)
+    out = []
+    for n in sizes:
+        try:
+            latencies, extra = measure_latency(n, seconds)
+        except RuntimeError as exc:
+            raise BenchError(str(exc).splitlines()[0]) from None
+        out.append(node_record(n, latencies, extra))
+    return out
+
+
 # -- first use and load ----------------------------------------------------------------------
 
 
@@ -1090,6 +1128,8 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += bench_cold_start(3 if plan.runs < 10 else 5)
         elif case == "runtime":
             cases += bench_runtime(plan.runtime_steps)
+        elif case == "node":
+            cases += _or_error(case, partial(bench_node, 5.0 if plan.runs < 10 else 15.0))
         elif case == "safety":
             cases += bench_safety(plan.runs, budget_s=plan.budget_s)
         elif case == "under-load":

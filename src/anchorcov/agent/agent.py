@@ -20,7 +20,7 @@ Per control step (Algorithm 1):
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -108,6 +108,9 @@ class CoverageAgent:
         #: Latest known anchor-relative position of every other robot, with the step at which
         #: that robot measured it: heard directly or relayed by neighbours (multi-hop gossip).
         self._known: dict[int, tuple[int, tuple[float, float]]] = {}
+        #: Robots it was told are gone, with the stamp of the last position it held of each:
+        #: relayed copies no newer than that do not bring them back (:meth:`forget`).
+        self._gone: dict[int, int] = {}
         self._relayed = False
         self.cell: FloatArray = EMPTY
         self.centroid: FloatArray = np.zeros(2)
@@ -171,15 +174,25 @@ class CoverageAgent:
             **fields,
         )
 
-    def receive(self, messages: Sequence[AgentMessage]) -> None:
+    def receive(
+        self, messages: Sequence[AgentMessage], ages: Mapping[int, int] | None = None
+    ) -> None:
         """One round's messages from neighbours: update the boundary, remember positions (the
-        senders' own and those they relay), keeping the freshest stamp per robot."""
+        senders' own and those they relay), keeping the freshest stamp per robot.
+
+        ``ages``: for a sender, how many steps before this one it measured the position it
+        sends, where a transport hands a held message over again (the wall-clock node,
+        runtime/neighbours.py); absent, 0 (the lock-stepped paths: sent this step). The
+        position is kept at that older stamp, so the safety filter's margin and the relay
+        count its age."""
         obs = self._require_obs()
         own = self.config.robot_id
         current = [m for m in messages if m.robot_id != own and m.step == obs.step]
         known = self._known
         for m in current:
-            known[m.robot_id] = (m.step, m.anchor_offset)
+            stamp = m.step if ages is None else m.step - ages.get(m.robot_id, 0)
+            if stamp >= known.get(m.robot_id, _NEVER)[0]:
+                known[m.robot_id] = (stamp, m.anchor_offset)
         if current and not self._relayed:
             # Relayed positions advance one hop per step: merging them from the first round that
             # brings messages is enough; later rounds of the step carry the same tables. A table
@@ -188,11 +201,12 @@ class CoverageAgent:
             direct = {m.robot_id for m in current}
             direct.add(own)
             get = known.get
+            gone = self._gone.get
             for m in current:
                 if m.relay_ids <= direct:
                     continue
                 for j, stamp, ox, oy in m.relay:
-                    if j not in direct and stamp > get(j, _NEVER)[0]:
+                    if j not in direct and stamp > get(j, _NEVER)[0] and stamp > gone(j, -1):
                         known[j] = (stamp, (ox, oy))
             self._relayed = True
         if self._consensus is not None and not self.consensus_failed:
@@ -203,8 +217,12 @@ class CoverageAgent:
 
     def forget(self, robot_id: int) -> None:
         """Drop what it knows of robot ``robot_id`` (its network reported it gone): its cell no
-        longer counts it, instead of waiting ``max_age`` steps for its position to age out."""
-        self._known.pop(int(robot_id), None)
+        longer counts it, instead of waiting ``max_age`` steps for its position to age out.
+        Neighbours that have not yet forgotten it still relay its last position; only one
+        measured after the last it held brings it back (heard directly, or relayed fresher)."""
+        held = self._known.pop(int(robot_id), None)
+        if held is not None:
+            self._gone[int(robot_id)] = max(held[0], self._gone.get(int(robot_id), -1))
 
     def anchor_relative_pose(self) -> tuple[float, float, float]:
         """``(x, y, ψ)``: its position relative to the anchor, ``p_i − p_AP``, and its heading,

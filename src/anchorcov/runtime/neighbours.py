@@ -17,12 +17,23 @@ tags included):
 Inside the receiver, :class:`~anchorcov.agent.agent.CoverageAgent` keeps counting in its own
 ticks (its ``Observation.step``), which start at ``max_age + 1`` so that every age the agent
 still uses can be written as a tick. :meth:`NeighbourTable.current` turns each neighbour's latest
-message into one of the receiver's current tick: its own position stamped now minus the ticks
-since it arrived, relayed positions that much older again. A message heard within ``window``
+message into one of the receiver's current tick (the agent's consensus takes only messages of
+its own tick), relayed positions aged by the ticks since it arrived plus their age on the
+sender's clock; :meth:`NeighbourTable.ages` gives the ticks since it arrived, the age of the
+sender's own position, which the agent keeps it at (``CoverageAgent.receive``'s ``ages``: a
+position heard 5 ticks ago gets the safety filter's margin for 5 ticks, and is relayed as that
+old). Transit time is not counted: no clock is shared. A message heard within ``window``
 seconds makes its sender a neighbour (paper-notes §2's ``N_i``, asynchronous); the agent
 receives the latest one of every neighbour once per tick, the same message again if nothing
-newer came (linear consensus stays a contraction on stale values: the team still agrees, on a
-value that late and lost messages can shift, as a lost link shifts it, consensus.py).
+newer came (flooding, which the node runs, is idempotent: a message taken twice changes
+nothing).
+
+**Replays.** With a team key (``guard_replays``) the table keeps the newest wire time of every
+sender it has ever heard, also after the sender falls silent: a message that is not newer is
+dropped, a copy as a ``duplicate``, an older one within ``window`` as ``late``, and an older one
+still as ``replayed`` (a recording played back). Without a key a message older by more than
+``window`` is taken as the sender's clock having been set back (a restart after a clock change):
+unsigned gossip can be forged anyway, so there is nothing to guard.
 """
 
 from __future__ import annotations
@@ -76,35 +87,49 @@ class _Heard:
 
 
 class NeighbourTable:
-    """The latest message of every robot heard, by sender; counts copies and late ones.
+    """The latest message of every robot heard, by sender; counts copies, late ones and replays.
 
     ``window`` (s): a robot heard within it is a neighbour. A message older than the one held
     (wire time, :func:`serial_newer`) is ``late``, an equal one a ``duplicate``; both are dropped.
-    One that is older by more than ``window`` is taken as the sender's clock having been set
-    back (a restart after a clock change), not as a straggler, and replaces the held one.
+    One that is older by more than ``window`` is, with ``guard_replays``, ``replayed`` and
+    dropped (module docstring), and otherwise taken as the sender's clock having been set back
+    (a restart after a clock change): it replaces the held one.
     """
 
-    def __init__(self, window: float) -> None:
+    def __init__(self, window: float, guard_replays: bool = False) -> None:
         if not (math.isfinite(window) and window > 0):
             raise ValueError(f"neighbour window: must be a number of seconds > 0; got {window}")
         self.window = window
+        self.guard_replays = guard_replays
         self._heard: dict[int, _Heard] = {}
+        #: The newest wire time heard from each sender, kept after it falls silent.
+        self._newest: dict[int, int] = {}
         self.duplicates = 0
         self.late = 0
+        self.replayed = 0
 
     def accept(self, msg: AgentMessage, received: float) -> str:
         """Take one neighbour message that arrived at ``received`` (monotonic s): ``"new"``,
-        ``"duplicate"`` or ``"late"``."""
-        held = self._heard.get(msg.robot_id)
-        if held is not None:
-            old = held.message.step
-            if msg.step == old:
+        ``"duplicate"``, ``"late"`` or ``"replayed"``."""
+        j = msg.robot_id
+        held = self._heard.get(j)
+        if self.guard_replays:
+            last = self._newest.get(j)
+        else:
+            last = None if held is None else held.message.step
+        if last is not None and not serial_newer(msg.step, last):
+            if msg.step == last:
                 self.duplicates += 1
                 return "duplicate"
-            if not serial_newer(msg.step, old) and _age_ms(old, msg.step) <= 1e3 * self.window:
+            if _age_ms(last, msg.step) <= 1e3 * self.window:
                 self.late += 1
                 return "late"
-        self._heard[msg.robot_id] = _Heard(msg, received)
+            if self.guard_replays:
+                self.replayed += 1
+                return "replayed"
+        if self.guard_replays:
+            self._newest[j] = msg.step
+        self._heard[j] = _Heard(msg, received)
         return "new"
 
     def neighbours(self, now: float) -> list[int]:
@@ -127,7 +152,7 @@ class NeighbourTable:
         for j in self.neighbours(now):
             h = self._heard[j]
             m = h.message
-            waited = round((now - h.received) / tick_period_s)
+            waited = self._waited(h, now, tick_period_s)
             relay = []
             for r, stamp, ox, oy in m.relay:
                 ticks = tick - waited - round(_age_ms(m.step, stamp) / period_ms)
@@ -135,3 +160,16 @@ class NeighbourTable:
                     relay.append((r, min(ticks, tick), ox, oy))
             out.append(dataclasses.replace(m, step=tick, relay=tuple(relay)))
         return out
+
+    def ages(self, now: float, tick: int, tick_period_s: float) -> dict[int, int]:
+        """For every neighbour, the receiver's ticks since its latest message arrived: the age
+        of the position it sent (its ``anchor_offset``, measured when it sent it), at most
+        ``tick`` (no stamp before the receiver's tick 0)."""
+        return {
+            j: min(tick, self._waited(self._heard[j], now, tick_period_s))
+            for j in self.neighbours(now)
+        }
+
+    @staticmethod
+    def _waited(h: _Heard, now: float, tick_period_s: float) -> int:
+        return max(0, round((now - h.received) / tick_period_s))

@@ -1,7 +1,9 @@
 """One robot on a real (or simulated) robot: :class:`~anchorcov.agent.agent.CoverageAgent` on
 wall clock, fed by ROS 2 topics in rmw_zenoh's layout, with no world process.
 
-Every ``1 / rate`` seconds (its own tick; there is no team-wide step or round):
+A tick starts when fresh odometry arrives, at most every ``EARLY / rate`` seconds, and
+``LATE / rate`` seconds after the last tick when none comes (see :meth:`CoverageNode.run`);
+there is no team-wide step or round. Each tick:
 
 1. **Inputs** (ROS 2 topics in the node's namespace, decoded with rosbags, :mod:`.rosmsg`): the
    latest ``nav_msgs/Odometry`` (its odometry pose ``ⁱx_i`` in ``odom_frame``), the latest
@@ -18,13 +20,30 @@ Every ``1 / rate`` seconds (its own tick; there is no team-wide step or round):
    out on ``anchorcov/<team>/node/<id>/state`` (wire.py's envelope and HMAC tags, with times in
    place of step numbers: :mod:`.neighbours`); the latest message of every robot heard within
    ``window`` seconds (and within ``neighbour_range`` of its reported anchor offset, if set) is
-   one consensus round (``agent.receive``); ``agent.act()`` gives the command, through the safety
+   one consensus round (``agent.receive``, each sender's own position held as old as its
+   message); ``agent.act()`` gives the command, through the safety
    filter when ``[safety]`` is enabled, saturated to the robot's limits, on ``cmd_vel``
    (``geometry_msgs/Twist``).
 4. Every ``viz_period`` seconds: its cell, workspace ``ⁱQ`` and centroid as a
    ``visualization_msgs/MarkerArray``, the agreed workspace as ``geometry_msgs/PolygonStamped``
    (both in ``odom_frame``) and a ``diagnostic_msgs/DiagnosticArray`` (boundary, neighbours,
    counts).
+
+The agent's step number is the node's clock in periods (``1 / rate``) since it started, plus
+``max_age + 1``, so that every age in steps, whichever event started the tick, is an age in
+periods: the unit the gossip's times are converted with (:mod:`.neighbours`) and the safety
+filter's margin ``age · v_max / rate`` is written in.
+
+**Threads.** Zenoh's threads write the latest inputs, the neighbour table and the rejection
+counts; the tick thread reads the inputs and writes the counters and the status. Every one of
+these reads and writes holds ``_lock``, and a tick's counters are written in one block, so a
+report or a diagnostics snapshot holds whole ticks (``ticks = commands + zero_commands``).
+
+**Trust.** The robot's own topics (odometry, detection, heading) are trusted input, as on any
+ROS 2 robot: whoever can publish on them drives the robot. Team gossip with a key is
+authenticated (wire.py's HMAC tags, bound to the team and the run id), and replays of this
+run's messages are dropped (:class:`~.neighbours.NeighbourTable` ``guard_replays``); every
+refusal is counted in the diagnostics and the report.
 
 Time stamps are wall clock. See docs/robots.md for the topics, frames and failure behaviour.
 """
@@ -217,15 +236,23 @@ class CoverageNode:
         self._key = None if opts.key is None else wire.TeamKey(opts.key, opts.team, opts.run_id)
         self.drop = s.network.drop if opts.drop is None else opts.drop
         self._rng = np.random.default_rng([opts.seed, opts.robot_id, 0x90D3])
-        self.table = NeighbourTable(opts.window)
+        # With a key, gossip is authenticated, and a replay of this run's messages can be told
+        # from a straggler; without one, anyone can forge a message anyway.
+        self.table = NeighbourTable(opts.window, guard_replays=self._key is not None)
         self._lock = threading.Lock()
         self._odom: _Latest | None = None
         self._imu: _Latest | None = None
         self._anchor: _Latest | None = None
         self._stop = threading.Event()
+        #: Set by fresh odometry (and by stop()): the tick loop wakes up.
+        self._wake = threading.Event()
+        #: Odometry messages taken so far, and how many of them the last tick had seen.
+        self._odom_count = 0
+        self._odom_used = 0
         self._t0 = time.monotonic()
-        # Ticks start past max_age so that every age the agent uses is a tick (neighbours.py).
-        self.tick = self.agent.config.max_age + 1
+        # Steps start past max_age so that every age the agent uses is a step (neighbours.py).
+        self._step0 = self.agent.config.max_age + 1
+        self.tick = self._step0
         self.status = "starting"
         self.level = ERROR
         self.counts: dict[str, int] = {
@@ -233,6 +260,9 @@ class CoverageNode:
             "dropped_at_sender": 0, "gossip_received": 0, "input_rejected": 0,
         }  # fmt: skip
         self.rejected = wire.DropCounter()
+        #: Wall-clock times (s) at which its agent's stopping rule (``‖C − p‖ ≤ ε``) began and
+        #: stopped holding, alternately: converged after an odd number of them.
+        self.converged_changes: list[float] = []
         self._next_viz = 0.0
         self.session = open_node_session(
             opts, log, f"node {self.id}", "--listen tcp/127.0.0.1:PORT or --mode client"
@@ -256,7 +286,6 @@ class CoverageNode:
         self.markers = self.ros.publisher(opts.markers_topic, MARKERS_TYPE)
         self.boundary = self.ros.publisher(opts.boundary_topic, BOUNDARY_TYPE)
         self.diagnostics = self.ros.publisher(opts.diagnostics_topic, DIAGNOSTICS_TYPE)
-        self._heard = 0
 
     # -- inputs (Zenoh's threads) ------------------------------------------------------------
     def _decoded(self, sample: Any, ros_type: str) -> Any:
@@ -273,9 +302,14 @@ class CoverageNode:
             return
         p = msg.pose.pose
         pose = (float(p.position.x), float(p.position.y), rosmsg.yaw_of(p.orientation))
-        if all(map(math.isfinite, pose)):
+        if not all(map(math.isfinite, pose)):
             with self._lock:
-                self._odom = _Latest(pose, time.monotonic())
+                self.counts["input_rejected"] += 1
+            return
+        with self._lock:
+            self._odom = _Latest(pose, time.monotonic())
+            self._odom_count += 1
+        self._wake.set()
 
     def _on_imu(self, sample: Any) -> None:
         msg = self._decoded(sample, HEADING_TYPE)
@@ -344,32 +378,57 @@ class CoverageNode:
             self.table.accept(env.message, time.monotonic())
 
     # -- the loop ----------------------------------------------------------------------------
+    #: A tick starts on fresh odometry once ``EARLY`` periods have passed since the last tick
+    #: that odometry started (a faster odometry stream is thinned to at most ``rate / EARLY``
+    #: ticks a second), and without it ``LATE`` periods after the last tick of either kind.
+    EARLY, LATE = 0.8, 1.2
+
     def stop(self) -> None:
         self._stop.set()
+        self._wake.set()
 
     def run(self, duration: float | None = None) -> None:
-        """Tick at ``rate`` until :meth:`stop` (or for ``duration`` seconds); a tick that comes
-        late is not made up for (the next one is on the schedule)."""
+        """Tick until :meth:`stop` (or for ``duration`` seconds), driven by the odometry.
+
+        A tick starts as soon as fresh odometry arrives, so the command answers it within the
+        tick's compute time rather than up to a period later (a driver at the node's rate is
+        answered at every message, whatever its phase: ``EARLY`` leaves room for 20 % of
+        jitter); at most ``rate / EARLY`` times a second, and ``LATE`` periods after the last
+        tick when no odometry comes, so that the watchdog, the gossip and the diagnostics go on
+        when it stops."""
         start = time.monotonic()
-        next_tick = start
+        last_tick = last_odom_tick = -math.inf
         while not self._stop.is_set():
+            self._wake.clear()  # before the test: a message after it sets it again
             now = time.monotonic()
             if duration is not None and now - start >= duration:
                 return
-            if now < next_tick:
-                self._stop.wait(next_tick - now)
-                continue
-            self.step(now)
-            next_tick += self.period
-            if next_tick < now:
-                next_tick = now + self.period
+            with self._lock:
+                fresh = self._odom_count != self._odom_used
+            odom_due = last_odom_tick + self.EARLY * self.period
+            timer_due = last_tick + self.LATE * self.period
+            if fresh and now >= odom_due:
+                self.step(now)
+                last_tick = last_odom_tick = now
+            elif now >= timer_due:
+                self.step(now)
+                last_tick = now
+            else:
+                until = min(timer_due, odom_due) if fresh else timer_due
+                if duration is not None:
+                    until = min(until, start + duration)
+                self._wake.wait(max(0.0, until - now))
 
     def step(self, now: float) -> Command:
         """One tick (module docstring); returns the command published."""
         o = self.opts
         with self._lock:
             odom, imu, anchor = self._odom, self._imu, self._anchor
+            self._odom_used = self._odom_count
+        # The step number is the clock in periods (module docstring), never going back.
+        self.tick = max(self.tick, self._step0 + int((now - self._t0) / self.period))
         command = Command(0.0, 0.0, 0.0)
+        acted = False
         if odom is None or now - odom.received > o.stale:
             self._say(ERROR, "stale odometry: zero velocity" if odom else "waiting for odometry")
         elif imu is None or now - imu.received > o.stale:
@@ -379,25 +438,30 @@ class CoverageNode:
         else:
             held = now - anchor.received > o.anchor_timeout
             command = self._act(now, odom.value, imu.value, anchor.value)
+            acted = True
             if held:
                 age = now - anchor.received
                 self._say(WARN, f"anchor lost {age:.1f} s ago: holding the last detection")
             else:
                 self._say(OK, "covering")
         self.cmd.publish(self._twist(command))
-        self.counts["ticks"] += 1
         key = "commands" if command != Command(0.0, 0.0, 0.0) else "zero_commands"
-        self.counts[key] += 1
+        converged = acted and self.agent.converged  # a robot that does not act has not
+        with self._lock:  # one block: a snapshot holds whole ticks
+            self.counts["ticks"] += 1
+            self.counts[key] += 1
+            if converged != (len(self.converged_changes) % 2 == 1):
+                self.converged_changes.append(time.time())
         if now >= self._next_viz:
             self._next_viz = now + o.viz_period
             self._publish_views(odom is not None and anchor is not None)
-        self.tick += 1
         return command
 
     def _say(self, level: int, status: str) -> None:
         if status != self.status:
             self.log(f"node {self.id}: {status}")
-        self.level, self.status = level, status
+        with self._lock:
+            self.level, self.status = level, status
 
     def _act(
         self,
@@ -423,6 +487,7 @@ class CoverageNode:
             for j in self.table.silent(now):
                 agent.forget(j)  # a dead neighbour leaves the partition now, not at max_age
             heard = self.table.current(now, self.tick, self.period)
+            ages = self.table.ages(now, self.tick, self.period)
         if self.opts.neighbour_range is not None:
             ox, oy, _ = agent.anchor_relative_pose()
             heard = [
@@ -432,21 +497,24 @@ class CoverageNode:
                 <= self.opts.neighbour_range
             ]
         self._gossip(agent.message(self.tick % 2**16))
-        agent.receive(heard)
-        self._heard = len(heard)
+        # Each neighbour's own position is as old as its message: the safety margin and the
+        # relay count that age, as they do a relayed one's.
+        agent.receive(heard, ages)
         dyn, vmax, wmax = self._limits
         return saturate(agent.act(), dyn, vmax, wmax)
 
     def _gossip(self, msg: Any) -> None:
         """Send this tick's message (lost at the sender with probability ``drop``)."""
         if self.drop > 0 and self._rng.random() < self.drop:
-            self.counts["dropped_at_sender"] += 1
+            with self._lock:
+                self.counts["dropped_at_sender"] += 1
             return
         packet = wire.encode_state(
             to_wire(msg, clock_ms(time.time_ns()), self.period), 0, self._key
         )
         self._gossip_pub.put(packet)
-        self.counts["gossip_sent"] += 1
+        with self._lock:
+            self.counts["gossip_sent"] += 1
 
     # -- outputs -----------------------------------------------------------------------------
     @staticmethod
@@ -515,14 +583,16 @@ class CoverageNode:
                 "neighbours": " ".join(map(str, self.table.neighbours(time.monotonic()))),
                 "duplicates": str(self.table.duplicates),
                 "late": str(self.table.late),
+                "replayed": str(self.table.replayed),
                 "rejected": str(self.rejected.total),
                 **{k: str(v) for k, v in self.counts.items()},
             }
+            level, message = self.level, self.status
         status = rosmsg.message(
             "diagnostic_msgs/msg/DiagnosticStatus",
-            level=self.level,
+            level=level,
             name=f"anchorcov: {self.namespace}",
-            message=self.status,
+            message=message,
             hardware_id=self.namespace,
             values=[rosmsg.message(kv, key=k, value=v) for k, v in values.items()],
         )
@@ -539,11 +609,15 @@ class CoverageNode:
                 **self.counts,
                 "duplicates": self.table.duplicates,
                 "late": self.table.late,
+                "replayed": self.table.replayed,
                 "rejected": self.rejected.as_dict(),
                 "rejected_total": self.rejected.total,
+                "neighbours": self.table.neighbours(time.monotonic()),
                 "radius": r,
                 "angle_deg": math.degrees(theta),
                 "consensus_converged": self.agent.consensus_converged,
+                "consensus_failed": self.agent.consensus_failed,
+                "converged_changes": list(self.converged_changes),
             }
         return json.dumps(report)
 

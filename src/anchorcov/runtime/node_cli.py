@@ -29,6 +29,21 @@ _probability = number_option(lambda p: 0.0 <= p <= 1.0, "a probability in [0, 1]
 _duration = number_option(lambda t: 0.0 < t <= 86400.0, "a number of seconds in (0, 86400]")
 
 
+def _fault(text: str) -> tuple[int, float]:
+    """An argparse type: ``ROBOT@SECONDS``, a robot index and a time ≥ 0 in seconds (the
+    fleet checks both against the team and the duration)."""
+    robot, at, seconds = text.partition("@")
+    try:
+        value = (int(robot), float(seconds))
+    except ValueError:
+        value = None
+    if not at or value is None or value[0] < 0 or not 0.0 <= value[1] < math.inf:
+        raise argparse.ArgumentTypeError(
+            f"must be ROBOT@SECONDS, a robot index and a time ≥ 0 s (e.g. 1@5); got {text!r}"
+        )
+    return value
+
+
 def _ros_opts(p: argparse.ArgumentParser, node: bool) -> None:
     """Namespace, domain, rate, topics and frames: what a robot's ROS 2 side is wired with."""
     p.add_argument(
@@ -165,6 +180,24 @@ def add_parsers(sub: Any, common: Callable[..., None], zenoh_opts: Callable[...,
         metavar="S",
         help="wall-clock seconds of coverage once every node is up (default: steps · dt)",
     )
+    fleet.add_argument(
+        "--restart",
+        type=_fault,
+        action="append",
+        default=[],
+        metavar="ROBOT@S",
+        help="kill robot ROBOT's node S seconds into the coverage and start it again "
+        "(repeatable; default: none)",
+    )
+    fleet.add_argument(
+        "--kill-driver",
+        type=_fault,
+        action="append",
+        default=[],
+        metavar="ROBOT@S",
+        help="kill robot ROBOT's driver S seconds into the coverage: the robot dies, the cost "
+        "is the survivors' (repeatable; default: none)",
+    )
     fleet.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -252,6 +285,8 @@ def fleet_command(args: argparse.Namespace) -> int:
         key_file=args.key_file,
         team=args.team,
         duration=args.duration,
+        restart=list(args.restart),
+        kill_driver=list(args.kill_driver),
     )
     try:
         summary = fleet(opts, log=log)

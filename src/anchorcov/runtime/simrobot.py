@@ -16,8 +16,9 @@ and publishes what a robot's drivers would:
 * ``sensor_msgs/Imu`` on ``imu``: the heading in the common reference (the scenario's compass,
   or its initial heading carried by odometry) as the orientation's yaw, yaw variance σ².
 
-Its report (one JSON line on stdout when it stops) carries its true final pose, which only
-``anchorcov fleet`` reads, to measure the coverage cost from truth.
+Its report (one JSON line on stdout when it stops) carries its true final pose and its true
+track (wall-clock time and position at every step), which only ``anchorcov fleet`` reads, to
+measure the coverage cost, the regret and the closest approach from truth.
 """
 
 from __future__ import annotations
@@ -83,6 +84,9 @@ class SimRobot:
         self._cmd_at = -math.inf
         self._stop = threading.Event()
         self.steps = 0
+        #: ``[t, x, y]`` of every step: wall-clock seconds, the true position (truth: for the
+        #: fleet's history of the cost and of the closest approach).
+        self.track: list[list[float]] = []
         self.commands = 0
         self.rejected = 0
         namespace = opts.namespace or default_namespace(opts.team, opts.robot_id)
@@ -136,6 +140,8 @@ class SimRobot:
             if dt > 0:
                 self.world.advance(u[None, :], dt)
             last = now
+            x, y = (float(v) for v in self.world.poses[0, :2])
+            self.track.append([time.time(), x, y])
             self._publish(u)
             self.steps += 1
             next_tick += self.period
@@ -194,7 +200,8 @@ class SimRobot:
         self.imu.publish(imu)
 
     def summary(self) -> str:
-        """The report: steps, commands taken, and the true final pose (truth: for the fleet)."""
+        """The report: steps, commands taken, the true final pose and the true track (truth:
+        for the fleet)."""
         x, y, psi = (float(v) for v in self.world.poses[0])
         return json.dumps(
             {
@@ -204,6 +211,7 @@ class SimRobot:
                 "rejected": self.rejected,
                 "true_pose": [x, y, psi],
                 "sim_time": self.world.time,
+                "track": self.track,
             }
         )
 
