@@ -208,19 +208,29 @@ def test_a_killed_robot_is_noticed_and_the_survivors_re_cover() -> None:
 def test_a_restarted_robot_rejoins_and_the_team_re_converges() -> None:
     # ε = 5 cm: Lloyd's last centimetres take hundreds of steps (also in `run`); σ_AP = 1 cm:
     # with the scenario's 10 cm, re-drawn every step, each robot's own test flickers near ε.
-    # 3000 steps: the world does not wait for the new process, and the other three step on at
-    # about 3 ms a step while it starts (4-5 s on a quiet 2-core machine, with them busy beside
-    # it; under load it joined at step 1311 of 1500, or never, which failed the test).
-    steps = 3000
+    # The world does not wait for the new process. Stepping as fast as they answer (about 3 ms
+    # a step), the others kept both cores busy while it started: 4-5 s on a quiet 2-core
+    # machine, so 3000 steps and some 30 s of CPU for the test; under load it joined at step
+    # 1311 of 1500, or never, which failed the test. At 20 ms a step the starting process has
+    # the CPU: it joined at step 235 of 1000 at 10 ms (2.3 s), at 308 of 500 at 20 ms on a
+    # machine loaded 6 (5.4 s), and the test takes some 11 s of CPU.
+    steps, period = 600, 0.02
     overrides = [*_CONVERGING, f"steps={steps}", "robots.count=3"]
-    out = _launch(overrides, kills=[(1, 30)], restarts=[(1, 40)])
+    began = time.monotonic()
+    out = _launch(overrides, kills=[(1, 30)], restarts=[(1, 40)], step_period=period)
+    # The world kept to its period: no fewer seconds than steps × period passed.
+    assert time.monotonic() - began >= steps * period
     assert "survivors" not in out  # everyone is back at the end
     # The killed process reports nothing (SIGKILL). The new one joins once it is up (the
-    # world does not wait for it: a few seconds of start-up, a few hundred steps here, more
-    # on a loaded machine) and then takes part in every step (never in the 40 before its
-    # restart).
+    # world does not wait for it: a few seconds of start-up) and then takes part in every step
+    # from there on (never in the 40 before its restart; the step it is seen at may be its
+    # first or the one before).
     (report,) = [r for r in out["robots"] if r["robot"] == 1]
-    assert 200 <= report["steps"] <= steps - 40, report["steps"]
+    rejoined = out["rejoined_step"]
+    assert 40 < rejoined and steps - rejoined - 1 <= report["steps"] <= steps - rejoined, (
+        rejoined,
+        report["steps"],
+    )
     # It entered consensus with its own proposal again: the team agrees anew (on a boundary
     # that is no longer the original proposals' mean, so truth's centroid distances on that
     # square do not apply) and every robot's own convergence test passes again after it.

@@ -525,6 +525,9 @@ def _short_key_refused(run: Any, tmp_path: Path, content: bytes, command: str) -
         (["robot", "--scenario", "small", "--id", "0", "--round-timeout", "0"], "--round-tim"),
         (["launch", "small", "--silence-timeout", "inf"], "in [1, 604800] (at least four"),
         (["launch", "small", "--round-timeout", "-1"], "must be a number of seconds in [0.2, "),
+        (["launch", "small", "--step-period", "-0.1"], "--step-period: must be a number of sec"),
+        (["world", "--scenario", "small", "--step-period", "nan"], "seconds in [0, 60]"),
+        (["launch", "small", "--step-period", "61"], "seconds in [0, 60]"),
     ],
 )
 def test_numeric_options_are_refused_before_anything_starts(

@@ -72,14 +72,30 @@ def _robot_timing(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: The longest step period the world takes (a minute a step is already a slide show).
+MAX_STEP_PERIOD_S = 60.0
+_step_period = number_option(
+    lambda t: 0.0 <= t <= MAX_STEP_PERIOD_S,
+    f"a number of seconds in [0, {MAX_STEP_PERIOD_S:g}]",
+)
+
+
 def _world_timing(p: argparse.ArgumentParser) -> None:
-    """How long the world waits before it counts a silent robot lost."""
+    """How long the world waits before it counts a silent robot lost, and how fast it steps."""
     p.add_argument(
         "--silence-timeout",
         type=_silence,
         default=5.0,
         metavar="S",
         help="seconds without a robot's hello or command after which it is lost (default: 5)",
+    )
+    p.add_argument(
+        "--step-period",
+        type=_step_period,
+        default=0.0,
+        metavar="S",
+        help="least wall-clock seconds from one step's start to the next (default: 0, as fast "
+        "as the robots answer; the scenario's dt steps it in real time)",
     )
 
 
@@ -349,7 +365,8 @@ def world_command(args: argparse.Namespace) -> int:
 
     scenario = _runtime_scenario(args)
     options, warning = _node_options(args, scenario)
-    node = _start_node(WorldNode, WorldOptions(silence_timeout=args.silence_timeout, **options))
+    timing = {"silence_timeout": args.silence_timeout, "step_period": args.step_period}
+    node = _start_node(WorldNode, WorldOptions(**timing, **options))
     ending = Ending()
     ending.arm(raise_=True)
     if warning is not None:
@@ -442,6 +459,7 @@ def launch_command(args: argparse.Namespace) -> int:
         round_timeout=args.round_timeout,
         world_silence=args.world_silence,
         silence_timeout=args.silence_timeout,
+        step_period=args.step_period,
     )
     try:
         summary = launch(opts, log=log)

@@ -97,6 +97,8 @@ class LaunchOptions:
     round_timeout: float = 5.0
     world_silence: float = 10.0
     silence_timeout: float = 5.0
+    #: The world's ``--step-period``: least wall-clock seconds a step takes (0: no pause).
+    step_period: float = 0.0
 
 
 def new_run_id() -> str:
@@ -183,6 +185,7 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                 *_common(opts, run_id),
                 *["--mode", "router", "--listen", endpoint, "--json"],
                 *["--silence-timeout", repr(opts.silence_timeout)],
+                *["--step-period", repr(opts.step_period)],
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

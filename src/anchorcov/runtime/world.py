@@ -63,6 +63,11 @@ class WorldOptions(NodeOptions):
     #: Seconds without a fresh hello or command after which a robot is lost (its hellos come
     #: every 0.25 s), and a liveliness token without hellos is counted as rejected.
     silence_timeout: float = 5.0
+    #: Least wall-clock seconds from one step's start to the next (0: the next step starts as
+    #: soon as the commands are in). The scenario's ``dt`` runs the world in real time, for
+    #: watching it; a long period also leaves the CPU to whatever else runs (a robot process
+    #: starting up while its team steps on).
+    step_period: float = 0.0
 
 
 class WorldNode:
@@ -98,6 +103,8 @@ class WorldNode:
         #: During :meth:`run`: each robot's last reported (r, θ), and per step whether every
         #: live robot's own ‖C_i − p_i‖ ≤ ε test passed.
         self._boundary = np.zeros((self.n, 2))
+        # When the next step may start (``step_period``); None before the first.
+        self._due: float | None = None
         self._converged: list[bool] = []
         self.session = open_node_session(opts, log, "world", "--listen tcp/127.0.0.1:PORT")
         import zenoh
@@ -308,6 +315,7 @@ class WorldNode:
         ids its radio hears, then wait for the live robots' commands. A robot that sent none
         stands still and counts with the last ``(r, θ)`` it sent. ``max_rounds`` is each robot's
         own business (its scenario's)."""
+        self._pace()
         with self._cv:
             self._sweep()
             alive = set(self._alive)
@@ -333,6 +341,18 @@ class WorldNode:
         all_converged = all_converged and set(cmds) >= alive
         self._converged.append(all_converged)
         return StepReport(self._boundary.copy(), used, all_converged, commands)
+
+    def _pace(self) -> None:
+        """Wait until ``step_period`` seconds after the previous step's start (a signal ends
+        the sleep: the ending's handler raises)."""
+        period = self.opts.step_period
+        if period <= 0.0:
+            return
+        now = time.monotonic()
+        if self._due is not None and self._due > now:
+            time.sleep(self._due - now)
+            now = self._due
+        self._due = now + period
 
     def _survivors(self, survivors: list[int]) -> dict[str, Any]:
         """With robots gone: the survivors' own coverage cost on the nominal workspace, and a
