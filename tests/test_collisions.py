@@ -234,7 +234,8 @@ def test_summary_parquet_and_repr_carry_the_safety_fields(swap_cvt):
     assert summary["collision_radius"] == 0.05
     json.dumps(summary, allow_nan=False)  # plain JSON
     assert f"collisions={r.collisions}" in repr(r)
-    assert SCALAR_COLUMNS[-2:] == ("min_distance", "contacts")
+    # Appended after the columns older files have, before the workspace centres' (added later).
+    assert SCALAR_COLUMNS[-4:] == ("min_distance", "contacts", "centre_error", "max_centre_error")
     table = steps_table(step_columns(r))
     assert str(table.schema.field("min_distance").type) == "double"
     assert str(table.schema.field("contacts").type) == "int64"

@@ -8,6 +8,7 @@ import pathlib
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from anchorcov.experiments import simulate
 from anchorcov.experiments.config import load_scenario
@@ -61,6 +62,46 @@ def test_theorem1_aoc_equals_cvt_with_exact_anchor(seed, extra):
     scale = np.abs(cvt.positions).max()
     np.testing.assert_allclose(aoc.positions, cvt.positions, rtol=0, atol=1e-9 * scale)
     np.testing.assert_allclose(aoc.cost, cvt.cost, rtol=1e-9)
+    # Exact detections, exact odometry: every robot's workspace, built in its own frame, lies
+    # on the true anchor in the world (the engine's mapping with truth), and CVT's is it.
+    anchor = np.broadcast_to(aoc.anchor[:-1, None, :], aoc.centres.shape)
+    np.testing.assert_allclose(aoc.centres, anchor, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_array_equal(cvt.centres, anchor)
+    assert cvt.summary()["mean_centre_error"] == 0.0
+
+
+# Two-sided false-alarm rate of a statistical check (test_anchor_estimate's).
+ALARM = 1e-6
+Z = scipy.stats.norm.isf(ALARM / 2)
+
+
+def test_the_workspace_centres_are_the_detections_placed_in_the_world():
+    """``none`` builds each workspace on that step's detection, so its centre is the true
+    anchor plus the detection's noise: N(0, σ² I), every robot and step independent (a drifting
+    odometry moves the robot's frame and the detection together and changes nothing of it).
+    ``aoc-kf`` on a static anchor is the recursive mean in the robot's frame: with exact
+    odometry its centre is the running mean of the centres ``none`` uses on the same seed (the
+    same detection noise), so its error shrinks as σ/√t."""
+    sigma, steps = 0.1, 40
+    drift = load_scenario("small", [f"steps={steps}", "sensors.odometry_drift=0.05"])
+    drifting = simulate(drift, "aoc", 3)
+    z = (drifting.centres - drifting.anchor[:-1, None, :]) / sigma
+    assert np.all(np.abs(z.mean(axis=(0, 1))) <= Z / math.sqrt(z[..., 0].size))
+    lo, hi = scipy.stats.chi2.ppf([ALARM / 2, 1 - ALARM / 2], z.size)
+    assert lo <= float(np.sum(z**2)) <= hi
+    exact = load_scenario("small", [f"steps={steps}"])
+    aoc, kf = simulate(exact, "aoc", 3), simulate(exact, "aoc-kf", 3)
+    counts = np.arange(1, steps + 1, dtype=np.float64)[:, None, None]
+    running = np.cumsum(aoc.centres, axis=0) / counts
+    np.testing.assert_allclose(kf.centres, running, rtol=0, atol=1e-12)
+    # The last step's errors over the robots: ‖e‖² T/σ² summed ~ χ²(2N).
+    last = kf.centres[-1] - kf.anchor[steps - 1]
+    lo, hi = scipy.stats.chi2.ppf([ALARM / 2, 1 - ALARM / 2], last.size)
+    assert lo <= float(np.sum(last**2)) * steps / sigma**2 <= hi
+    assert kf.summary()["mean_centre_error"] < 0.5 * aoc.summary()["mean_centre_error"]
+    gap = kf.centres - kf.anchor[:-1, None, :]
+    distance = np.sqrt(gap[..., 0] ** 2 + gap[..., 1] ** 2)
+    np.testing.assert_allclose(kf.centre_error, distance, rtol=1e-14, atol=0)
 
 
 def test_same_seed_bit_identical():
@@ -70,6 +111,7 @@ def test_same_seed_bit_identical():
         assert a.positions.tobytes() == b.positions.tobytes()
         assert a.cost.tobytes() == b.cost.tobytes()
         assert a.boundary.tobytes() == b.boundary.tobytes()
+        assert a.centres.tobytes() == b.centres.tobytes()
     assert simulate(s, "aoc", 8).positions.tobytes() != simulate(s, "aoc", 7).positions.tobytes()
 
 

@@ -135,7 +135,8 @@ def test_engine_records_the_same_bits_either_way(
     s = load_scenario(name, [*overrides, "steps=40"])
     fused = simulate(s, method, 5)
     separate = simulate(s, method, 5, observer=lambda *_: None)
-    for field in ("positions", "headings", "cost", "boundary", "rounds", "centroid_distance"):
+    fields = ("positions", "headings", "cost", "boundary", "centres", "rounds", "centroid_distance")
+    for field in fields:
         np.testing.assert_array_equal(
             getattr(fused, field), getattr(separate, field), err_msg=field
         )

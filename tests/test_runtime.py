@@ -55,6 +55,10 @@ def _same_run(
     for key in ("steps", "consensus_rounds", "total_rounds", "converged_step"):
         assert launched[key] == ref[key], key
     assert launched["final_cost"] == pytest.approx(ref["final_cost"], rel=1e-9)
+    # Where the robots put their workspaces: each robot reports its own-frame centre in its
+    # cmd, and the world places it with truth, as the engine does.
+    for key in ("final_centre_error", "max_centre_error", "mean_centre_error"):
+        assert launched[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
     assert launched["team_path"] == "runtime"
     for key in ("safety_filtered", "safety_infeasible", "safety_failures"):
         # Counted by the robots' own filters, summed by the launcher: as `run` counts them.

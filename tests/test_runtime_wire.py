@@ -136,8 +136,9 @@ def cmd_payload(
     angle: float = -0.4,
     converged: int = 1,
     rounds: int = 12,
+    centre: tuple[float, float] = (0.75, -2.5),
 ) -> bytes:
-    return struct.pack(">5dBH", vx, vy, omega, radius, angle, converged, rounds)
+    return struct.pack(">5dBH2d", vx, vy, omega, radius, angle, converged, rounds, *centre)
 
 
 # Offsets of the float64 fields inside the payloads (layout tables in the module docstring).
@@ -156,7 +157,9 @@ _MIX0 = 78 + 4 * 3 + 1 + 2  # three neighbours, kind byte, K
 for _j, _name in enumerate(("mean.x", "mean.y", "cov.xx", "cov.xy", "cov.yy", "weight")):
     OBS_FLOATS[f"component[0].{_name}"] = _MIX0 + 8 * _j
     OBS_FLOATS[f"component[1].{_name}"] = _MIX0 + 48 + 8 * _j
-CMD_FLOATS = {"vx": 0, "vy": 8, "omega": 16, "radius": 24, "angle": 32}
+CMD_FLOATS = {
+    "vx": 0, "vy": 8, "omega": 16, "radius": 24, "angle": 32, "centre.x": 43, "centre.y": 51,
+}  # fmt: skip
 
 
 # -- samples --------------------------------------------------------------------------------------
@@ -212,7 +215,7 @@ def obs_bytes(key: bytes | TeamKey | None = None, density=None) -> bytes:
 
 
 def cmd_bytes(key: bytes | TeamKey | None = None) -> bytes:
-    return encode_cmd(5, 7, Command(0.1, -0.2, 0.3), 1.5, -0.4, True, 12, key)
+    return encode_cmd(5, 7, Command(0.1, -0.2, 0.3), 1.5, -0.4, True, 12, (0.75, -2.5), key)
 
 
 def hello_bytes(key: bytes | TeamKey | None = None) -> bytes:
@@ -255,7 +258,7 @@ def test_obs_and_cmd_payloads_follow_the_documented_layout() -> None:
     assert obs_bytes(density=Uniform()) == envelope(2, WORLD_ID, 7, 0, uniform)
     assert cmd_bytes() == envelope(3, 5, 7, 0, cmd_payload())
     assert cmd_bytes(KEY) == envelope(3, 5, 7, 0, cmd_payload(), KEY)
-    assert len(cmd_payload()) == 43
+    assert len(cmd_payload()) == 59
 
 
 # -- round trips ----------------------------------------------------------------------------------
@@ -341,11 +344,28 @@ def test_cmd_envelope_fields() -> None:
     assert isinstance(env, CmdEnvelope)
     assert env.command == Command(0.1, -0.2, 0.3)
     assert (env.sender, env.step, env.radius, env.angle) == (5, 7, 1.5, -0.4)
-    assert env.converged is True and env.rounds == 12
-    data = encode_cmd(0, 0, Command(-MAX_SPEED, MAX_SPEED, 0.0), 1e-9, math.pi, 0, 65535, None)
+    assert env.converged is True and env.rounds == 12 and env.centre == (0.75, -2.5)
+    edge = (-MAX_COORDINATE, -0.0)
+    data = encode_cmd(
+        0, 0, Command(-MAX_SPEED, MAX_SPEED, 0.0), 1e-9, math.pi, 0, 65535, edge, None
+    )
     env = decode(data, None)
-    assert env.converged is False and env.rounds == 65535
+    assert env.converged is False and env.rounds == 65535 and env.centre == edge
+    assert math.copysign(1.0, env.centre[1]) == -1.0  # carried verbatim
     assert encode(env, None) == data
+    # A centre given as an array (the agent's) encodes as its two floats.
+    assert encode_cmd(0, 0, Command(-MAX_SPEED, MAX_SPEED, 0.0), 1e-9, math.pi, 0, 65535,
+                      np.array(edge), None) == data  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("centre", "words"),
+    [((1.0,), "2 components"), ((1.0, 2.0, 3.0), "2 components"), ("ab", "2 real numbers")],
+)
+def test_a_cmd_centre_must_be_two_numbers(centre: object, words: str) -> None:
+    with pytest.raises(WireError, match=words) as info:
+        encode_cmd(5, 7, Command(0.0, 0.0, 0.0), 1.0, 0.0, False, 1, centre, None)  # type: ignore[arg-type]
+    assert info.value.reason == "field" and "cmd.centre" in str(info.value)
 
 
 # -- malformed bytes ------------------------------------------------------------------------------
@@ -456,6 +476,8 @@ def test_non_finite_cmd_floats_are_rejected(field: str, bad: float) -> None:
     struct.pack_into(">d", payload, CMD_FLOATS[field], bad)
     assert reason(envelope(3, 5, 7, 0, bytes(payload))) == "field"
     values = {"vx": 0.1, "vy": 0.0, "omega": 0.0, "radius": 1.0, "angle": 0.0, field: bad}
+    values.setdefault("centre.x", 0.0)
+    values.setdefault("centre.y", 0.0)
     with pytest.raises(WireError, match=rf"cmd\.{field}"):
         encode_cmd(
             5,
@@ -465,6 +487,7 @@ def test_non_finite_cmd_floats_are_rejected(field: str, bad: float) -> None:
             values["angle"],
             False,
             1,
+            (values["centre.x"], values["centre.y"]),
             None,
         )
 
@@ -538,13 +561,18 @@ def test_out_of_range_obs_fields_are_rejected(words: str, change: dict) -> None:
         ("converged", dict(converged=2)),
         ("converged", dict(converged=255)),
         ("rounds", dict(rounds=0)),
+        ("centre.x", dict(centre=(2e6, 0.0))),
+        ("centre.y", dict(centre=(0.0, -MAX_COORDINATE * 1.0000001))),
     ],
 )
 def test_out_of_range_cmd_fields_are_rejected(words: str, change: dict) -> None:
     with pytest.raises(WireError, match=words) as info:
         decode(envelope(3, 5, 7, 0, cmd_payload(**change)), None)
     assert info.value.reason == "field"
-    args = dict(vx=0.1, vy=-0.2, omega=0.3, radius=1.5, angle=-0.4, converged=1, rounds=12)
+    args = dict(
+        vx=0.1, vy=-0.2, omega=0.3, radius=1.5, angle=-0.4, converged=1, rounds=12,
+        centre=(0.75, -2.5),
+    )  # fmt: skip
     args.update(change)
     with pytest.raises(WireError, match=words):
         encode_cmd(
@@ -555,6 +583,7 @@ def test_out_of_range_cmd_fields_are_rejected(words: str, change: dict) -> None:
             args["angle"],
             args["converged"],
             args["rounds"],
+            args["centre"],
             None,
         )
 

@@ -40,6 +40,7 @@ def _assert_same(a: RunResult, b: RunResult, scale: float) -> None:
     np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-9 * scale)
     np.testing.assert_allclose(b.headings, a.headings, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.boundary, a.boundary, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(b.centres, a.centres, rtol=0, atol=1e-9 * scale)
     np.testing.assert_allclose(b.cost, a.cost, rtol=1e-9, atol=0)
     assert b.extra["messages_sent"] == a.extra["messages_sent"]
 

@@ -263,6 +263,13 @@ class CoverageAgent:
         points[own] = obs.position
         return np.ascontiguousarray(points), own, ids
 
+    @property
+    def workspace_centre(self) -> FloatArray:
+        """The centre of ``ⁱQ`` in the robot's own frame (a copy): its anchor estimate
+        ``ⁱp̂_AP`` (eq. (5); the detection without an estimator)."""
+        self._require_obs()
+        return self._anchor.copy()
+
     def workspace(self) -> Square:
         """``ⁱQ`` for the current boundary, in the robot's own frame."""
         self._require_obs()

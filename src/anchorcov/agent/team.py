@@ -267,6 +267,14 @@ class BatchedTeam:
         return self.arrays.boundary.copy()
 
     @property
+    def workspace_centres(self) -> FloatArray:
+        """(N, 2) the centre of every robot's ``ⁱQ`` in its own frame, its anchor estimate
+        ``ⁱp̂_AP`` (eq. (5)), as :attr:`CoverageAgent.workspace_centre
+        <anchorcov.agent.agent.CoverageAgent.workspace_centre>`; a fresh array."""
+        self._require_obs()
+        return self.arrays.anchor_estimate.copy()
+
+    @property
     def rounds(self) -> IntArray:
         """(N,) every robot's consensus rounds so far."""
         return self.arrays.rounds

@@ -139,9 +139,13 @@ class FinishedTask:
         return {c: table.column(c).to_numpy().astype(np.float64) for c in wanted}
 
     def robots(self) -> dict[str, FloatArray]:
-        """The per-robot list columns (``x``, ``y``, ``radius``, ``angle``) as ``(T+1, N)``."""
-        table = pq.read_table(self.table, columns=list(LIST_COLUMNS))
-        return {c: np.asarray(table.column(c).to_pylist(), dtype=np.float64) for c in LIST_COLUMNS}
+        """The per-robot list columns (``x``, ``y``, ``radius``, ``angle``, ``heading``,
+        ``centre_x``, ``centre_y``) the file has, as ``(T+1, N)``: tasks written before the
+        headings and workspace centres were stored lack the last three."""
+        names = set(pq.read_schema(self.table).names)
+        wanted = [c for c in LIST_COLUMNS if c in names]
+        table = pq.read_table(self.table, columns=wanted)
+        return {c: np.asarray(table.column(c).to_pylist(), dtype=np.float64) for c in wanted}
 
     def value(self, key: str) -> float:
         """A numeric summary value (NaN when absent or null)."""

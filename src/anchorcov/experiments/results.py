@@ -106,8 +106,9 @@ MARKER_KEYS = ("results_format", "parquet_size", "parquet_sha256", MARKER_CHECKS
 
 # The per-state columns of a task's parquet, in file order: one value per state, then one list
 # per state with one entry per robot. Every column is float64 except these integer counts.
-# Tasks written before the safety columns (min_distance, contacts) lack them and still verify:
-# readers take the scalar columns a file has (experiments.reading).
+# Tasks written before the safety columns (min_distance, contacts) or the workspace centres
+# (centre_error, max_centre_error; heading, centre_x, centre_y) lack them and still verify:
+# readers take the columns a file has (experiments.reading).
 SCALAR_COLUMNS = (
     "step",
     "time",
@@ -123,8 +124,10 @@ SCALAR_COLUMNS = (
     "anchor_y",
     "min_distance",
     "contacts",
+    "centre_error",
+    "max_centre_error",
 )
-LIST_COLUMNS = ("x", "y", "radius", "angle")
+LIST_COLUMNS = ("x", "y", "radius", "angle", "heading", "centre_x", "centre_y")
 _INT_COLUMNS = ("step", "rounds", "contacts")
 STEP_SCHEMA = pa.schema(
     [(name, pa.int64() if name in _INT_COLUMNS else pa.float64()) for name in SCALAR_COLUMNS]

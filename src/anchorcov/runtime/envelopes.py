@@ -65,8 +65,8 @@ class ObsEnvelope:
 @dataclass(frozen=True)
 class CmdEnvelope:
     """A decoded command from robot ``sender`` for ``step``: its velocity ``command``, its
-    boundary estimate ``(radius, angle)``, whether it ``converged`` and the consensus ``rounds``
-    it used."""
+    boundary estimate ``(radius, angle)``, whether it ``converged``, the consensus ``rounds``
+    it used and the ``centre`` ``(x, y)`` of its workspace in its own frame."""
 
     sender: int
     step: int
@@ -75,6 +75,7 @@ class CmdEnvelope:
     angle: float
     converged: bool
     rounds: int
+    centre: tuple[float, float]
 
 
 @dataclass(frozen=True)

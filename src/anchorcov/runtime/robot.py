@@ -460,8 +460,11 @@ class RobotNode:
         used = self._exchange(k, env.neighbours)
         command = agent.act()
         r, theta = agent.boundary
+        cx, cy = agent.workspace_centre
         self._pub_cmd.put(
-            wire.encode_cmd(self.id, k, command, r, theta, agent.converged, used, self._key)
+            wire.encode_cmd(
+                self.id, k, command, r, theta, agent.converged, used, (cx, cy), self._key
+            )
         )
         self.stats.step_seconds.append(time.perf_counter() - started)
         self._publish_ros(env.time)

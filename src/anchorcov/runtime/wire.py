@@ -9,7 +9,8 @@ pass on the team's keys, each in one :func:`encode_state` / :func:`encode_obs` /
 * ``obs`` (world → one robot): what that robot's sensors report at a control step, in its own
   frame (the :class:`~anchorcov.agent.observation.Observation`), and who it can hear;
 * ``cmd`` (robot → world): the robot's velocity command for the step, with its boundary estimate
-  ``(r, θ)``, whether it converged and how many consensus rounds it used (the world records them);
+  ``(r, θ)``, whether it converged, how many consensus rounds it used and the centre of its
+  workspace in its own frame (the world records them, the centre mapped to the world with truth);
 * ``hello`` (robot → world, world → robots): a process's heartbeat, a few times a second while it
   lives: with a team key, the proof of presence a receiver takes (a liveliness token is anyone's
   to declare).
@@ -44,10 +45,11 @@ obs carries the recipient's id, the time, its odometry pose, anchor estimate and
 sigmas (each ``<= MAX_SIGMA``), the ids it hears (strictly increasing, not its own) and its
 density (``Uniform()`` or up to ``MAX_COMPONENTS`` Gaussian components, each positive definite
 with variances ``<= MAX_VARIANCE`` and weights in ``(0, MAX_MIXTURE_WEIGHT]``); a cmd carries
-``vx, vy, ω`` (``|·| <= MAX_SPEED``), the boundary estimate ``(r, θ)``, ``converged`` and the
-rounds used (``>= 1``); a hello, at step 0, a non-zero random incarnation and a sequence number
-from 1. A receiver takes a hello as fresh only if its incarnation is new or its sequence number
-is above the last one seen: a copy (a replay) proves nothing.
+``vx, vy, ω`` (``|·| <= MAX_SPEED``), the boundary estimate ``(r, θ)``, ``converged``, the
+rounds used (``>= 1``) and the workspace centre ``(x, y)`` in the robot's own frame (each
+coordinate ``|·| <= MAX_COORDINATE``); a hello, at step 0, a non-zero random incarnation and a
+sequence number from 1. A receiver takes a hello as fresh only if its incarnation is new or its
+sequence number is above the last one seen: a copy (a replay) proves nothing.
 
 Every float must be finite (NaN and ±inf are rejected everywhere); angles are not wrapped here
 (wrapping is the sender's job: ``anchorcov.geometry.wrap_angle``).
@@ -177,7 +179,7 @@ _OBS_FIXED = struct.Struct(">I9dH")
 _OBS_KIND = struct.Struct(">B")
 _OBS_COUNT = struct.Struct(">H")
 _COMPONENT = struct.Struct(">6d")
-_CMD = struct.Struct(">5dBH")
+_CMD = struct.Struct(">5dBH2d")
 _HELLO = struct.Struct(">QQ")
 
 CMD_PAYLOAD_BYTES: Final = _CMD.size
@@ -351,12 +353,14 @@ def encode_cmd(
     angle: float,
     converged: bool,
     rounds: int,
+    centre: tuple[float, float],
     key: bytes | TeamKey | None,
 ) -> bytes:
     """The cmd envelope of robot ``sender`` for ``step``: its velocity ``command``, its boundary
     estimate ``(radius, angle)`` (``angle`` already wrapped to ``[−π, π]``), whether it
-    ``converged`` (a bool, or 0/1) and the consensus ``rounds`` it used (``>= 1``), tagged under
-    ``key`` when one is given."""
+    ``converged`` (a bool, or 0/1), the consensus ``rounds`` it used (``>= 1``) and the
+    ``centre`` ``(x, y)`` of its workspace ``ⁱQ`` in its own frame (its anchor estimate),
+    tagged under ``key`` when one is given."""
     robot = _robot_id("cmd.sender", sender)
     step = _step(step)
     if not isinstance(command, Command):
@@ -367,6 +371,13 @@ def encode_cmd(
         flag = int(converged)
     else:
         raise _field(f"cmd.converged must be a bool (or 0/1); got {converged!r}")
+    try:
+        xy = np.asarray(centre, dtype=np.float64).reshape(-1).tolist()
+    except (TypeError, ValueError):
+        raise _field("cmd.centre must be 2 real numbers") from None
+    if len(xy) != 2:
+        raise _field(f"cmd.centre must have 2 components; got {len(xy)}")
+    cx, cy = xy
     payload = _CMD.pack(
         _speed("cmd.vx", _real("cmd.vx", command.vx)),
         _speed("cmd.vy", _real("cmd.vy", command.vy)),
@@ -375,6 +386,8 @@ def encode_cmd(
         _angle("cmd.angle", _real("cmd.angle", angle)),
         flag,
         _integer("cmd.rounds", rounds, 1, _UINT16 - 1, "[1, 2**16)"),
+        _coordinate("cmd.centre.x", _real("cmd.centre.x", cx)),
+        _coordinate("cmd.centre.y", _real("cmd.centre.y", cy)),
     )
     return _seal(KIND_CMD, robot, step, 0, payload, key)
 
@@ -432,6 +445,7 @@ def encode(envelope: Envelope, key: bytes | TeamKey | None) -> bytes:
             envelope.angle,
             envelope.converged,
             envelope.rounds,
+            envelope.centre,
             key,
         )
     if isinstance(envelope, HelloEnvelope):
@@ -655,7 +669,7 @@ def _decode_cmd(data: bytes, sender: int, step: int, end: int) -> CmdEnvelope:
     length = end - HEADER_BYTES
     if length != _CMD.size:
         raise WireError("length", f"cmd payload is {length} bytes; it must be {_CMD.size}")
-    vx, vy, omega, radius, angle, converged, rounds = _CMD.unpack_from(data, HEADER_BYTES)
+    vx, vy, omega, radius, angle, converged, rounds, cx, cy = _CMD.unpack_from(data, HEADER_BYTES)
     _speed("cmd.vx", vx)
     _speed("cmd.vy", vy)
     _speed("cmd.omega", omega)
@@ -665,7 +679,11 @@ def _decode_cmd(data: bytes, sender: int, step: int, end: int) -> CmdEnvelope:
         raise _field(f"cmd.converged must be 0 or 1; got {converged}")
     if rounds < 1:
         raise _field("cmd.rounds must be in [1, 2**16); got 0")
-    return CmdEnvelope(sender, step, Command(vx, vy, omega), radius, angle, converged == 1, rounds)
+    _coordinate("cmd.centre.x", cx)
+    _coordinate("cmd.centre.y", cy)
+    return CmdEnvelope(
+        sender, step, Command(vx, vy, omega), radius, angle, converged == 1, rounds, (cx, cy)
+    )
 
 
 def _decode_hello(data: bytes, sender: int, step: int, end: int) -> HelloEnvelope:

@@ -95,9 +95,12 @@ class WorldNode:
         self._judged: set[int] = set()
         self._cmds: dict[int, wire.CmdEnvelope] = {}
         self._step = 0
-        #: During :meth:`run`: each robot's last reported (r, θ), and per step whether every
-        #: live robot's own ‖C_i − p_i‖ ≤ ε test passed.
+        #: During :meth:`run`: each robot's last reported (r, θ), its last reported workspace
+        #: centre (own frame) with the transform that places it in the world (:meth:`step`),
+        #: and per step whether every live robot's own ‖C_i − p_i‖ ≤ ε test passed.
         self._boundary = np.zeros((self.n, 2))
+        self._centres: np.ndarray | None = None
+        self._frames = np.zeros((self.n, 3))
         self._converged: list[bool] = []
         self.session = open_node_session(opts, log, "world", "--listen tcp/127.0.0.1:PORT")
         import zenoh
@@ -271,6 +274,7 @@ class WorldNode:
         self._await_team()
         record = Recorder(world, spec, trial.rngs)
         self._boundary = np.array([[a.config.radius, a.config.angle] for a in trial.agents])
+        self._centres = None
         self._converged = []
         drive(world, self, spec, record, progress)
         record_converged = self._converged
@@ -306,7 +310,10 @@ class WorldNode:
         """One step for :func:`~anchorcov.sim.engine.drive` (a
         :class:`~anchorcov.sim.engine.Stepper`): send every live robot its observation with the
         ids its radio hears, then wait for the live robots' commands. A robot that sent none
-        stands still and counts with the last ``(r, θ)`` it sent. ``max_rounds`` is each robot's
+        stands still and counts with the last ``(r, θ)`` and workspace it sent (before its
+        first command, a workspace about the detection it was sent at step 0). Each reported
+        centre, in the robot's own frame, is placed in the world with the transform its
+        sensors used this step (truth, which the world holds). ``max_rounds`` is each robot's
         own business (its scenario's)."""
         with self._cv:
             self._sweep()
@@ -314,7 +321,11 @@ class WorldNode:
         indptr, indices = graph
         key = self._key
         packets = []
-        for i, obs in enumerate(self.trial.world.observe(self.trial.spec.exact_global)):
+        observed = self.trial.world.observe_team(self.trial.spec.exact_global)
+        if self._centres is None:
+            self._centres = np.array(observed.anchor, dtype=np.float64)
+            self._frames = np.array(observed.own_from_world, dtype=np.float64)
+        for i, obs in enumerate(observed.split()):
             if i not in alive:
                 continue
             heard = tuple(int(j) for j in indices[indptr[i] : indptr[i + 1]] if j in alive)
@@ -328,11 +339,16 @@ class WorldNode:
         for i, env in cmds.items():
             commands[i] = env.command
             self._boundary[i] = (env.radius, env.angle)
+            self._centres[i] = env.centre
+            self._frames[i] = observed.own_from_world[i]
         used = max((env.rounds for env in cmds.values()), default=0)
         all_converged = bool(cmds) and all(cmds[i].converged for i in cmds)
         all_converged = all_converged and set(cmds) >= alive
         self._converged.append(all_converged)
-        return StepReport(self._boundary.copy(), used, all_converged, commands)
+        return StepReport(
+            self._boundary.copy(), used, all_converged, commands, self._centres.copy(),
+            self._frames.copy(),
+        )  # fmt: skip
 
     def _survivors(self, survivors: list[int]) -> dict[str, Any]:
         """With robots gone: the survivors' own coverage cost on the nominal workspace, and a
@@ -355,4 +371,3 @@ class WorldNode:
         """Close the session within about ``timeout`` seconds (:func:`close_session`)."""
         self._heartbeat.stop(min(timeout, 0.5))
         return close_session(self.session, self._token, self._subs, timeout)
-

@@ -25,7 +25,7 @@ from ..geometry.polygon import FloatArray, IntArray
 from .fused import FusedStep, fused_problem
 from .metrics import ROBOT_RADIUS, ContactLog, coverage_state, optimal_cost
 from .network import STATIC_GRAPHS, InProcessBus, adjacency, is_connected, links_matrix, neighbours
-from .world import World
+from .world import World, points_to_world
 
 #: ``observer(step, world, agents)`` (see :func:`run`).
 Observer = Callable[[int, World, Sequence[Any]], None]
@@ -91,6 +91,10 @@ class RunResult:
     collisions: int  # contact episodes over the run (sim.metrics.ContactLog)
     collision_radius: float  # the robots' body radius ρ (m) the contacts are counted with
     boundary: FloatArray  # (T, N, 2) each robot's (r, θ) used at each step
+    # (T, N, 2) where each robot's workspace ⁱQ lay in the world at each step: its own-frame
+    # centre (its anchor estimate) mapped to the world frame with truth (the engine's mapping,
+    # sim.world.points_to_world; the robot never knows it).
+    centres: FloatArray
     rounds: FloatArray  # (T,) message rounds used at each step
     proposals: FloatArray  # (N, 2) initial (r_i, θ_i)
     nominal_boundary: tuple[float, float]  # (r*, θ*) of the nominal workspace
@@ -140,6 +144,15 @@ class RunResult:
         return np.ptp(self.boundary[:, :, 0], axis=1)
 
     @property
+    def centre_error(self) -> FloatArray:
+        """(T, N) how far each robot's workspace centre lay from the true anchor at each step,
+        ``‖c_i(t) − p_AP(t)‖`` (m), the anchor taken at the state the step observed: the
+        detection's noise (``none``), what a filter leaves of it and its lag behind a moving
+        anchor."""
+        gap = self.centres - self.anchor[: self.steps, None, :]
+        return np.hypot(gap[..., 0], gap[..., 1])
+
+    @property
     def angle_disagreement(self) -> FloatArray:
         """(T,) largest angular distance of a robot's θ_i from the team's circular mean (rad)."""
         theta = self.boundary[:, :, 1]
@@ -169,6 +182,9 @@ class RunResult:
             "target_radius": self.target_boundary[0] if self.consensus else None,
             "converged_step": self.converged_step,
             "final_centroid_distance": float(self.centroid_distance[-1].max()),
+            # Where the workspaces lay: each robot's centre's distance to the true anchor, the
+            # mean over robots (and the largest) at the last step, and the mean over every step.
+            **_centre_errors(self.centre_error),
             # Safety from truth: the closest two robots came (None for one robot) and the
             # contact episodes, pairs closer than 2 · collision_radius.
             "min_distance": _finite_or_none(float(self.min_distance.min())),
@@ -179,6 +195,16 @@ class RunResult:
         }
 
 
+def _centre_errors(error: FloatArray) -> dict[str, float]:
+    """The summary's workspace-centre errors from :attr:`RunResult.centre_error` (T, N): the
+    mean over robots at the last step, the largest there, and the mean over robots and steps."""
+    return {
+        "final_centre_error": float(error[-1].mean()),
+        "max_centre_error": float(error[-1].max()),
+        "mean_centre_error": float(error.mean()),
+    }
+
+
 def _finite_or_none(value: float) -> float | None:
     """JSON has no infinity: the minimum over no pair of robots is reported as null."""
     return value if math.isfinite(value) else None
@@ -186,14 +212,19 @@ def _finite_or_none(value: float) -> float | None:
 
 class StepReport(NamedTuple):
     """What a team reported at one control step: ``boundary`` (N, 2) each robot's (r, θ), the
-    message ``rounds`` used, whether every robot's own ``‖C_i − p_i‖ ≤ ε`` test passed, and
-    the body-frame ``commands`` for the world to integrate (``None``: the stepper moved the
-    world itself, as the one-call step does)."""
+    message ``rounds`` used, whether every robot's own ``‖C_i − p_i‖ ≤ ε`` test passed, the
+    body-frame ``commands`` for the world to integrate (``None``: the stepper moved the world
+    itself, as the one-call step does), ``centres`` (N, 2) the centre each robot built its
+    ``ⁱQ`` about, in its own frame, and ``own_from_world`` (N, 3) the transform ``O_i ← world``
+    its sensors used at this step (truth the stepper holds and the robot does not), with which
+    the recorder places the centres in the world (:func:`~.world.points_to_world`)."""
 
     boundary: FloatArray
     rounds: int
     converged: bool
     commands: Sequence[Command] | FloatArray | None
+    centres: FloatArray
+    own_from_world: FloatArray
 
 
 class Stepper(Protocol):
@@ -233,7 +264,8 @@ class AgentStepper:
         agents = self.agents
         if graph is not self._graph:
             self._graph, self._links = graph, links_matrix(*graph)
-        for agent, obs in zip(agents, self.world.observe(self.spec.exact_global), strict=True):
+        observed = self.world.observe_team(self.spec.exact_global)
+        for agent, obs in zip(agents, observed.split(), strict=True):
             agent.observe(obs)
         used = 0
         while True:
@@ -247,7 +279,11 @@ class AgentStepper:
         if self.observer is not None:
             self.observer(step, self.world, agents)
         boundary = np.array([a.boundary for a in agents], dtype=np.float64)
-        return StepReport(boundary, used, all(a.converged for a in agents), commands)
+        centres = np.array([a.workspace_centre for a in agents], dtype=np.float64).reshape(-1, 2)
+        return StepReport(
+            boundary, used, all(a.converged for a in agents), commands, centres,
+            observed.own_from_world,
+        )  # fmt: skip
 
 
 class BatchedStepper:
@@ -270,13 +306,17 @@ class BatchedStepper:
 
     def step(self, step: int, graph: tuple[IntArray, IntArray], max_rounds: int) -> StepReport:
         team = self.team
-        team.observe(self.world.observe_team(exact_global=self.spec.exact_global))
+        observed = self.world.observe_team(exact_global=self.spec.exact_global)
+        team.observe(observed)
         used = team.exchange(graph, max_rounds)
         self.sent += used * int(graph[1].shape[0])
         commands = team.act()
         if self.observer is not None:
             self.observer(step, self.world, team.views())
-        return StepReport(team.boundary, used, bool(team.converged.all()), commands)
+        return StepReport(
+            team.boundary, used, bool(team.converged.all()), commands, team.workspace_centres,
+            observed.own_from_world,
+        )  # fmt: skip
 
 
 class FusedStepper(BatchedStepper):
@@ -292,7 +332,14 @@ class FusedStepper(BatchedStepper):
         used = self.fused.step(graph, max_rounds)
         self.sent += used * int(graph[1].shape[0])
         team = self.team
-        return StepReport(team.boundary, used, bool(team.converged.all()), None)
+        # The transform the step's sensing used, before the world moved (the step's own
+        # observation, in a buffer the next step overwrites: the recorder copies it).
+        observed = self.fused.observation
+        assert observed is not None
+        return StepReport(
+            team.boundary, used, bool(team.converged.all()), None, team.workspace_centres,
+            observed.own_from_world,
+        )  # fmt: skip
 
 
 def stepper_for(
@@ -356,7 +403,7 @@ def drive(
             check_initial_graph(spec.graph, world.positions, spec.comm_range)
         assert graph is not None
         report = stepper.step(step, graph, spec.max_rounds)
-        record.step(step, report.boundary, report.rounds, report.converged)
+        record.step(step, report)
         if report.commands is not None:
             world.advance(report.commands, spec.dt)
         record.snapshot()
@@ -439,10 +486,10 @@ class Recorder:
 
     ``snapshot()`` records the current state (metrics from truth, world frame: cost H(t), the
     optimum H*(t) it is compared with, true centroid distances, the robots' separation and
-    contacts); ``step(...)`` what the team
-    reported at a step (each robot's (r, θ), the message rounds, whether every robot's own
-    convergence test passed); ``result(...)`` the :class:`RunResult`. Construction records the
-    initial state (t = 0) and spends the H* restarts.
+    contacts); ``step(...)`` what the team reported at a step (each robot's (r, θ), the message
+    rounds, whether every robot's own convergence test passed, where its workspace lay);
+    ``result(...)`` the :class:`RunResult`. Construction records the initial state (t = 0) and
+    spends the H* restarts.
     """
 
     def __init__(self, world: World, spec: EngineSpec, rngs: dict[str, np.random.Generator]):
@@ -468,6 +515,8 @@ class Recorder:
         self.dists: list[FloatArray] = []
         self.contacts = ContactLog(spec.collision_radius)
         self.boundaries: list[FloatArray] = []
+        self.centres: list[FloatArray] = []
+        self.frames: list[FloatArray] = []
         self.rounds_used: list[int] = []
         self.converged_step: int | None = None
         self.snapshot()
@@ -497,11 +546,16 @@ class Recorder:
         self.dists.append(dist)
         self.contacts.record(world.positions)
 
-    def step(self, step: int, boundary: FloatArray, rounds: int, all_converged: bool) -> None:
-        """What the team reported at ``step``: ``boundary (N, 2)`` each robot's (r, θ)."""
-        self.boundaries.append(np.asarray(boundary, dtype=np.float64))
-        self.rounds_used.append(int(rounds))
-        if self.converged_step is None and all_converged:
+    def step(self, step: int, report: StepReport) -> None:
+        """What the team reported at ``step`` (:class:`StepReport`): each robot's (r, θ), the
+        message rounds, whether every robot's convergence test passed, and each workspace's
+        centre in the robot's frame with the transform that places it in the world (copied:
+        mapped once, for the whole run, by :meth:`result`)."""
+        self.boundaries.append(np.asarray(report.boundary, dtype=np.float64))
+        self.centres.append(np.array(report.centres, dtype=np.float64))
+        self.frames.append(np.array(report.own_from_world, dtype=np.float64))
+        self.rounds_used.append(int(report.rounds))
+        if self.converged_step is None and report.converged:
             self.converged_step = step
 
     def result(
@@ -528,6 +582,12 @@ class Recorder:
                 optima = [min(h, h_end) for h in optima]
                 self.star_converged &= ok
         n = world.n
+        # Where each workspace lay in the world: every step's centres at once (truth's
+        # transforms; docs/results.md).
+        centres = points_to_world(
+            np.asarray(self.frames, dtype=np.float64).reshape(-1, 3),
+            np.asarray(self.centres, dtype=np.float64).reshape(-1, 2),
+        )
         return RunResult(
             method=method,
             seed=seed,
@@ -543,6 +603,7 @@ class Recorder:
             collisions=self.contacts.collisions,
             collision_radius=self.contacts.radius,
             boundary=np.asarray(self.boundaries, dtype=np.float64).reshape(-1, n, 2),
+            centres=centres.reshape(-1, n, 2),
             rounds=np.asarray(self.rounds_used, dtype=np.float64),
             proposals=np.asarray(proposals, dtype=np.float64),
             nominal_boundary=(world.params.workspace_radius, world.params.workspace_angle),

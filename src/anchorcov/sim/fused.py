@@ -264,6 +264,9 @@ class FusedStep:
                 f"dynamics: unknown {p.dynamics!r}; allowed: single_integrator, unicycle"
             )
         self._fixed = self._pack()
+        #: The last step's observation (its arrays are the buffers the next step overwrites):
+        #: the engine maps the robots' workspace centres with its ``own_from_world``.
+        self.observation: TeamObservation | None = None
 
     def _pack(self) -> Bundle:
         """What is the same object every step (neither the world nor the team rebinds it after
@@ -325,6 +328,7 @@ class FusedStep:
             self._density,
             self._own_from_world,
         )
+        self.observation = obs
         if nv >= 0:
             team.stepped(obs, (self._flat[:nv], self._offsets))
         else:

@@ -27,13 +27,19 @@ PANDAS_MISSING = (
 def state_columns(result: RunResult) -> dict[str, np.ndarray]:
     """The per-state columns of one run, ``t = 0 … T`` (per-robot columns as ``(T+1, N)``).
 
-    ``rounds``, ``radius``, ``angle``, ``radius_spread`` and ``mean_radius`` at state ``t ≥ 1``
-    describe the step that led to it; at ``t = 0`` they describe the boundaries the robots start
-    from: the proposals ``(r_i, θ_i)``, except for ``cvt`` whose robots start from (and keep) the
-    nominal ``(r*, θ*)``, and 0 rounds. ``regret`` is ``r(t) = H(t) − H*(t)`` (eq. (17)),
-    ``cumulative_regret`` ``R(t) = Σ_{s=1}^{t} r(s)``. ``min_distance`` is the smallest true
-    distance between two robots (``inf`` for one robot), ``contacts`` the pairs closer than two
-    body radii (:mod:`anchorcov.sim.metrics`).
+    ``rounds``, ``radius``, ``angle``, ``radius_spread``, ``mean_radius``, ``centre_x``,
+    ``centre_y``, ``centre_error`` and ``max_centre_error`` at state ``t ≥ 1`` describe the step
+    that led to it; at ``t = 0`` they describe the workspaces the robots start from: the
+    proposals ``(r_i, θ_i)``, except for ``cvt`` whose robots start from (and keep) the nominal
+    ``(r*, θ*)``, 0 rounds, and the centres of their first workspaces (those of step 0, as at
+    ``t = 1``). A centre is where the robot's workspace lay in the world
+    (:attr:`~anchorcov.sim.engine.RunResult.centres`), its error the distance to the true
+    anchor at the state its step observed (:attr:`~anchorcov.sim.engine.RunResult.centre_error`:
+    ``t − 1``'s anchor for state ``t ≥ 1``), the mean over robots and the largest.
+    ``heading`` is each robot's true heading ψ_i at the state. ``regret`` is
+    ``r(t) = H(t) − H*(t)`` (eq. (17)), ``cumulative_regret`` ``R(t) = Σ_{s=1}^{t} r(s)``.
+    ``min_distance`` is the smallest true distance between two robots (``inf`` for one robot),
+    ``contacts`` the pairs closer than two body radii (:mod:`anchorcov.sim.metrics`).
     """
     n_states = result.cost.shape[0]
     n_robots = result.positions.shape[1]
@@ -43,6 +49,10 @@ def state_columns(result: RunResult) -> dict[str, np.ndarray]:
         initial = np.asarray(result.proposals, dtype=np.float64)
     boundary = np.concatenate([initial[None], result.boundary], axis=0)
     radius, angle = boundary[:, :, 0], boundary[:, :, 1]
+    # Step k's workspaces describe state k + 1; state 0 gets the first ones (step 0's).
+    centres = np.concatenate([result.centres[:1], result.centres], axis=0)
+    error = result.centre_error
+    error = np.concatenate([error[:1], error], axis=0)
     step = np.arange(n_states, dtype=np.int64)
     return {
         "step": step,
@@ -59,10 +69,15 @@ def state_columns(result: RunResult) -> dict[str, np.ndarray]:
         "anchor_y": np.asarray(result.anchor[:, 1], dtype=np.float64),
         "min_distance": np.asarray(result.min_distance, dtype=np.float64),
         "contacts": np.asarray(result.contacts, dtype=np.int64),
+        "centre_error": error.mean(axis=1),
+        "max_centre_error": error.max(axis=1),
         "x": np.asarray(result.positions[:, :, 0], dtype=np.float64),
         "y": np.asarray(result.positions[:, :, 1], dtype=np.float64),
         "radius": np.ascontiguousarray(radius),
         "angle": np.ascontiguousarray(angle),
+        "heading": np.asarray(result.headings, dtype=np.float64),
+        "centre_x": np.ascontiguousarray(centres[:, :, 0]),
+        "centre_y": np.ascontiguousarray(centres[:, :, 1]),
     }
 
 

@@ -33,7 +33,7 @@ from ..geometry.polygon import FloatArray
 from ..geometry.se2 import se2_inverse, wrap_scalar
 from .dynamics import integrate_all
 
-__all__ = ["SensorArrays", "TeamObservation", "World", "WorldParams"]
+__all__ = ["SensorArrays", "TeamObservation", "World", "WorldParams", "points_to_world"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +69,20 @@ class SensorArrays:
     sigmas: FloatArray
     anchor_start: FloatArray
     static_anchor: bool
+
+
+def points_to_world(own_from_world: FloatArray, points: FloatArray) -> FloatArray:
+    """Point *i* of ``points`` (N, 2), given in robot *i*'s own frame, in the world frame:
+    ``x_w = R(θ)ᵀ(x − t)`` for row *i* of ``own_from_world`` = ``(t, θ)``, the transform
+    ``O_i ← world`` with which that robot's sensors placed what they saw at that step (truth:
+    its true pose composed with its odometry, drift included; all zeros, the identity, for an
+    exact observation). A point the robot placed from a detection comes back where the
+    detection put it in the world: the truth plus the detection's noise, whatever the drift."""
+    t = np.asarray(own_from_world, dtype=np.float64).reshape(-1, 3)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    c, s = np.cos(t[:, 2]), np.sin(t[:, 2])
+    x, y = p[:, 0] - t[:, 0], p[:, 1] - t[:, 1]
+    return np.column_stack([c * x + s * y, c * y - s * x])
 
 
 @njit(cache=True)
