@@ -8,6 +8,7 @@ per-state tables, and the law is checked against an exact power law.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -20,7 +21,12 @@ from scipy import stats
 
 from anchorcov.experiments.reading import FinishedTask, PointSpec, ScenarioResults, load_results
 from anchorcov.reports import draw_figures, write_report
-from anchorcov.reports.figures.beyond import LAW_START_FRACTION, fit_regret_law
+from anchorcov.reports.beyond import beyond_section
+from anchorcov.reports.figures.beyond import (
+    LAW_START_FRACTION,
+    fit_regret_law,
+    plot_filter_tracking,
+)
 from test_reports import _write_manifest, _write_scenario
 
 SIGMAS = (0.0, 0.3, 0.6)
@@ -146,32 +152,51 @@ def test_trial_scatter_widens_the_interval_around_the_exponents(tmp_path: Path):
     assert fit_regret_law(_synthetic(tmp_path, (3.0, 1.7, 0.4), 0.0), "aoc-kf") is None
 
 
-def test_the_centre_lag_is_the_team_centre_behind_the_true_anchor(beyond) -> None:
-    """Lag along the anchor's motion and distance, from the stored true positions and anchor;
-    the verdict's paired test recomputed with scipy."""
+def test_the_centre_lag_is_each_robots_workspace_centre_behind_the_true_anchor(beyond) -> None:
+    """Lag along the anchor's motion, distance and the worst robot's distance, from the stored
+    workspace centres and true anchor (row t holds step t − 1's centres, measured against the
+    anchor of row t − 1); the verdicts' paired tests recomputed with scipy."""
     out, text = beyond
     part = _part(text, "### Moving anchor")
-    lags = {}
+    found: dict[str, dict[str, np.ndarray]] = {}
     for method, label in (("aoc", "AOC (consensus)"), ("aoc-kf", "AOC (filtered anchor)")):
-        behind, dist = [], []
+        rows: dict[str, list[float]] = {"lag": [], "distance": [], "worst": []}
         for seed in (0, 1):
             table = pq.read_table(out / "dynamic-anchor" / "tasks" / method / f"p0-s{seed}.parquet")
-            x = np.array(table.column("x").to_pylist()).mean(axis=1)
-            y = np.array(table.column("y").to_pylist()).mean(axis=1)
+            cx = np.array(table.column("centre_x").to_pylist())
+            cy = np.array(table.column("centre_y").to_pylist())
             ax, ay = (table.column(c).to_numpy() for c in ("anchor_x", "anchor_y"))
             # The anchor moves at constant speed towards (-0.5, -0.5) from (0, 0) and stops.
             u = -np.array([1.0, 1.0]) / math.sqrt(2)
-            moves = [k for k in range(1, x.size - 1) if (ax[k + 1], ay[k + 1]) != (ax[k], ay[k])]
-            behind.append(-np.mean([(x[k] - ax[k]) * u[0] + (y[k] - ay[k]) * u[1] for k in moves]))
-            dist.append(np.hypot(x - ax, y - ay)[1:].mean())
+            behind, dist, worst = [], [], []
+            for t in range(1, ax.size):
+                gx, gy = ax[t - 1] - cx[t], ay[t - 1] - cy[t]
+                d = np.sqrt(gx**2 + gy**2)
+                dist.append(d.mean())
+                worst.append(d.max())
+                if (ax[t], ay[t]) != (ax[t - 1], ay[t - 1]):
+                    behind.append(np.mean(gx * u[0] + gy * u[1]))
+            rows["lag"].append(np.mean(behind))
+            rows["distance"].append(np.mean(dist))
+            rows["worst"].append(np.mean(worst))
+            # The summary's mean_centre_error is the same distance.
+            marker = json.loads(
+                (out / "dynamic-anchor" / "tasks" / method / f"p0-s{seed}.json").read_text()
+            )
+            assert marker["mean_centre_error"] == pytest.approx(rows["distance"][-1], rel=1e-12)
         cells = next(s for s in part.splitlines() if s.startswith(f"| {label} |")).split("|")
-        assert cells[4].strip() == f"{np.mean(behind):.3g} ± {np.std(behind, ddof=1):.2g}"
-        assert cells[5].strip() == f"{np.mean(dist):.3g} ± {np.std(dist, ddof=1):.2g}"
-        lags[method] = np.array(behind)
-    p = stats.ttest_rel(lags["aoc-kf"], lags["aoc"], alternative="greater").pvalue
-    assert f"mean lag {lags['aoc-kf'].mean():.3g} m against {lags['aoc'].mean():.3g} m" in part
-    assert f"larger with p = {p:.2g}" in part
-    assert f"met unless p < 0.05: {'not met' if p < 0.05 else 'met'})" in part
+        for column, key in ((4, "lag"), (5, "distance"), (6, "worst")):
+            assert cells[column].strip() == _pm(np.array(rows[key])), key
+        found[method] = {k: np.array(v) for k, v in rows.items()}
+    for key, what in (("lag", "lag"), ("distance", "centre distance")):
+        kf, aoc = found["aoc-kf"][key], found["aoc"][key]
+        p = stats.ttest_rel(kf, aoc, alternative="greater").pvalue
+        assert f"mean {what} {kf.mean():.3g} m against {aoc.mean():.3g} m" in part
+        verdict = "not met" if p < 0.05 else "met"
+        assert (
+            f"larger with p = {p:.2g} (one-sided paired t-test; met unless p < 0.05: {verdict})"
+            in part
+        )
 
 
 def test_the_drift_sweep_says_where_filtering_stops_helping(beyond: tuple[Path, str]) -> None:
@@ -229,3 +254,29 @@ def test_the_section_is_absent_without_its_experiments(tmp_path: Path) -> None:
     md, _ = write_report(tmp_path, figures)
     text = md.read_text(encoding="utf-8")
     assert "Beyond the paper" not in text and not any("_filter_" in f.name for f in figures)
+
+
+def test_tasks_stored_without_the_centres_still_read_and_say_so(tmp_path: Path) -> None:
+    """A directory written before the workspace centres were recorded verifies and reads (the
+    list columns it has); the moving-anchor table shows "—" for what it cannot measure, the
+    verdict says so, and the tracking figure is left out."""
+    scenarios = {
+        "dynamic-anchor": _write_scenario(
+            tmp_path,
+            "dynamic-anchor",
+            ["anchor.waypoints=[[-0.5, -0.5]]", "anchor.speed=0.1", "sensors.anchor_sigma=0.1"],
+            [[]],
+            ("aoc", "aoc-kf"),
+            (0, 1),
+            centres=False,
+        )
+    }
+    _write_manifest(tmp_path, {"package_version": "0.1.0", "scenarios": scenarios, "runs": []})
+    results = load_results(tmp_path)
+    data = results.scenarios["dynamic-anchor"]
+    assert set(data.tasks_for("aoc")[0].robots()) == {"x", "y", "radius", "angle"}
+    text = "\n".join(beyond_section(results, []))
+    row = next(s for s in text.splitlines() if s.startswith("| AOC (filtered anchor) |"))
+    assert [c.strip() for c in row.split("|")[4:7]] == ["—", "—", "—"]
+    assert "lag not measured (the tasks were stored without the centres)" in text
+    assert plot_filter_tracking(data, tmp_path, ("png",)) == []

@@ -44,8 +44,10 @@ BASE = [f"steps={STEPS}", "metrics.restarts=0"]
 # --- a results directory in the sweep runner's format ------------------------------------------
 
 
-def _rows(result: RunResult) -> pa.Table:
-    """One row per state t = 0 … T, as the sweep runner writes them."""
+def _rows(result: RunResult, centres: bool = True) -> pa.Table:
+    """One row per state t = 0 … T, as the sweep runner writes them (without the safety
+    columns, as an older sweep did; ``centres=False``: without the headings and workspace
+    centres too)."""
     t_count = result.positions.shape[0]
     boundary = np.concatenate([result.proposals[None], result.boundary], axis=0)[:t_count]
     rounds = np.concatenate([[0], result.rounds]).astype(np.int64)
@@ -67,8 +69,20 @@ def _rows(result: RunResult) -> pa.Table:
             "y": result.positions[:, :, 1].tolist(),
             "radius": boundary[:, :, 0].tolist(),
             "angle": boundary[:, :, 1].tolist(),
+            **(_centre_rows(result) if centres else {}),
         }
     )
+
+
+def _centre_rows(result: RunResult) -> dict[str, list]:
+    """The headings and, per state, the workspace centres of the step that led to it (the first
+    step's at t = 0)."""
+    c = np.concatenate([result.centres[:1], result.centres], axis=0)
+    return {
+        "heading": result.headings.tolist(),
+        "centre_x": c[:, :, 0].tolist(),
+        "centre_y": c[:, :, 1].tolist(),
+    }
 
 
 def _write_scenario(
@@ -80,6 +94,7 @@ def _write_scenario(
     seeds: Sequence[int],
     plot: dict[str, Any] | None = None,
     run: bool = True,
+    centres: bool = True,
 ) -> dict[str, Any]:
     base = load_scenario("small", [*BASE, *overrides])
     config = scenario_to_dict(base)
@@ -114,8 +129,12 @@ def _write_scenario(
                     "task_id": f"{name}/{method}/p{index}-s{seed}",
                     "config_hash": scenario_hash(s),
                 }
+                if not centres:
+                    for key in ("final_centre_error", "max_centre_error", "mean_centre_error"):
+                        del summary[key]
                 # The sweep's writer: the marker carries the checksums the reader verifies.
-                ResultsDir(out).write_task(name, method, index, seed, _rows(result), summary)
+                rows = _rows(result, centres)
+                ResultsDir(out).write_task(name, method, index, seed, rows, summary)
     return {
         "config": config,
         "hash": scenario_hash(base),

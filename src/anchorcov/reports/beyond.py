@@ -10,8 +10,9 @@ ran):
   ``R(T) ≈ c · σ^a · T^b`` with bootstrap intervals for AOC and the filtered method, and the
   issue's targets (≥ :data:`GAIN_TARGET` × lower r(T) at the largest σ_AP, exponent ≤
   :data:`EXPONENT_TARGET` at every σ_AP, the same results at σ_AP = 0);
-- ``dynamic-anchor``: r(T), R(T) and the team centre's lag behind the moving anchor, with and
-  without the filter (no worse: the paired lag difference not significantly positive);
+- ``dynamic-anchor``: r(T), R(T) and where each robot centred its workspace against the moving
+  anchor (its distance from it and its lag behind it along the motion), with and without the
+  filter (no worse: neither paired difference significantly positive);
 - ``drift``: r(T) of both against the odometry drift, and the drift from which the filtered
   final regret is no longer significantly lower (a paired one-sided t-test over seeds).
 """
@@ -178,31 +179,36 @@ def _noise_part(data: ScenarioResults, figures: Sequence[FigureFile]) -> list[st
     return lines + _figures(figures, data.name)
 
 
+def _cell(v: np.ndarray) -> str:
+    """``pm`` of the finite values (trials stored without the centres give NaN), "—" if none."""
+    v = v[np.isfinite(v)]
+    return pm(v, 3) if v.size else "—"
+
+
 def _anchor_part(data: ScenarioResults, figures: Sequence[FigureFile]) -> list[str]:
     lines = [
         "### Moving anchor (`dynamic-anchor`)",
         "",
-        "The team's centre is the mean of the true positions: for a uniform density and equal "
-        "cells a team at its centroids is centred on the workspace it realises, so the centre "
-        "follows the agreed workspace, plus the team's own lag (CVT, on the true workspace, "
-        "shows that part). The lag is the centre's distance behind the anchor along its motion, "
-        "over the states from which the anchor moves on; the distance is ‖centre − anchor‖ over "
-        "every state after the first.",
+        "Each robot builds its workspace about its own anchor estimate, in its own frame; the "
+        "run records where that centre lay in the world (docs/results.md). Per trial, over the "
+        "robots and the steps: the centre's distance to the true anchor at the state the step "
+        "observed (mean, and the worst robot's), and its lag, the distance behind the anchor "
+        "along its motion, over the steps from which the anchor moves on (0 on average for an "
+        "unbiased estimate). Mean ± std over trials.",
         "",
         "| method | final r | R(T) | lag behind the moving anchor (m) | centre distance (m) "
-        "| n trials |",
-        "|---|---|---|---|---|---|",
+        "| worst robot's distance (m) | n trials |",
+        "|---|---|---|---|---|---|---|",
     ]
-    lags: dict[str, dict[int, tuple[float, float]]] = {}
+    lags: dict[str, dict[int, tuple[float, float, float]]] = {}
     for method in data.run_methods():
         tasks = data.tasks_for(method)
         lags[method] = {t.seed: centre_lag(t) for t in tasks if t.has_series}
-        lag = np.array([v[0] for v in lags[method].values()])
-        dist = np.array([v[1] for v in lags[method].values()])
+        lag, dist, worst = (np.array([v[k] for v in lags[method].values()]) for k in range(3))
         lines.append(
             f"| {method_label(method)} | {pm(values(tasks, 'final_regret'), 3)} | "
-            f"{pm(values(tasks, 'cumulative_regret'), 3)} | {pm(lag, 3)} | {pm(dist, 3)} "
-            f"| {len(tasks)} |"
+            f"{pm(values(tasks, 'cumulative_regret'), 3)} | {_cell(lag)} | {_cell(dist)} "
+            f"| {_cell(worst)} | {len(tasks)} |"
         )
     lines.append("")
     if BASELINE in lags:
@@ -210,18 +216,26 @@ def _anchor_part(data: ScenarioResults, figures: Sequence[FigureFile]) -> list[s
             values(data.tasks_for(m), "final_regret").mean() for m in (FILTERED, BASELINE)
         )
         seeds = sorted(set(lags[FILTERED]) & set(lags[BASELINE]))
-        worse = np.array([lags[FILTERED][s][0] - lags[BASELINE][s][0] for s in seeds])
-        worse = worse[np.isfinite(worse)]
-        p = _greater_p(worse)
-        l_kf = np.nanmean([lags[FILTERED][s][0] for s in seeds]) if seeds else math.nan
-        l_aoc = np.nanmean([lags[BASELINE][s][0] for s in seeds]) if seeds else math.nan
+        regret = _met(bool(r_kf <= r_aoc))
+        verdicts = [f"mean final regret {r_kf:.3g} against {r_aoc:.3g} ({regret})"]
+        for k, what in ((0, "lag"), (1, "centre distance")):
+            pairs = np.array([(lags[FILTERED][s][k], lags[BASELINE][s][k]) for s in seeds])
+            pairs = pairs[np.isfinite(pairs).all(axis=1)] if pairs.size else pairs
+            if not pairs.size:
+                verdicts.append(f"{what} not measured (the tasks were stored without the centres)")
+                continue
+            worse = pairs[:, 0] - pairs[:, 1]
+            p = _greater_p(worse)
+            mean_kf, mean_aoc = pairs.mean(axis=0)
+            verdicts.append(
+                f"mean {what} {mean_kf:.3g} m against {mean_aoc:.3g} m, paired difference "
+                f"{worse.mean():+.2g} m over {worse.size} seeds, larger with p = {p:.2g} "
+                f"(one-sided paired t-test; met unless p < {SIGNIFICANCE:g}: "
+                f"{_met(not p < SIGNIFICANCE)})"
+            )
         lines += [
             f"Target (issue 19): {method_label(FILTERED)} no worse than "
-            f"{method_label(BASELINE)}: mean final regret {r_kf:.3g} against {r_aoc:.3g} "
-            f"({_met(bool(r_kf <= r_aoc))}); mean lag {l_kf:.3g} m against {l_aoc:.3g} m, "
-            f"paired difference {worse.mean() if worse.size else math.nan:+.2g} m over "
-            f"{worse.size} seeds, larger with p = {p:.2g} (one-sided paired t-test; met unless "
-            f"p < {SIGNIFICANCE:g}: {_met(not p < SIGNIFICANCE)}).",
+            f"{method_label(BASELINE)}: " + "; ".join(verdicts) + ".",
             "",
         ]
     return lines + _figures(figures, data.name)

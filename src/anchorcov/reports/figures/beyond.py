@@ -6,8 +6,8 @@ What the report's section "Beyond the paper" computes and draws, from the stored
   ``R(T) ≈ c · σ_AP^a · T^b`` fitted per method by least squares on ``log R`` over every trial's
   second half (:func:`fit_regret_law`), with bootstrap confidence intervals over trials: the
   bound that holds in place of Theorem 2's √T (paper-notes §7);
-- on ``dynamic-anchor``, how far the team's centre lags behind the true anchor
-  (:func:`centre_lag`);
+- on ``dynamic-anchor``, where each robot centred its workspace against the true anchor: how
+  far from it and how far behind it along its motion (:func:`centre_lag`);
 - on ``drift``, r(T) against the odometry drift: where filtering stops helping.
 
 The figures are named ``<scenario>_filter_<what>`` (:data:`FILTER_TAG`); the report shows them
@@ -168,38 +168,50 @@ def fit_regret_law(data: ScenarioResults, method: str) -> RegretLaw | None:
     )
 
 
-def centre_lag_series(task: FinishedTask) -> FloatArray:
-    """``‖p̄(t) − p_AP(t)‖`` per state: the distance from the team's centre (the mean of the true
-    positions) to the true anchor.
-
-    Every partition of a workspace ``Q`` has ``Σ m_i C_i = |Q| c_Q``, so a team at its
-    centroids of a uniform density is centred on its workspace as it lies in the world: for
-    equal cells the mean position is the centre of the agreed workspace that the robots realise.
-    How far it lags behind the anchor is the agreed workspace's lag, plus the team's own."""
+def _step_centres(task: FinishedTask) -> tuple[FloatArray, FloatArray] | None:
+    """``(centres (T, N, 2), anchor (T + 1, 2))``: where each robot centred its workspace at
+    each step ``k = 0 … T−1`` (rows ``1 … T`` of the per-state columns, docs/results.md) and the
+    true anchor at every state; None for a task stored without the centres."""
     robots = task.robots()
-    centre = np.column_stack([robots["x"].mean(axis=1), robots["y"].mean(axis=1)])
+    if "centre_x" not in robots or robots["centre_x"].shape[0] < 2:
+        return None
+    centres = np.stack([robots["centre_x"][1:], robots["centre_y"][1:]], axis=-1)
     anchor = np.column_stack([task.series["anchor_x"], task.series["anchor_y"]])
-    return np.hypot(*(centre - anchor).T)
+    return centres, anchor
 
 
-def centre_lag(task: FinishedTask) -> tuple[float, float]:
-    """``(lag, distance)`` of the team's centre behind the true anchor, both in metres over
-    the states after the first: ``lag`` is the mean of ``−(p̄ − p_AP) · u`` over the states
-    from which the anchor moves on (``u`` its direction of motion to the next state; positive:
-    behind; NaN for an anchor that never moves), ``distance`` the mean of
-    :func:`centre_lag_series`."""
-    robots = task.robots()
-    centre = np.column_stack([robots["x"].mean(axis=1), robots["y"].mean(axis=1)])
-    anchor = np.column_stack([task.series["anchor_x"], task.series["anchor_y"]])
-    if centre.shape[0] < 2:
-        return math.nan, math.nan
+def centre_lag_series(task: FinishedTask) -> FloatArray | None:
+    """``‖c_i(k) − p_AP(k)‖`` per step ``k``, the mean over robots: how far the robots' own
+    workspaces lay from the true anchor at the state each step observed (None for a task
+    stored without the centres)."""
+    stored = _step_centres(task)
+    if stored is None:
+        return None
+    centres, anchor = stored
+    gap = centres - anchor[:-1, None, :]
+    return np.hypot(gap[..., 0], gap[..., 1]).mean(axis=1)
+
+
+def centre_lag(task: FinishedTask) -> tuple[float, float, float]:
+    """``(lag, distance, worst)`` of the robots' workspace centres against the true anchor, in
+    metres, over the steps: ``lag`` is the mean over robots and over the steps from which the
+    anchor moves on of ``(p_AP − c_i) · u`` (``u`` its direction of motion to the next state;
+    positive: behind; NaN for an anchor that never moves), ``distance`` the mean over robots and
+    steps of ``‖c_i − p_AP‖`` (the summary's ``mean_centre_error``) and ``worst`` the mean over
+    steps of the largest over robots. All NaN for a task stored without the centres."""
+    stored = _step_centres(task)
+    if stored is None:
+        return math.nan, math.nan, math.nan
+    centres, anchor = stored
+    gap = anchor[:-1, None, :] - centres
+    error = np.hypot(gap[..., 0], gap[..., 1])
     step = np.diff(anchor, axis=0)
-    speed = np.hypot(*step.T)
+    speed = np.hypot(step[:, 0], step[:, 1])
     moving = np.flatnonzero(speed > 0)
-    moving = moving[moving >= 1]
-    ahead = np.einsum("ij,ij->i", (centre - anchor)[moving], step[moving] / speed[moving, None])
-    lag = float(-ahead.mean()) if moving.size else math.nan
-    return lag, float(np.hypot(*(centre - anchor)[1:].T).mean())
+    u = step[moving] / speed[moving, None]
+    behind = np.einsum("knj,kj->kn", gap[moving], u)
+    lag = float(behind.mean()) if moving.size else math.nan
+    return lag, float(error.mean()), float(error.max(axis=1).mean())
 
 
 # --- figures --------------------------------------------------------------------------------
@@ -282,31 +294,37 @@ def plot_filter_noise(
 def plot_filter_tracking(
     data: ScenarioResults, out_dir: Path, formats: Sequence[str]
 ) -> list[FigureFile]:
-    """``dynamic-anchor``: the team centre's distance to the true anchor over time, per method
-    (mean ± 1 std over trials)."""
+    """``dynamic-anchor``: how far the robots' workspace centres lay from the true anchor over
+    time, the mean over robots, per method (mean ± 1 std over trials; tasks stored without the
+    centres are left out; no figure when none has them)."""
     if not data.tasks_for(FILTERED):
         return []
     fig = new_figure(8, 4.6)
     ax = fig.subplots()
+    drawn = False
     for method in data.run_methods():
         tasks = [t for t in data.tasks_for(method) if t.has_series]
-        if not tasks:
+        found = [(t, v) for t in tasks if (v := centre_lag_series(t)) is not None]
+        if not found:
             continue
-        lags = [centre_lag_series(t) for t in tasks]
-        longest = max(len(v) for v in lags)
-        stacked = np.full((len(lags), longest), np.nan)
-        for i, v in enumerate(lags):
+        longest = max(v.size for _, v in found)
+        stacked = np.full((len(found), longest), np.nan)
+        for i, (_, v) in enumerate(found):
             stacked[i, : v.size] = v
         mean, std = nan_mean_std(stacked)
-        time = next(t.series["time"] for t in tasks if t.series["time"].size == longest)
+        # Step k's workspaces were built at time k · dt.
+        time = next(t.series["time"][:-1] for t, v in found if v.size == longest)
         color = method_color(method)
         ax.plot(
             time, mean, color=color, ls=METHOD_STYLE.get(method, "-."), label=method_label(method)
         )
         ax.fill_between(time, mean - std, mean + std, color=color, alpha=0.15, lw=0)
+        drawn = True
+    if not drawn:
+        return []
     ax.set_xlabel("time t (s)")
-    ax.set_ylabel("‖team centre − true anchor‖ (m)")
-    ax.set_title(f"{data.name}: how far the team's centre lags behind the anchor")
+    ax.set_ylabel("‖workspace centre − true anchor‖ (m), mean over robots")
+    ax.set_title(f"{data.name}: how far the robots' workspaces lie from the anchor")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return [
@@ -315,8 +333,9 @@ def plot_filter_tracking(
             fig,
             out_dir,
             f"{data.name}{FILTER_TAG}tracking",
-            f"{data.name}: distance from the team's centre to the true anchor over time, mean ± 1 "
-            "std over trials, with and without the filtered anchor",
+            f"{data.name}: distance from each robot's workspace centre to the true anchor over "
+            "time (mean over robots), mean ± 1 std over trials, with and without the filtered "
+            "anchor",
             formats,
         )
     ]
