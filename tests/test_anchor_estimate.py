@@ -6,7 +6,9 @@
 - ``kalman``: a constant-velocity anchor is tracked without lag in steady state, with the error
   variance of the discrete algebraic Riccati equation (scipy's solver, not the code's
   recursion); a filter told the anchor is static (a drifting frame: a random walk) lags a
-  moving anchor by the analytic first-order lag ``v τ (1 − K∞)/K∞``.
+  moving anchor by the analytic first-order lag ``v τ (1 − K∞)/K∞``. Without a velocity prior
+  (``aoc-kf`` on a moving anchor) its start is the two-point difference, the limit of an ever
+  wider prior, and it does not lag from the first step on, where a prior of mean 0 does.
 - The filtered method: at σ_AP = 0 ``aoc-kf`` is ``aoc`` to rounding; with ``none`` every run is
   the paper's; the per-agent, batched and fused paths agree with the estimator on
   (tests/test_team.py, tests/test_fused.py); the scenario hash is unchanged by the default table.
@@ -164,6 +166,67 @@ def test_a_random_walk_filter_lags_a_moving_anchor_by_the_first_order_lag():
     assert abs(truth[-1, 0] - out[-1, 0, 0]) < 1e-6 * expected
 
 
+def _moving(steps: int, m: int, sigma: float, speed: float, seed: int) -> tuple:
+    """A constant-velocity anchor from t = 0 (dt = 1 s) and M robots' detections of it."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(steps, dtype=np.float64)
+    u = np.array([-1.0, -1.0]) / math.sqrt(2.0)
+    truth = np.array([0.6, 0.6]) + t[:, None] * speed * u
+    return truth, truth[:, None, :] + sigma * rng.standard_normal((steps, m, 2)), u
+
+
+def test_without_a_velocity_prior_the_start_is_the_two_point_difference():
+    """No velocity prior: the second detection sets p = z₂ and v = (z₂ − z₁)/τ with their
+    covariance (module docstring), and the whole run is the limit of the same filter with an
+    ever wider finite prior (computed by the general update, not the start's formula)."""
+    sigma, speed, tau = 0.1, 0.0142, 1.0
+    qa, qd = speed**2 / 10.0, 0.02**2
+    _, detections, _ = _moving(30, 3, sigma, speed, seed=4)
+    none = AnchorEstimator("kalman", acceleration=qa, drift=qd, velocity=math.inf).packed()
+    out = _run(none, detections[:2], sigma, tau)
+    state = _run.state
+    np.testing.assert_array_equal(out[1], detections[1])
+    np.testing.assert_allclose(state[:, 2:4], (detections[1] - detections[0]) / tau, rtol=1e-15)
+    walk = qa * tau**3 / 3 + qd * tau
+    start = [sigma**2, sigma**2 / tau, (2 * sigma**2 + walk) / tau**2]
+    np.testing.assert_allclose(state[:, 4:7], [start] * 3, rtol=1e-15)
+    exact = _run(none, detections, sigma, tau)
+    gaps = []
+    for width in (10.0, 100.0):
+        wide = AnchorEstimator("kalman", acceleration=qa, drift=qd, velocity=width).packed()
+        gaps.append(np.abs(_run(wide, detections, sigma, tau)[1:] - exact[1:]).max())
+    # It converges to the start's values as 1/v₀² (a prior's pull on the velocity).
+    assert gaps[1] <= 1e-6 and 50 <= gaps[0] / gaps[1] <= 200
+    with pytest.raises(ValueError, match=r"velocity: must be ≥ 0 \(inf for no prior\)"):
+        AnchorEstimator("kalman", velocity=-1.0)
+
+
+def test_without_a_velocity_prior_the_filter_does_not_lag_as_it_starts():
+    """dynamic-anchor's set-up (σ = 0.1 m, 0.0142 m/s, dt = 1 s): over M robots the mean error
+    at every step is 0 within the normal tolerance of the filter's own variance (an upper bound
+    of the error's: the anchor does not accelerate, the filter allows it to), from the first
+    step on. A prior of mean 0 and std v₀ = the speed (what aoc-kf ran before) lags the anchor
+    along its motion by several tolerances in the first steps, and the lag dies out."""
+    sigma, speed, m, steps = 0.1, 0.0142, 4000, 60
+    truth, detections, u = _moving(steps, m, sigma, speed, seed=19)
+    qa = speed**2 / 10.0
+    for velocity in (math.inf, speed):
+        est = AnchorEstimator("kalman", acceleration=qa, drift=0.0, velocity=velocity)
+        params, state = est.packed(), new_estimate_state(m)
+        behind, bound = [], []
+        for k in range(steps):
+            out = np.empty((m, 2))
+            estimate_anchors(params, state, detections[k], np.full(m, sigma), float(k), out)
+            err = (out - truth[k]).mean(axis=0)
+            behind.append(-float(err @ u))
+            bound.append(Z * math.sqrt(float(state[:, 4].max()) / m))
+            if velocity == math.inf:
+                assert np.all(np.abs(err) <= bound[-1]), k
+        if velocity == speed:
+            assert max(b / w for b, w in zip(behind[:20], bound[:20], strict=True)) > 3
+            assert abs(behind[-1]) <= bound[-1]
+
+
 def test_kalman_of_a_static_anchor_in_an_exact_frame_is_the_mean():
     rng = np.random.default_rng(3)
     detections = 1.5 * rng.standard_normal((30, 5, 2))
@@ -218,7 +281,9 @@ def test_at_zero_anchor_noise_the_filtered_method_is_aoc(name: str, overrides: l
 def test_methods_pick_their_estimators():
     s = load_scenario("dynamic-anchor", ["sensors.odometry_drift=0.02"])
     kf = anchor_estimator(s, "aoc-kf")
-    assert kf.kind == "kalman" and kf.velocity == s.anchor.speed
+    # A moving anchor of unknown velocity: no velocity prior; a static one: v = 0, known.
+    assert kf.kind == "kalman" and kf.velocity == math.inf
+    assert anchor_estimator(load_scenario("noise"), "aoc-kf").velocity == 0.0
     assert kf.acceleration == pytest.approx(s.anchor.speed**2 / s.estimator.maneuver_time)
     assert kf.drift == pytest.approx(0.02**2)
     assert anchor_estimator(s, "aoc").kind == "none"

@@ -24,9 +24,17 @@ isotropic), state ``(p, v)``, over the time ``τ`` since the last detection::
     update:   S = P₀₀ + σ²,  K = (P₀₀, P₀₁)/S,  p ← p + K₀ (z − p),  v ← v + K₁ (z − p)
               P₁₁ ← P₁₁ − K₁ P₀₁,  P₀₁ ← (1 − K₀) P₀₁,  P₀₀ ← (1 − K₀) P₀₀
 
-started at the first detection with ``p = z``, ``v = 0``, ``P = diag(σ², v₀²)``. ``mean`` is this
-filter with ``q_a = q_d = v₀ = 0`` (then ``v`` and ``P₀₁``, ``P₁₁`` stay 0 and ``K₀ = 1/t``), so
-both settings run one law; ``kalman`` with a static anchor and exact odometry is ``mean``.
+started at the first detection with ``p = z``, ``v = 0``, ``P = diag(σ², v₀²)``. With no velocity
+prior, ``v₀ = ∞`` (what ``aoc-kf`` runs for a moving anchor), the second detection takes the
+update's limit, the two-point start::
+
+    p = z₂,  v = (z₂ − z₁)/τ,  P₀₀ = σ₂²,  P₀₁ = σ₂²/τ,  P₁₁ = (σ₁² + σ₂² + q_a τ³/3 + q_d τ)/τ²
+
+so the estimate is unbiased from the first step on, whatever the anchor's velocity: a finite
+prior of mean 0 makes the filter lag a moving anchor until its detections outweigh the prior
+(docs/estimator.md, "Start-up"). ``mean`` is this filter with ``q_a = q_d = v₀ = 0`` (then ``v``
+and ``P₀₁``, ``P₁₁`` stay 0 and ``K₀ = 1/t``), so both settings run one law; ``kalman`` with a
+static anchor and exact odometry is ``mean``.
 :func:`update_anchor_estimate` is that law for one robot: the agent calls its Python body, the
 batched team and the fused step the compiled loop :func:`estimate_anchors`.
 """
@@ -77,7 +85,8 @@ class AnchorEstimator:
     ``acceleration`` ``q_a`` (m²/s³): the white-noise acceleration intensity of the anchor's
     motion, per axis; ``drift`` ``q_d`` (m²/s): the odometry random walk's intensity per axis
     (the square of ``sensors.odometry_drift``); ``velocity`` ``v₀`` (m/s): the prior std of each
-    velocity component at the first detection. ``mean`` ignores all three (a static anchor in
+    velocity component at the first detection, mean 0 (``0``: the anchor is known to be static;
+    ``math.inf``: no prior, the two-point start). ``mean`` ignores all three (a static anchor in
     a frame that does not drift).
     """
 
@@ -92,8 +101,11 @@ class AnchorEstimator:
             raise ValueError(f"AnchorEstimator.kind: unknown {self.kind!r}; allowed: {allowed}")
         for name in ("acceleration", "drift", "velocity"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"AnchorEstimator.{name}: must be finite and ≥ 0; got {value!r}")
+            # The velocity prior may be infinite (none: the two-point start).
+            top = math.inf if name == "velocity" else math.nextafter(math.inf, 0.0)
+            if not 0 <= value <= top:
+                what = "≥ 0 (inf for no prior)" if name == "velocity" else "finite and ≥ 0"
+                raise ValueError(f"AnchorEstimator.{name}: must be {what}; got {value!r}")
 
     @property
     def filtering(self) -> bool:
@@ -136,6 +148,23 @@ def update_anchor_estimate(
     tau = time - state[_TIME]
     vx, vy = state[2], state[3]
     p00, p01, p11 = state[_P00], state[_P01], state[_P11]
+    if p11 == math.inf:
+        # No velocity prior (v₀ = ∞) and one detection so far: the update's limit for an
+        # infinite P₁₁, the two-point start. The velocity is the difference of the two
+        # detections over τ, unbiased whatever the anchor's velocity, with the covariance of
+        # (z₂, (z₂ − z₁)/τ) under the model; P₀₀ is the first detection's σ².
+        if tau > 0.0:
+            walk = qa * tau * tau * tau / 3.0 + qd * tau
+            state[2] = (zx - state[0]) / tau
+            state[3] = (zy - state[1]) / tau
+            state[_P11] = (p00 + var + walk) / (tau * tau)
+            state[_P01] = var / tau
+        # (Two detections at one time tell nothing of the velocity: start again at the later.)
+        state[0], state[1] = zx, zy
+        state[_P00] = var
+        state[_TIME] = time
+        state[_COUNT] += 1.0
+        return
     # Predict over τ (a constant-velocity model with white acceleration and a drifting frame).
     px = state[0] + tau * vx
     py = state[1] + tau * vy

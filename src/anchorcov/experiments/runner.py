@@ -187,8 +187,10 @@ def anchor_estimator(s: Scenario, method: str) -> AnchorEstimator:
     """How ``method``'s robots filter their anchor detections (docs/estimator.md): ``none`` for
     ``cvt`` (exact), ``kalman`` for ``aoc-kf``, else ``estimator.kind``. The Kalman filter's
     process noise is what the scenario tells a robot of the anchor and of its own odometry:
-    white acceleration ``q_a = anchor.speed² / estimator.maneuver_time``, a velocity prior of
-    std ``anchor.speed`` per axis, and the odometry random walk ``q_d = sensors.odometry_drift²``.
+    white acceleration ``q_a = anchor.speed² / estimator.maneuver_time``, and the odometry
+    random walk ``q_d = sensors.odometry_drift²``. A moving anchor's velocity is not known
+    beforehand: no velocity prior (the two-point start, unbiased from the first step; a prior of
+    mean 0 lagged the anchor while the filter started), and for a static one it is 0.
     """
     kind = {"cvt": "none", "aoc-kf": "kalman"}.get(method, s.estimator.kind)
     speed = float(s.anchor.speed) if not s.anchor.is_static else 0.0
@@ -196,7 +198,7 @@ def anchor_estimator(s: Scenario, method: str) -> AnchorEstimator:
         kind=kind,
         acceleration=speed * speed / s.estimator.maneuver_time,
         drift=s.sensors.odometry_drift**2,
-        velocity=speed,
+        velocity=math.inf if speed > 0 else 0.0,
     )
 
 
