@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
@@ -149,7 +148,8 @@ def test_the_file_reads_back_with_foxglove_schemas_and_the_stored_run(
     )
     assert counts == dict.fromkeys(SCHEMAS, STATES)
     assert got["metadata"]["anchorcov"]["task_id"] == "small/aoc/p1-s1"
-    assert got["metadata"]["anchorcov"]["headings"] == "not recorded: heading 0"
+    assert got["metadata"]["anchorcov"]["headings"] == "recorded"
+    assert got["metadata"]["anchorcov"]["square_centres"] == "recorded"
 
     times = [round(t * 1e9) for t in row["time"]]
     for topic, records in got["messages"].items():
@@ -176,11 +176,8 @@ def test_the_file_reads_back_with_foxglove_schemas_and_the_stored_run(
         assert [(p.position.x, p.position.y, p.position.z) for p in poses.poses] == [
             (x, y, 0.0) for x, y in xy
         ]
-        # No heading column: identity orientation, as the metadata says.
-        assert all(
-            (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) == (0, 0, 0, 1)
-            for p in poses.poses
-        )
+        # A turn about z by the recorded heading (test_headings_and_centres_come_from_…).
+        assert all(p.orientation.x == 0 and p.orientation.y == 0 for p in poses.poses)
         _, tf = got["messages"]["/tf"][k]
         frames = {t.child_frame_id: t for t in tf.transforms}
         assert sorted(frames) == sorted([*(f"robot_{i}" for i in range(ROBOTS)), "anchor"])
@@ -217,7 +214,8 @@ def test_the_file_reads_back_with_foxglove_schemas_and_the_stored_run(
         for i, e in enumerate(squares.entities):
             corners = _points(e.lines[0])
             r, theta = row["radius"][k][i], row["angle"][k][i]
-            np.testing.assert_allclose(corners.mean(axis=0), anchor, atol=1e-12)
+            centre = (row["centre_x"][k][i], row["centre_y"][k][i])
+            np.testing.assert_allclose(corners.mean(axis=0), centre, atol=1e-12)
             edge = corners[1] - corners[0]
             assert np.hypot(*edge) == pytest.approx(2 * r, rel=1e-12)
             assert math.atan2(edge[1], edge[0]) == pytest.approx(theta, abs=1e-12)
@@ -236,46 +234,58 @@ def test_the_same_task_gives_the_same_bytes(cli_here: Cli, results: Path, tmp_pa
     assert other != first
 
 
-def test_recorded_headings_and_centres_are_used(
+def _turns_and_middles(got: dict[str, Any], k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """State ``k`` of an export: the robots' pose quaternions (x, y, z, w), their frames'
+    rotations (z, w) and the middle of each robot's square."""
+    _, poses = got["messages"]["/robots"][k]
+    q = [(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) for p in poses.poses]
+    _, tf = got["messages"]["/tf"][k]
+    frames = {f.child_frame_id: f.rotation for f in tf.transforms}
+    r = [(frames[f"robot_{j}"].z, frames[f"robot_{j}"].w) for j in range(ROBOTS)]
+    _, squares = got["messages"]["/squares"][k]
+    middles = [_points(e.lines[0]).mean(axis=0) for e in squares.entities]
+    return np.array(q), np.array(r), np.array(middles)
+
+
+def test_headings_and_centres_come_from_the_table_or_fall_back(
     cli_here: Cli, results: Path, tmp_path: Path
 ) -> None:
-    """A table with ``heading`` and ``centre_x``/``centre_y`` (written through the results
-    writer, so that it verifies): poses and frames turn by ψ_i, squares sit at the centres."""
-    copy = tmp_path / "out"
-    shutil.copytree(results, copy)
-    task = load_results(copy).scenarios["small"].task("aoc", 0, 0)
+    """Poses and frames turn by the recorded ψ_i and squares sit at the recorded centres
+    (docs/results.md: ``heading``, ``centre_x``, ``centre_y``); a table written before those
+    columns (dropped here, through the results writer, so that it verifies) is exported with
+    heading 0 and the true anchor as every centre, and says so."""
+    got = _export(cli_here, results, tmp_path / "h.mcap", "small", "--method", "aoc")
+    task = load_results(results).scenarios["small"].task("aoc", 0, 0)
     assert task is not None
     table = pq.read_table(task.table)
-    t = np.arange(STATES)[:, None]
-    i = np.arange(ROBOTS)[None, :]
-    heading = 0.3 * i + 0.1 * t - 1.0
-    anchor = np.column_stack([table["anchor_x"].to_numpy(), table["anchor_y"].to_numpy()])
-    centre_x = anchor[:, :1] + 0.05 * i
-    centre_y = anchor[:, 1:] - 0.02 * t + 0.0 * i
-    for name, values in (("heading", heading), ("centre_x", centre_x), ("centre_y", centre_y)):
-        table = table.append_column(name, pa.array(values.tolist(), pa.list_(pa.float64())))
-    ResultsDir(copy).write_task("small", "aoc", 0, 0, table, task.summary)
-
-    done = cli_here("export", str(copy), "small", "--method", "aoc", "-o", str(tmp_path / "h.mcap"))
-    assert done.returncode == 0 and done.stderr == "", done.stderr
-    got = _read(tmp_path / "h.mcap")
-    assert got["metadata"]["anchorcov"]["headings"] == "recorded"
+    heading = np.array(table["heading"].to_pylist())
+    centres = np.stack(
+        [np.array(table["centre_x"].to_pylist()), np.array(table["centre_y"].to_pylist())], -1
+    )
+    assert np.ptp(heading) > 0 and np.ptp(centres[..., 0]) > 0  # something to tell apart
     for k in range(STATES):
         half = heading[k] / 2
         quaternions = np.column_stack([np.zeros((ROBOTS, 2)), np.sin(half), np.cos(half)])
-        _, poses = got["messages"]["/robots"][k]
-        q = [
-            (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w)
-            for p in poses.poses
-        ]
+        q, r, middles = _turns_and_middles(got, k)
         np.testing.assert_allclose(q, quaternions, atol=1e-15)
-        _, tf = got["messages"]["/tf"][k]
-        frames = {f.child_frame_id: f.rotation for f in tf.transforms}
-        r = [(frames[f"robot_{j}"].z, frames[f"robot_{j}"].w) for j in range(ROBOTS)]
         np.testing.assert_allclose(r, quaternions[:, 2:], atol=1e-15)
-        _, squares = got["messages"]["/squares"][k]
-        middles = [_points(e.lines[0]).mean(axis=0) for e in squares.entities]
-        np.testing.assert_allclose(middles, np.column_stack([centre_x[k], centre_y[k]]), atol=1e-12)
+        np.testing.assert_allclose(middles, centres[k], atol=1e-12)
+
+    copy = tmp_path / "old"
+    shutil.copytree(results, copy)
+    old = table.drop_columns(["heading", "centre_x", "centre_y"])
+    ResultsDir(copy).write_task("small", "aoc", 0, 0, old, task.summary)
+    done = cli_here("export", str(copy), "small", "--method", "aoc", "-o", str(tmp_path / "o.mcap"))
+    assert done.returncode == 0, done.stderr
+    assert len(done.stderr.splitlines()) == 1 and "heading" in done.stderr, done.stderr
+    got = _read(tmp_path / "o.mcap")
+    assert got["metadata"]["anchorcov"]["headings"] == "not recorded: heading 0"
+    assert got["metadata"]["anchorcov"]["square_centres"] == "not recorded: the true anchor"
+    anchor = np.column_stack([table["anchor_x"].to_numpy(), table["anchor_y"].to_numpy()])
+    for k in range(STATES):
+        q, _, middles = _turns_and_middles(got, k)
+        np.testing.assert_allclose(q, np.tile([0.0, 0.0, 0.0, 1.0], (ROBOTS, 1)), atol=0)
+        np.testing.assert_allclose(middles, np.tile(anchor[k], (ROBOTS, 1)), atol=1e-12)
 
 
 def _damaged(results: Path, tmp_path: Path) -> Path:
@@ -355,9 +365,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_partial_one(
     monkeypatch.setattr(os, "fsync", full)
     done = cli_here("export", str(results), "--method", "aoc", "-o", str(out))
     assert done.returncode == 2
-    assert done.stderr.endswith(
-        f"\nanchorcov: error: -o: cannot write {out}: No space left on device\n"
-    )
+    assert done.stderr == f"anchorcov: error: -o: cannot write {out}: No space left on device\n"
     assert out.read_bytes() == b"an older export"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
 

@@ -271,16 +271,21 @@ def agent_config(s: Scenario, method: str, seed: int, robot_id: int) -> AgentCon
 
 # Memory of one run, measured (issue 13): every state is recorded, ~200-320 B per robot and
 # step in the simulation and its per-step table, plus ~1.2 kB per step whatever the team size,
-# and the network's dense N × N preflight; the estimate rounds these up.
+# and the network's dense N × N preflight; the estimate rounds these up. Since the workspace
+# centres and headings are recorded (three more list columns), writing the per-step table also
+# takes a fixed 20-35 MB of the Parquet writer's buffers (high-water mark: 300 robots, 300
+# steps, 59 MB in all; 1000 steps, 117 MB), which the per-step terms no longer covered.
 _BYTES_PER_ROBOT_STEP = 384
 _BYTES_PER_STEP = 1536
 _BYTES_PER_ROBOT_PAIR = 24
+_BYTES_PER_RUN = 32 << 20
 
 
 def run_memory_bytes(s: Scenario) -> int:
     """An upper estimate of the memory one run of ``s`` needs beyond the interpreter's own."""
     n, states = s.robots.count, s.steps + 1
-    return states * (_BYTES_PER_STEP + _BYTES_PER_ROBOT_STEP * n) + _BYTES_PER_ROBOT_PAIR * n * n
+    per_state = _BYTES_PER_STEP + _BYTES_PER_ROBOT_STEP * n
+    return _BYTES_PER_RUN + states * per_state + _BYTES_PER_ROBOT_PAIR * n * n
 
 
 def available_memory() -> int | None:

@@ -38,9 +38,10 @@ __all__ = [
     "select_task",
 ]
 
-#: Per-robot columns a task's table may hold beyond docs/results.md's: the centre of robot i's
-#: workspace square in the world frame (its anchor estimate, m) and its true heading ψ_i (rad).
-#: Tables without them are exported with the true anchor as every centre and heading 0.
+#: Per-robot columns of docs/results.md that tasks written before them lack: the centre of
+#: robot i's workspace square in the world frame (its anchor estimate, m) and its true heading
+#: ψ_i (rad). Tables without them are exported with the true anchor as every centre and
+#: heading 0.
 CENTRE_COLUMNS = ("centre_x", "centre_y")
 HEADING_COLUMN = "heading"
 

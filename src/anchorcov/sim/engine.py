@@ -27,6 +27,9 @@ from .metrics import ROBOT_RADIUS, ContactLog, coverage_state, optimal_cost
 from .network import STATIC_GRAPHS, InProcessBus, adjacency, is_connected, links_matrix, neighbours
 from .world import World, points_to_world
 
+#: Steps of workspace centres the recorder maps to the world at once (Recorder._place_centres).
+_PLACE_BLOCK = 256
+
 #: ``observer(step, world, agents)`` (see :func:`run`).
 Observer = Callable[[int, World, Sequence[Any]], None]
 
@@ -515,8 +518,11 @@ class Recorder:
         self.dists: list[FloatArray] = []
         self.contacts = ContactLog(spec.collision_radius)
         self.boundaries: list[FloatArray] = []
+        # Each workspace's centre in its robot's frame, with the transform that places it in
+        # the world, for the last steps; mapped to the world a block at a time (_place_centres).
         self.centres: list[FloatArray] = []
         self.frames: list[FloatArray] = []
+        self.placed: list[FloatArray] = []  # (k, N, 2) blocks of world-frame centres
         self.rounds_used: list[int] = []
         self.converged_step: int | None = None
         self.snapshot()
@@ -550,14 +556,32 @@ class Recorder:
         """What the team reported at ``step`` (:class:`StepReport`): each robot's (r, θ), the
         message rounds, whether every robot's convergence test passed, and each workspace's
         centre in the robot's frame with the transform that places it in the world (copied:
-        mapped once, for the whole run, by :meth:`result`)."""
+        mapped :data:`_PLACE_BLOCK` steps at a time, :meth:`_place_centres`)."""
         self.boundaries.append(np.asarray(report.boundary, dtype=np.float64))
         self.centres.append(np.array(report.centres, dtype=np.float64))
         self.frames.append(np.array(report.own_from_world, dtype=np.float64))
+        if len(self.centres) >= _PLACE_BLOCK:
+            self._place_centres()
         self.rounds_used.append(int(report.rounds))
         if self.converged_step is None and report.converged:
             self.converged_step = step
 
+    def _place_centres(self) -> None:
+        """The centres recorded since the last call, mapped to the world frame as one block.
+        Mapping a block at a time keeps a step's cost to two small copies (mapping each step
+        alone costs a handful of NumPy calls), and a long run's memory to the mapped centres
+        (16 B a robot and step) instead of the frames, centres and the mapping's temporaries
+        of the whole run at once (some 130 B)."""
+        if not self.centres:
+            return
+        n = self.world.n
+        placed = points_to_world(
+            np.asarray(self.frames, dtype=np.float64).reshape(-1, 3),
+            np.asarray(self.centres, dtype=np.float64).reshape(-1, 2),
+        )
+        self.placed.append(placed.reshape(-1, n, 2))
+        self.centres.clear()
+        self.frames.clear()
     def result(
         self,
         *,
@@ -582,12 +606,9 @@ class Recorder:
                 optima = [min(h, h_end) for h in optima]
                 self.star_converged &= ok
         n = world.n
-        # Where each workspace lay in the world: every step's centres at once (truth's
-        # transforms; docs/results.md).
-        centres = points_to_world(
-            np.asarray(self.frames, dtype=np.float64).reshape(-1, 3),
-            np.asarray(self.centres, dtype=np.float64).reshape(-1, 2),
-        )
+        # Where each workspace lay in the world (truth's transforms; docs/results.md).
+        self._place_centres()
+        centres = np.concatenate([np.empty((0, n, 2)), *self.placed], axis=0)
         return RunResult(
             method=method,
             seed=seed,
@@ -603,7 +624,7 @@ class Recorder:
             collisions=self.contacts.collisions,
             collision_radius=self.contacts.radius,
             boundary=np.asarray(self.boundaries, dtype=np.float64).reshape(-1, n, 2),
-            centres=centres.reshape(-1, n, 2),
+            centres=centres,
             rounds=np.asarray(self.rounds_used, dtype=np.float64),
             proposals=np.asarray(proposals, dtype=np.float64),
             nominal_boundary=(world.params.workspace_radius, world.params.workspace_angle),
