@@ -16,6 +16,8 @@
   summaries; list what is damaged (exit 0: all verify, 1: damage found).
 - ``anchorcov plot RESULTS_DIR [--svg] [--only NAME_OR_FILE …]``, ``anchorcov report
   RESULTS_DIR [--only NAME_OR_FILE …]``: the figures; the figures and REPORT.md/REPORT.html.
+- ``anchorcov view RESULTS_DIR [SCENARIO] [--method M] [--seed S] [--point P] [-o FILE]``: an
+  interactive, offline HTML page of the runs (:mod:`anchorcov.viewer`; docs/viewing.md).
 - ``anchorcov animate SCENARIO --method M [--seed S] -o FILE.gif|.mp4 [--robot I] [--fps N]
   [--stride K] [--set KEY=VALUE …]``.
 - ``anchorcov bench [--quick] [--json] [--out DIR] [--only CASE …]``: medians of the hot paths
@@ -68,6 +70,7 @@ from .errors import ConfigError, ResultsError, SimulationError
 from .limits import MAX_JOBS, MAX_SEED, MAX_STEPS, MAX_TRIALS
 from .runtime import cli as runtime_cli
 from .runtime import node_cli
+from .viewer import cli as view_cli
 
 if TYPE_CHECKING:
     from .experiments.config import Scenario
@@ -147,6 +150,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     runtime_cli.add_parsers(sub)
     _add_robotarium_parser(sub)
+    view_cli.add_parser(sub)
 
     sub.add_parser("list", help="list the shipped scenarios")
     show = sub.add_parser(
@@ -912,6 +916,7 @@ def _dispatch(argv: Sequence[str] | None) -> int:
         "report": _cmd_report,
         "verify": _cmd_verify,
         "animate": _cmd_animate,
+        "view": view_cli.view_command,
         "bench": _cmd_bench,
         "robot": runtime_cli.robot_command,
         "world": runtime_cli.world_command,

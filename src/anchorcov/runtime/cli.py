@@ -166,6 +166,11 @@ def add_parsers(sub: Any) -> None:
     zenoh_opts(world, "router")
     _world_timing(world)
     world.add_argument("--json", action="store_true", help="print the run's summary as JSON")
+    world.add_argument(
+        "--view-lines",
+        action="store_true",
+        help="print each recorded state as one JSON line on stdout (what launch --view reads)",
+    )
 
     launch = sub.add_parser("launch", help="a world and N robot processes on 127.0.0.1")
     common(launch, positional=True)
@@ -210,6 +215,24 @@ def add_parsers(sub: Any) -> None:
         help="write each process's output here (default: not written)",
     )
     launch.add_argument("--json", action="store_true", help="print the summary as JSON")
+    launch.add_argument(
+        "--view",
+        action="store_true",
+        help="serve the live viewer: the page and the world's states over a websocket "
+        "(docs/viewing.md); with --key-file the page needs the token printed with its address",
+    )
+    launch.add_argument(
+        "--port",
+        type=integer_option(0, 65535),
+        default=8765,
+        metavar="P",
+        help="the live viewer's port, with --view (0: any free one)",
+    )
+    launch.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="the address the live viewer listens on, with --view (loopback unless given)",
+    )
 
     # The wall-clock robot (no world): node, sim-robot, fleet (runtime/node_cli.py).
     from . import node_cli
@@ -360,7 +383,9 @@ def world_command(args: argparse.Namespace) -> int:
             raise BrokenPipeError(f"world: stderr is closed at step {k}")
 
     try:
-        result = node.run(progress=progress)
+        result = node.run(
+            progress=progress, watch=_state_printer(node) if args.view_lines else None
+        )
     except BrokenPipeError:
         ending.calm()
         node.close()
@@ -388,6 +413,46 @@ def world_command(args: argparse.Namespace) -> int:
     except (OSError, ValueError):
         ending.finish(EXIT_BROKEN_PIPE)
     ending.finish(0)
+
+
+def _state_printer(node: Any) -> Any:
+    """``world --view-lines``: each recorded state as one JSON line on stdout
+    (:func:`.live_view.state_line`); a closed stdout ends the world as a closed stderr does."""
+    import numpy as np
+
+    from .live_view import state_line
+
+    initial = np.array([[a.config.radius, a.config.angle] for a in node.trial.agents])
+    dt = float(node.trial.spec.dt)
+
+    def watch(record: Any) -> None:
+        if not say(state_line(record, initial, node.heard_ages(), dt), stream=sys.stdout):
+            raise BrokenPipeError("world: stdout is closed")
+
+    return watch
+
+
+def _live_view(args: argparse.Namespace, scenario: Any) -> Any:
+    """``launch --view``: the live viewer bound (a taken port refused in one line before any
+    process starts), its address logged once, with the token a team key asks for."""
+    import secrets
+
+    from ..viewer.data import live_data
+    from ..viewer.page import page_html
+    from .live_view import LiveView, LiveViewError, is_loopback
+
+    seed = scenario.seed if args.seed is None else args.seed
+    token = None if args.key_file is None else secrets.token_urlsafe(16)
+    page = page_html(live_data(scenario, args.method, seed), f"anchorcov live · {scenario.name}")
+    try:
+        view = LiveView(page, args.host, args.port, token)
+    except LiveViewError as exc:
+        fail(str(exc))
+    if not is_loopback(args.host):
+        open_to = "" if token else "; anyone who reaches it can watch: give --key-file for a token"
+        log(f"anchorcov: warning: the live view listens beyond this machine ({args.host}){open_to}")
+    log(f"launch: live view at {view.url}")
+    return view
 
 
 def launch_command(args: argparse.Namespace) -> int:
@@ -426,6 +491,9 @@ def launch_command(args: argparse.Namespace) -> int:
     for robot, at in restarts:
         if not any(v == robot and k < at for v, k in kills):
             fail(f"--restart: robot {robot} at step {at} needs an earlier --kill {robot}@STEP")
+    if not args.view and (args.port != 8765 or args.host != "127.0.0.1"):
+        fail("--port/--host: set the live viewer's address; allowed: only with --view")
+    view = _live_view(args, scenario) if args.view else None
     opts = LaunchOptions(
         scenario=args.scenario,
         overrides=overrides,
@@ -442,9 +510,15 @@ def launch_command(args: argparse.Namespace) -> int:
         round_timeout=args.round_timeout,
         world_silence=args.world_silence,
         silence_timeout=args.silence_timeout,
+        watch=None if view is None else view.publish_line,
     )
     try:
-        summary = launch(opts, log=log)
+        if view is None:
+            summary = launch(opts, log=log)
+        else:
+            from .live_view import run_with_view
+
+            summary = run_with_view(view, lambda: launch(opts, log=log))
     except RuntimeError as exc:
         fail(str(exc).splitlines()[0])
     if args.json:

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -97,6 +98,9 @@ class LaunchOptions:
     round_timeout: float = 5.0
     world_silence: float = 10.0
     silence_timeout: float = 5.0
+    #: Called with each line of the world's stdout as it comes; with it set, the world prints
+    #: every recorded state there (``world --view-lines``): the live viewer's hook.
+    watch: Callable[[str], None] | None = None
 
 
 def new_run_id() -> str:
@@ -183,12 +187,13 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                 *_common(opts, run_id),
                 *["--mode", "router", "--listen", endpoint, "--json"],
                 *["--silence-timeout", repr(opts.silence_timeout)],
+                *([] if opts.watch is None else ["--view-lines"]),
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
         procs.append(world)
-        reader("world.out", world.stdout)
+        reader("world.out", world.stdout, opts.watch)
         reader("world.err", world.stderr, on_world_line)
 
         def start_robot(i: int, tag: str = "") -> None:

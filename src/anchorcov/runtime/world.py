@@ -260,8 +260,14 @@ class WorldNode:
                     return cmds
                 self._cv.wait(min(left, 0.1))
 
-    def run(self, progress: Callable[[int], None] = lambda _: None) -> RunResult:
-        """Step the scenario with the robot processes; ``progress(step)`` at each step's start.
+    def run(
+        self,
+        progress: Callable[[int], None] = lambda _: None,
+        watch: Callable[[Recorder], None] | None = None,
+    ) -> RunResult:
+        """Step the scenario with the robot processes; ``progress(step)`` at each step's start,
+        ``watch(record)`` (the live viewer's hook) once each state is recorded, the initial one
+        included: the :class:`~anchorcov.sim.engine.Recorder` of every state so far.
 
         The engine's own loop (:func:`~anchorcov.sim.engine.drive`) steps it, with this node
         as its stepper (:meth:`step`): the same graphs, initial-graph check, recording and
@@ -272,7 +278,16 @@ class WorldNode:
         record = Recorder(world, spec, trial.rngs)
         self._boundary = np.array([[a.config.radius, a.config.angle] for a in trial.agents])
         self._converged = []
-        drive(world, self, spec, record, progress)
+        step_start = progress
+        if watch is not None:
+
+            def step_start(k: int) -> None:
+                watch(record)  # state k is recorded when step k starts
+                progress(k)
+
+        drive(world, self, spec, record, step_start)
+        if watch is not None:
+            watch(record)
         record_converged = self._converged
         extra: dict[str, Any] = {
             "team_path": "runtime",
@@ -334,6 +349,13 @@ class WorldNode:
         self._converged.append(all_converged)
         return StepReport(self._boundary.copy(), used, all_converged, commands)
 
+    def heard_ages(self) -> list[float | None]:
+        """Seconds since the world last heard each robot (a fresh hello or a command); None for
+        one never heard."""
+        now = time.monotonic()
+        with self._cv:
+            return [now - self._heard[i] if i in self._heard else None for i in range(self.n)]
+
     def _survivors(self, survivors: list[int]) -> dict[str, Any]:
         """With robots gone: the survivors' own coverage cost on the nominal workspace, and a
         fresh CVT of the survivors (Lloyd from their positions and the scenario's restarts,
@@ -355,4 +377,3 @@ class WorldNode:
         """Close the session within about ``timeout`` seconds (:func:`close_session`)."""
         self._heartbeat.stop(min(timeout, 0.5))
         return close_session(self.session, self._token, self._subs, timeout)
-
