@@ -44,6 +44,7 @@ def cli_here(capfd: pytest.CaptureFixture[str]) -> Callable[..., subprocess.Comp
 # matches moves nothing.
 _LONGEST_FIRST = (
     "tests/test_first_use.py::",
+    "tests/test_viewer.py::",  # one group (a browser, a results directory, a launch): ~25 s
     "tests/test_runtime.py::test_a_restarted_robot_rejoins",
     "tests/test_node.py::test_fleet_converges",
     "tests/test_runtime.py::test_a_recording_of_an_earlier_run",

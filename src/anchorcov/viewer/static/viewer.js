@@ -295,6 +295,25 @@
     return track.densityCanvases[best];
   }
 
+  /** The density raster scaled onto a canvas of the world view's size once, so that a frame
+   * copies it pixel for pixel instead of resampling it (the costliest part of a frame). */
+  function densityLayer(track, sf, map) {
+    const image = densityImage(track);
+    if (!image) return null;
+    const key = `${track.densityCanvases.indexOf(image)}/${sf.width}/${sf.height}`;
+    if (!track.densityLayer || track.densityLayer.key !== key) {
+      const off = document.createElement("canvas");
+      off.width = sf.width; off.height = sf.height;
+      const [x0, x1, y0, y1] = track.setup.extent;
+      const [px0, py1] = map(x0, y1), [px1, py0] = map(x1, y0);
+      const ctx = off.getContext("2d");
+      ctx.imageSmoothingEnabled = true;
+      ctx.drawImage(image, px0, py1, px1 - px0, py0 - py1);
+      track.densityLayer = { key, canvas: off };
+    }
+    return track.densityLayer.canvas;
+  }
+
   function drawWorld(track, t) {
     const sf = surface($("world"));
     const { ctx, ratio } = sf;
@@ -305,13 +324,8 @@
     for (let i = 0; i < n; i++) positions.push([track.robot("x", t, i), track.robot("y", t, i)]);
     const anchor = [track.cols.anchor_x[t], track.cols.anchor_y[t]];
     const nominal = square(anchor[0], anchor[1], s.workspace.radius, s.workspace.angle);
-    const image = show("show-density") ? densityImage(track) : null;
-    if (image) {
-      const [x0, x1, y0, y1] = s.extent;
-      const [px0, py1] = map(x0, y1), [px1, py0] = map(x1, y0);
-      ctx.imageSmoothingEnabled = true;
-      ctx.drawImage(image, px0, py1, px1 - px0, py0 - py1);
-    }
+    const layer = show("show-density") ? densityLayer(track, sf, map) : null;
+    if (layer) ctx.drawImage(layer, 0, 0);
     const cells = positions.map((_, i) => cell(positions, i, nominal));
     if (show("show-cells")) {
       cells.forEach((poly, i) => {
@@ -343,7 +357,8 @@
     const edges = [];
     graph.forEach((row, i) => row.forEach((j) => { if (j > i) edges.push([i, j]); }));
     if (show("show-edges")) {
-      ctx.strokeStyle = "#99999988"; ctx.lineWidth = ratio;
+      // Opaque: a path of many crossing translucent lines is slow to rasterise.
+      ctx.strokeStyle = "#c4c4c4"; ctx.lineWidth = ratio;
       ctx.beginPath();
       for (const [i, j] of edges) {
         const [ax, ay] = map(...positions[i]), [bx, by] = map(...positions[j]);
