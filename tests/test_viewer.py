@@ -328,11 +328,12 @@ def test_hover_names_the_robot_and_play_advances(page: Any) -> None:
     assert text.startswith("robot 2") and "agreed (r, θ)" in text and "last message" in text
     page.find_element("id", "play").click()
     deadline = time.monotonic() + 10
-    while _state(page)["step"] <= 3 and time.monotonic() < deadline:
+    # Three frames at least (one state a frame): the frame timer needs two.
+    while _state(page)["step"] < 6 and time.monotonic() < deadline:
         time.sleep(0.02)
     page.find_element("id", "play").click()
     after = _state(page)
-    assert after["step"] > 3 and not after["playing"] and after["fps"] > 0
+    assert after["step"] >= 6 and not after["playing"] and after["fps"] > 0
 
 
 # -- refusals --------------------------------------------------------------------------------------
@@ -473,3 +474,16 @@ def test_the_live_view_streams_the_world(tmp_path: Path, browser: Any) -> None:
     assert len(set(seen)) >= 3, seen  # the page drew the run as it went, not only its end
     ARTIFACTS.mkdir(exist_ok=True)
     browser.save_screenshot(str(ARTIFACTS / "viewer-live.png"))
+
+
+def test_the_bench_rows_of_the_viewer_say_size_and_frame_rate() -> None:
+    from anchorcov.bench import TARGETS, VIEW_ROBOTS, _record, table_rows
+
+    export = _record("view-export", VIEW_ROBOTS, "gaussian_mixture", [0.4, 0.5, 0.6])
+    export.update(size_mb=3.2, target_mb=20.0)
+    fps = _record("view-fps", VIEW_ROBOTS, "gaussian_mixture", [1 / 60, 1 / 50, 1 / 20])
+    fps["fps"] = 40.0
+    rows = table_rows({"cases": [export, fps], "slopes": []})
+    assert rows[0][-1] == "≤ 5.00 s, 3.2 MB ≤ 20 MB ✓"
+    assert rows[1][-1] == "≤ 33.33 ms (40 frames/s, ≥ 30) ✓"
+    assert TARGETS[("view-fps", VIEW_ROBOTS, "gaussian_mixture")] == pytest.approx(1 / 30)

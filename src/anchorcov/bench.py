@@ -55,6 +55,13 @@ repetitions):
     the most (exclusive seconds summed over their signatures). One run: CPU seconds of
     compilation vary little, and each run costs minutes.
 
+13. ``view-export``: ``anchorcov view`` of a 1,000-step, 50-robot AOC run (the ``aoc-step``
+    team, Gaussian mixture) to its self-contained HTML page (:func:`anchorcov.viewer.export_view`):
+    seconds (target ≤ 5 s) and the page's size (target ≤ 20 MB).
+14. ``view-fps``: that page playing in headless Chromium (Debian's, through selenium), one state
+    a frame, for a few seconds: the median interval of the page's own frame timer
+    (``requestAnimationFrame``-driven draws; target ≤ 1/30 s, ≥ 30 frames per second).
+
 Every case is in the default set, the slow first-use ones (10–12, minutes on an empty cache) last:
 the first-use targets are measured by ``anchorcov bench`` as the issue-4 ones are, and a default
 run that skipped them would report them as never measured; ``--only`` picks a subset. A case run
@@ -100,12 +107,20 @@ CASES = (
     "cold-start",
     "runtime",
     "safety",
+    "view-export",
+    "view-fps",
     "under-load",
     "first-run",
     "first-run-gauss",
     "compile-all",
 )
 CELL_SIZES = (4, 50, 200, 1000)
+#: The viewer cases' run (issue 20): robots, steps, the page's size target (MB) and how long
+#: the page plays for the frame timer (s).
+VIEW_ROBOTS = 50
+VIEW_STEPS = 1000
+VIEW_TARGET_MB = 20.0
+VIEW_PLAY_S = 4.0
 STEP_SIZES = (4, 10, 50, 200, 1000)
 #: The performance issues' targets: (case, n, density) → seconds (memory: MB; compile-all: CPU
 #: seconds; under-load: the loaded/quiet ratio, for each of its sub-cases).
@@ -122,6 +137,8 @@ TARGETS: dict[tuple[str, int | None, str | None], float] = {
     ("first-run", None, None): 20.0,
     ("first-run-gauss", None, None): 30.0,
     ("compile-all", None, None): 60.0,
+    ("view-export", VIEW_ROBOTS, "gaussian_mixture"): 5.0,
+    ("view-fps", VIEW_ROBOTS, "gaussian_mixture"): 1.0 / 30.0,
 }
 #: The ``safety`` case: the filtered step at most this many times the unfiltered one, at N.
 SAFETY_RATIO_TARGET = 2.0
@@ -661,6 +678,66 @@ def bench_runtime(steps: int, robots: int = RUNTIME_ROBOTS) -> list[dict]:
     return [runtime_record(reports, steps)]
 
 
+# -- the viewer --------------------------------------------------------------------------------
+
+
+def _view_results(root: Path) -> Path:
+    """A results directory with one 1,000-step, 50-robot AOC run of the ``aoc-step`` team (no
+    restarts: H* costs nothing here); written by the sweep runner as any task is."""
+    from .experiments.tasks import run_sweeps
+
+    scenario = team_scenario(
+        VIEW_ROBOTS, VIEW_STEPS, ["sweep={}", "methods=['aoc']", "trials=1", "name='view-bench'"]
+    )
+    run_sweeps([scenario], root, jobs=1)
+    return root
+
+
+def bench_view_export(runs: int) -> list[dict]:
+    """Seconds to write the viewer page of the run (median of ``runs``), and its size."""
+    from .viewer import export_view
+
+    with tempfile.TemporaryDirectory(prefix="anchorcov-view-bench-") as tmp:
+        root = _view_results(Path(tmp) / "results")
+        out = Path(tmp) / "view.html"
+        times = _times(lambda: export_view(root, output=out), runs, warmup=1)
+        size_mb = out.stat().st_size / 1e6
+    rec = _record("view-export", VIEW_ROBOTS, "gaussian_mixture", times)
+    rec.update(size_mb=size_mb, target_mb=VIEW_TARGET_MB)
+    rec["met"] = bool(rec["met"] and size_mb <= VIEW_TARGET_MB)
+    return [rec]
+
+
+def bench_view_fps(play_s: float = VIEW_PLAY_S) -> list[dict]:
+    """The page of the run playing in headless Chromium for ``play_s`` seconds, one state a
+    frame: the intervals of the page's own frame timer (its draws, timed with
+    ``performance.now()``), median against 1/30 s, and frames per second."""
+    from .viewer import export_view
+    from .viewer.browser import BrowserMissing, headless_chromium, wait_ready
+
+    with tempfile.TemporaryDirectory(prefix="anchorcov-view-bench-") as tmp:
+        page = export_view(_view_results(Path(tmp) / "results"), output=Path(tmp) / "view.html")
+        try:
+            with headless_chromium() as driver:
+                driver.get(page.as_uri())
+                ready = wait_ready(driver)
+                if "error" in ready:
+                    raise BenchError(f"bench: the viewer page failed: {ready['error']}")
+                driver.execute_script("anchorcovView.setStep(0); anchorcovView.play();")
+                time.sleep(play_s)
+                frames = driver.execute_script(
+                    "const f = anchorcovView.frames(); anchorcovView.pause(); return f;"
+                )
+        except BrowserMissing as exc:
+            raise BenchError(f"bench: {exc}") from None
+    intervals = np.diff(np.asarray(frames, dtype=np.float64)) / 1000.0
+    if intervals.size < 2:
+        raise BenchError(f"bench: the viewer page drew {len(frames)} frames in {play_s:g} s")
+    rec = _record("view-fps", VIEW_ROBOTS, "gaussian_mixture", intervals.tolist())
+    rec["fps"] = float(intervals.size / intervals.sum())
+    return [rec]
+
+
 # -- first use and load ----------------------------------------------------------------------
 
 
@@ -1094,6 +1171,10 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += bench_safety(plan.runs, budget_s=plan.budget_s)
         elif case == "under-load":
             cases += _or_error(case, partial(bench_under_load, plan.runs, plan.budget_s))
+        elif case == "view-export":
+            cases += _or_error(case, partial(bench_view_export, 3 if plan.runs < 10 else 5))
+        elif case == "view-fps":
+            cases += _or_error(case, bench_view_fps)
         elif case in FIRST_RUNS:
             cases += _or_error(case, partial(bench_first_run, case, plan.first_runs))
         elif case == "compile-all":
@@ -1159,6 +1240,10 @@ def table_rows(report: dict) -> list[list[str]]:
                 f"×{c['ratio']:.2f} of quiet {_seconds(c['quiet_median_s'])}, "
                 f"≤ ×{c['target_ratio']:g}"
             )
+        if "size_mb" in c:
+            target += f", {c['size_mb']:.1f} MB ≤ {c['target_mb']:g} MB"
+        if "fps" in c:
+            target += f" ({c['fps']:.0f} frames/s, ≥ 30)"
         if "met" in c:
             target += " ✓" if c["met"] else " ✗"
         case = f"{c['case']} {c['of']}" if "of" in c else c["case"]
