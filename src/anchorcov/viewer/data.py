@@ -60,9 +60,9 @@ _MARGIN = 0.08
 
 
 def method_styles(methods: Sequence[str]) -> dict[str, dict[str, str]]:
-    """The figures' colour and label of each method (:mod:`anchorcov.reports.figures.style`),
-    so that a method looks the same in the viewer as in the report."""
-    from ..reports.figures.style import method_color, method_label
+    """The figures' colour and label of each method (:mod:`anchorcov._method_styles`), so that
+    a method looks the same in the viewer as in the report."""
+    from .._method_styles import method_color, method_label
 
     return {m: {"color": method_color(m), "label": method_label(m)} for m in methods}
 

@@ -20,6 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
+from ..._method_styles import METHOD_COLORS, METHOD_LABELS, method_color, method_label
 from ...experiments.reading import PAPER_ORDER, PointSpec, ScenarioResults
 from ...geometry import ConvexPolygon
 from ...geometry.polygon import FloatArray
@@ -48,21 +49,7 @@ __all__ = [
 METHOD_ORDER = PAPER_ORDER
 
 
-METHOD_COLORS = {"cvt": "#1f77b4", "aoc-nc": "#ff7f0e", "aoc": "#2ca02c", "aoc-kf": "#9467bd"}
-
-
-METHOD_LABELS = {
-    "cvt": "CVT (GPS)",
-    "aoc-nc": "AOC (no consensus)",
-    "aoc": "AOC (consensus)",
-    "aoc-kf": "AOC (filtered anchor)",
-}
-
-
 METHOD_STYLE = {"aoc": "-", "cvt": "--", "aoc-nc": ":", "aoc-kf": "-."}
-
-
-_UNKNOWN_COLOR = "#7f7f7f"
 
 
 @dataclass(frozen=True)
@@ -100,14 +87,6 @@ def save_figure(
         paths.append(path)
     panels = tuple(title for ax in fig.axes if (title := ax.get_title()))
     return FigureFile(data.name, stem, caption, tuple(paths), panels)
-
-
-def method_color(method: str) -> str:
-    return METHOD_COLORS.get(method, _UNKNOWN_COLOR)
-
-
-def method_label(method: str) -> str:
-    return METHOD_LABELS.get(method, method)
 
 
 def shade(method: str, i: int, k: int) -> tuple[float, float, float]:
