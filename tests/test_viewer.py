@@ -327,13 +327,14 @@ def test_hover_names_the_robot_and_play_advances(page: Any) -> None:
     text = tip.text
     assert text.startswith("robot 2") and "agreed (r, θ)" in text and "last message" in text
     page.find_element("id", "play").click()
-    deadline = time.monotonic() + 10
-    # Three frames at least (one state a frame): the frame timer needs two.
-    while _state(page)["step"] < 6 and time.monotonic() < deadline:
+    # Two frames at least (one state a frame), which the frame timer needs; a starved browser on
+    # a busy host may draw them slowly, hence the generous limit (no time is asserted).
+    deadline = time.monotonic() + 60
+    while _state(page)["step"] < 5 and time.monotonic() < deadline:
         time.sleep(0.02)
     page.find_element("id", "play").click()
     after = _state(page)
-    assert after["step"] >= 6 and not after["playing"] and after["fps"] > 0
+    assert after["step"] >= 5 and not after["playing"] and after["fps"] > 0, after["step"]
 
 
 # -- refusals --------------------------------------------------------------------------------------

@@ -30,6 +30,11 @@ _FLAGS = (
     "--disable-sync",
     "--disable-extensions",
     "--hide-scrollbars",
+    # A headless window can pass for hidden or occluded on a busy host, and Chromium then stops
+    # a page's animation frames: the viewer's play and frame timer need them.
+    "--disable-backgrounding-occluded-windows",
+    "--disable-renderer-backgrounding",
+    "--disable-background-timer-throttling",
 )
 
 
