@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -99,6 +100,9 @@ class LaunchOptions:
     silence_timeout: float = 5.0
     #: The world's ``--step-period``: least wall-clock seconds a step takes (0: no pause).
     step_period: float = 0.0
+    #: Called with each line of the world's stdout as it comes; with it set, the world prints
+    #: every recorded state there (``world --view-lines``): the live viewer's hook.
+    watch: Callable[[str], None] | None = None
 
 
 def new_run_id() -> str:
@@ -186,12 +190,13 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                 *["--mode", "router", "--listen", endpoint, "--json"],
                 *["--silence-timeout", repr(opts.silence_timeout)],
                 *["--step-period", repr(opts.step_period)],
+                *([] if opts.watch is None else ["--view-lines"]),
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
         procs.append(world)
-        reader("world.out", world.stdout)
+        reader("world.out", world.stdout, opts.watch)
         reader("world.err", world.stderr, on_world_line)
 
         def start_robot(i: int, tag: str = "") -> None:

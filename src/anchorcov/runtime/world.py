@@ -270,8 +270,14 @@ class WorldNode:
                     return cmds
                 self._cv.wait(min(left, 0.1))
 
-    def run(self, progress: Callable[[int], None] = lambda _: None) -> RunResult:
-        """Step the scenario with the robot processes; ``progress(step)`` at each step's start.
+    def run(
+        self,
+        progress: Callable[[int], None] = lambda _: None,
+        watch: Callable[[Recorder], None] | None = None,
+    ) -> RunResult:
+        """Step the scenario with the robot processes; ``progress(step)`` at each step's start,
+        ``watch(record)`` (the live viewer's hook) once each state is recorded, the initial one
+        included: the :class:`~anchorcov.sim.engine.Recorder` of every state so far.
 
         The engine's own loop (:func:`~anchorcov.sim.engine.drive`) steps it, with this node
         as its stepper (:meth:`step`): the same graphs, initial-graph check, recording and
@@ -283,7 +289,16 @@ class WorldNode:
         self._boundary = np.array([[a.config.radius, a.config.angle] for a in trial.agents])
         self._centres = None
         self._converged = []
-        drive(world, self, spec, record, progress)
+        step_start = progress
+        if watch is not None:
+
+            def step_start(k: int) -> None:
+                watch(record)  # state k is recorded when step k starts
+                progress(k)
+
+        drive(world, self, spec, record, step_start)
+        if watch is not None:
+            watch(record)
         record_converged = self._converged
         extra: dict[str, Any] = {
             "team_path": "runtime",
@@ -369,6 +384,13 @@ class WorldNode:
             time.sleep(self._due - now)
             now = self._due
         self._due = now + period
+
+    def heard_ages(self) -> list[float | None]:
+        """Seconds since the world last heard each robot (a fresh hello or a command); None for
+        one never heard."""
+        now = time.monotonic()
+        with self._cv:
+            return [now - self._heard[i] if i in self._heard else None for i in range(self.n)]
 
     def _survivors(self, survivors: list[int]) -> dict[str, Any]:
         """With robots gone: the survivors' own coverage cost on the nominal workspace, and a

@@ -566,6 +566,15 @@ class Recorder:
         if self.converged_step is None and report.converged:
             self.converged_step = step
 
+    def last_centres(self) -> FloatArray | None:
+        """(N, 2) where each workspace lay in the world at the last step recorded (the centres
+        that led to the last state; None before the first step): the live viewer's."""
+        if self.centres:
+            return points_to_world(self.frames[-1], self.centres[-1])
+        if self.placed:
+            return self.placed[-1][-1].copy()
+        return None
+
     def _place_centres(self) -> None:
         """The centres recorded since the last call, mapped to the world frame as one block.
         Mapping a block at a time keeps a step's cost to two small copies (mapping each step
