@@ -12,7 +12,7 @@ import argparse
 from typing import Any
 
 from .._terminal import METHODS, integer_option
-from ..limits import MAX_SEED
+from ..limits import MAX_SEED, MAX_SWEEP_POINTS
 
 __all__ = ["add_parser", "view_command"]
 
@@ -44,7 +44,7 @@ def add_parser(sub: Any) -> None:
     )
     view.add_argument(
         "--point",
-        type=integer_option(0, 1_000_000),
+        type=integer_option(0, MAX_SWEEP_POINTS - 1),
         default=None,
         metavar="P",
         help="only this sweep point's runs (default: every point)",
