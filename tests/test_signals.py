@@ -25,6 +25,35 @@ def handlers():
     _signals._RAISED.clear()  # the signals it sent itself are not a later test's
 
 
+@pytest.mark.parametrize("what", ["validate", "serialize"])
+def test_a_signal_inside_pydantic_is_an_interruption_not_a_config_error(
+    handlers, monkeypatch, what
+):
+    """pydantic-core calls the scenario's validators and serializers from Rust and turned a
+    KeyboardInterrupt raised in one into its own error: seen on a loaded machine, Ctrl-C during
+    `show small` printed "Error calling function `_sweep_as_table`: KeyboardInterrupt" as a
+    configuration error, exit 2. Here the signal lands inside the sweep's serializer, which
+    validation also calls."""
+    from anchorcov.experiments.config import load_scenario, scenario, scenario_to_dict
+
+    s = load_scenario("small")
+    real, fired = scenario._thaw, []
+
+    def thaw(value):
+        if not fired:
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(value)
+
+    monkeypatch.setattr(scenario, "_thaw", thaw)
+    with pytest.raises(KeyboardInterrupt):
+        if what == "validate":
+            load_scenario("small")
+        else:
+            scenario_to_dict(s)
+    assert fired
+
+
 def _wait_for(flag: _signals.Deferred) -> None:
     for _ in range(1000):
         if flag.is_set():

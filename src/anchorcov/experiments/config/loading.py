@@ -23,7 +23,7 @@ from pydantic import ValidationError
 from ..._files import read_regular
 from .errors import ConfigError, _config_error
 from .overrides import _apply_override, parse_override
-from .scenario import Scenario
+from .scenario import Scenario, validate_scenario
 
 __all__ = ["list_scenarios", "load_scenario"]
 
@@ -116,6 +116,6 @@ def load_scenario(name_or_path: str, overrides: Sequence[str] = ()) -> Scenario:
         _apply_override(data, path, value, item, source)
         attribute[".".join(path)] = item
     try:
-        return Scenario.model_validate(data, context={"base_dir": base_dir})
+        return validate_scenario(data, {"base_dir": base_dir})
     except ValidationError as exc:
         raise _config_error(Scenario, source, exc, attribute) from None

@@ -28,6 +28,7 @@ from pydantic import (
     model_validator,
 )
 
+from ... import _signals
 from ...limits import MAX_SEED, MAX_STEPS, MAX_TRIALS
 from .errors import _config_error, _Problem
 from .schema import (
@@ -57,6 +58,7 @@ __all__ = [
     "scenario_from_dict",
     "scenario_hash",
     "scenario_to_dict",
+    "validate_scenario",
 ]
 
 # The methods an experiment can compare (the runner's METHODS; see runner.py). The default, the
@@ -261,9 +263,23 @@ def scenario_from_dict(
     ``base_dir`` is where a relative ``density.file`` is looked for (None: the current
     directory)."""
     try:
-        return Scenario.model_validate(data, context={"base_dir": base_dir})
+        return validate_scenario(data, {"base_dir": base_dir})
     except ValidationError as exc:
         raise _config_error(Scenario, source, exc) from None
+
+
+def validate_scenario(data: Mapping[str, Any], context: dict[str, Any] | None = None) -> Scenario:
+    """``Scenario.model_validate(data)`` with Ctrl-C and SIGTERM held until it returns.
+
+    pydantic-core calls the validators from Rust, and turns whatever one raises into a
+    ValidationError ("Error calling function …: KeyboardInterrupt"): a signal landing in one
+    was reported as a configuration error with exit status 2 (seen on a loaded machine, for
+    ``show small``). Held, it is raised once validation is over, whatever it gave."""
+    with _signals.deferred() as flag:
+        try:
+            return Scenario.model_validate(data, context=context)
+        finally:
+            flag.raise_if_set()
 
 
 def scenario_to_dict(s: Scenario) -> dict[str, Any]:
@@ -272,7 +288,11 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     Absent optional values (``None``) are left out, so the result is also valid TOML content and
     :func:`scenario_from_dict` gives back an equal :class:`Scenario`.
     """
-    return s.model_dump(mode="json", exclude_none=True)
+    with _signals.deferred() as flag:  # the serializers run from Rust too: validate_scenario
+        try:
+            return s.model_dump(mode="json", exclude_none=True)
+        finally:
+            flag.raise_if_set()
 
 
 def scenario_hash(s: Scenario) -> str:

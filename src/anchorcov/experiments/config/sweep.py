@@ -29,7 +29,7 @@ from pydantic import ValidationError
 from ...limits import MAX_SWEEP_POINTS
 from .errors import ConfigError, _config_error, _fmt, _Problem
 from .overrides import _KEY, _apply_override, _override_target
-from .scenario import Scenario, _freeze, _thaw, scenario_to_dict
+from .scenario import Scenario, _freeze, _thaw, scenario_to_dict, validate_scenario
 
 __all__ = ["SweepPoint", "sweep_points"]
 
@@ -155,7 +155,7 @@ def _point_scenario(
     for key, value in overrides:
         _apply_override(data, key.split("."), _thaw(value), f"{key}={_value_text(value)}", "")
     try:
-        return Scenario.model_validate(data)
+        return validate_scenario(data)
     except ValidationError as exc:
         inner = _config_error(Scenario, "", exc)
     key = inner.key
