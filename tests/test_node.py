@@ -648,9 +648,18 @@ def test_forged_gossip_changes_nothing_and_a_heard_position_ages() -> None:
         r, theta = node.agent.boundary
         assert r == pytest.approx(0.5 * (own_r + 1.5), rel=1e-12) and theta == 0.0
         assert node.table.neighbours(time.monotonic()) == [1]
+        # The node's own timer ticks gossip too, and a message of an early one (before robot 1
+        # was heard) can arrive after this tick: wait for one stamped this tick or later (the
+        # stamps are milliseconds of a wrapping 32-bit clock).
+        since = clock_ms(time.time_ns())
+
+        def newer() -> list[Any]:
+            messages = [wire.decode(b, team).message for b in list(sent)]
+            return [m for m in messages if (m.step - since) % 2**32 < 2**31]
+
         node.step(time.monotonic())
-        _wait(lambda: len(sent) >= 2, 5.0, "the node's gossip")
-        msg = wire.decode(sent[-1], team).message
+        _wait(lambda: bool(newer()), 5.0, "the node's gossip")
+        msg = newer()[0]
         (age_ms,) = [(msg.step - stamp) % 2**32 for j, stamp, _, _ in msg.relay if j == 1]
         assert age_ms >= 350, msg.relay
 
