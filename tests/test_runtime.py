@@ -310,7 +310,7 @@ class _Rogue:
         if self.recorded:
             genuine = bytearray(self.recorded[-1])
             schema = bytearray(genuine)
-            schema[4:6] = (2).to_bytes(2, "big")  # a newer schema
+            schema[4:6] = (3).to_bytes(2, "big")  # a newer schema
             out.append(bytes(schema))
             nan = bytearray(genuine)
             nan[62:70] = bytes.fromhex("7ff8000000000000")  # the radius field: NaN

@@ -64,7 +64,7 @@ def envelope(
     flags: int | None = None,
     length: int | None = None,
     magic: bytes = b"AOCR",
-    schema: int = 1,
+    schema: int = 2,
 ) -> bytes:
     """An envelope packed by hand (tagged under ``key`` when given)."""
     if flags is None:
@@ -241,8 +241,8 @@ def test_envelope_header_and_state_payload_follow_the_documented_layout() -> Non
     data = state_bytes(KEY)
     msg = sample_message().to_bytes()
     length = 8 + len(msg)
-    assert struct.unpack_from(">4sHBBIIHI", data) == (MAGIC, 1, 1, 1, 3, 7, 2, length)
-    assert HEADER_BYTES == 22 and RUNTIME_SCHEMA == 1 and MAGIC == b"AOCR"
+    assert struct.unpack_from(">4sHBBIIHI", data) == (MAGIC, 2, 1, 1, 3, 7, 2, length)
+    assert HEADER_BYTES == 22 and RUNTIME_SCHEMA == 2 and MAGIC == b"AOCR"
     assert data[22:30] == SETTLED.to_bytes(8, "big")
     assert data[30 : 22 + length] == msg
     assert data[22 + length :] == reference_tag(KEY, data[: 22 + length])
@@ -418,8 +418,10 @@ def test_wrong_magic_schema_kind_and_flags() -> None:
     payload = cmd_payload()
     assert reason(envelope(3, 5, 7, 0, payload, magic=b"AOCM")) == "magic"
     assert reason(b"X") == "magic"
-    assert reason(envelope(3, 5, 7, 0, payload, schema=2)) == "schema"
-    assert reason(envelope(3, 5, 7, 0, payload, schema=2)[:10]) == "schema"
+    # Schema 1 is the cmd without the workspace centre (an older process), 3 one to come.
+    for schema in (1, 3):
+        assert reason(envelope(3, 5, 7, 0, payload, schema=schema)) == "schema"
+        assert reason(envelope(3, 5, 7, 0, payload, schema=schema)[:10]) == "schema"
     for kind in (0, 5, 255):
         assert reason(envelope(kind, 5, 7, 0, payload)) == "kind"
     for flags in (0x02, 0x80, 0xFF):

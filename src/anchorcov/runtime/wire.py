@@ -21,11 +21,11 @@ allowed, for anything the encoders could not have produced. It never raises anyt
 bytes input. Every accepted byte string is canonical: re-encoding the decoded record with the same
 key (:func:`encode`) gives the same bytes back, bit for bit (IEEE doubles are carried verbatim).
 
-Envelope (schema 1), big-endian, no padding::
+Envelope (schema 2: the cmd gained the workspace centre), big-endian, no padding::
 
       offset  size  type     field
            0     4  bytes    magic b"AOCR"
-           4     2  uint16   schema (RUNTIME_SCHEMA = 1)
+           4     2  uint16   schema (RUNTIME_SCHEMA = 2)
            6     1  uint8    kind: 1 = state, 2 = obs, 3 = cmd, 4 = hello
            7     1  uint8    flags: bit 0 = an HMAC tag follows the payload; other bits 0
            8     4  uint32   sender: a robot 0 … 2**32 − 2, or the world WORLD_ID = 0xFFFFFFFF
@@ -155,7 +155,9 @@ __all__ = [
 ]
 
 MAGIC: Final = b"AOCR"
-RUNTIME_SCHEMA: Final = 1
+# 2 since the cmd carries the robot's workspace centre: a process of schema 1 is refused by
+# its schema, in one line, not by a length that no longer fits.
+RUNTIME_SCHEMA: Final = 2
 KIND_STATE: Final = 1
 KIND_OBS: Final = 2
 KIND_CMD: Final = 3
