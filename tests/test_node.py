@@ -39,7 +39,7 @@ from anchorcov.runtime.node import (
     default_namespace,
     saturate,
 )
-from anchorcov.runtime.rosgraph import resolve_topic
+from anchorcov.runtime.rosgraph import QosProfile, RosGraphNode, resolve_topic
 
 LIMIT_S = 60.0
 
@@ -259,6 +259,165 @@ def test_subscription_token_is_the_publisher_layout_with_ms() -> None:
     sub = ros.ros_subscription_liveliness_key(*args)
     assert sub.split("/")[5] == "MS" and pub.split("/")[5] == "MP"
     assert sub.replace("/MS/", "/MP/") == pub
+
+
+@pytest.mark.parametrize(
+    ("profile", "fields"),
+    [
+        # rmw's enums (rmw/types.h): RELIABLE 1, BEST_EFFORT 2; TRANSIENT_LOCAL 1, VOLATILE 2;
+        # KEEP_LAST 1, KEEP_ALL 2. qos_to_keyexpr leaves out what equals rmw_zenoh's default
+        # (reliable, volatile, keep last, depth 42, infinite times, automatic liveliness).
+        (QosProfile(), ("", "", ",10", ",", ",", ",,")),
+        (QosProfile("best_effort", "transient_local", depth=5), ("2", "1", ",5", ",", ",", ",,")),
+        # rclcpp's KeepAll() has depth 0, which rmw_zenoh makes 42: the depth is left out.
+        (QosProfile(history="keep_all"), ("", "", "2,", ",", ",", ",,")),
+        (QosProfile("reliable", "transient_local", "keep_all", 7),
+         ("", "1", "2,7", ",", ",", ",,")),
+    ],
+    ids=["ros-default", "best-effort-transient-5", "keep-all", "transient-keep-all-7"],
+)  # fmt: skip
+def test_tokens_carry_the_configured_qos_field_by_field(
+    profile: QosProfile, fields: tuple[str, ...]
+) -> None:
+    """Every ``MP`` and ``MS`` token of a node ends in its profile as rmw_zenoh's
+    ``qos_to_keyexpr`` writes it: reliability, durability, history and depth, deadline,
+    lifespan, liveliness (``:``-separated)."""
+    import zenoh
+
+    from anchorcov.runtime.session import open_session, session_config
+
+    z = open_session(
+        session_config("peer", [f"tcp/127.0.0.1:{free_port()}"], None, timestamping=True)
+    )
+    try:
+        graph = RosGraphNode(z, "probe", "/r0", 3, bytes(4), profile)
+        graph.subscription("odom", ODOMETRY_TYPE, lambda _: None)
+        pub = graph.publisher("cmd_vel", "geometry_msgs/msg/Twist")
+        entities = [k.split("/") for k in graph.token_keys if "/NN/" not in k]
+        assert sorted(p[5] for p in entities) == ["MP", "MS"]
+        assert all(tuple(p[12].split(":")) == fields for p in entities)
+        # Congestion control as PublisherData::make sets it: BLOCK only for reliable keep-all.
+        block = profile.reliability == "reliable" and profile.history == "keep_all"
+        want = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        assert pub._pub.congestion_control == want
+        for h in [*graph.handles, *graph.tokens]:
+            h.undeclare()
+    finally:
+        z.close()
+
+
+def test_best_effort_is_zenohs_best_effort() -> None:
+    """A volatile best-effort publisher is declared with Zenoh's BEST_EFFORT and DROP (the
+    advanced publisher of a transient-local one does not expose its reliability: its token
+    says it, above); the default profile with RELIABLE."""
+    import zenoh
+
+    from anchorcov.runtime.session import open_session, session_config
+
+    z = open_session(
+        session_config("peer", [f"tcp/127.0.0.1:{free_port()}"], None, timestamping=True)
+    )
+    try:
+        for profile, want in (
+            (QosProfile("best_effort"), zenoh.Reliability.BEST_EFFORT),
+            (QosProfile(), zenoh.Reliability.RELIABLE),
+        ):
+            graph = RosGraphNode(z, "probe", "/r0", 0, bytes(4), profile)
+            pub = graph.publisher("cmd_vel", "geometry_msgs/msg/Twist")
+            assert pub._pub.reliability == want
+            assert pub._pub.congestion_control == zenoh.CongestionControl.DROP
+            for h in [*graph.handles, *graph.tokens]:
+                h.undeclare()
+    finally:
+        z.close()
+
+
+@pytest.mark.parametrize("durability", ["transient_local", "volatile"])
+def test_a_late_subscriber_gets_the_last_samples_only_when_transient_local(
+    durability: str,
+) -> None:
+    """Three Twists published, then a subscription declared in another session (as a ROS 2
+    node that starts late): with transient local and depth 2 it receives the last two, in
+    order, each with its attachment (sequence numbers 2 and 3), then the next one live; with
+    volatile only the live one."""
+    from anchorcov.runtime.session import open_session, session_config
+
+    twist = "geometry_msgs/msg/Twist"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    qos = QosProfile(durability=durability, depth=2)
+    a = open_session(session_config("router", [endpoint], None, timestamping=True))
+    b = open_session(session_config("client", None, [endpoint], timestamping=True))
+    got: list[tuple[float, int]] = []
+    lock = threading.Lock()
+
+    def on_twist(sample: Any) -> None:
+        m = rosmsg.decode(sample.payload.to_bytes(), twist)
+        seq, _, _ = ros.decode_rmw_attachment(sample.attachment.to_bytes())
+        with lock:
+            got.append((m.linear.x, seq))
+
+    try:
+        pub = RosGraphNode(a, "early", "/r0", 0, bytes(4), qos).publisher("cmd_vel", twist)
+        for x in (0.1, 0.2, 0.3):
+            pub.publish(
+                rosmsg.message(twist, linear=rosmsg.message("geometry_msgs/msg/Vector3", x=x))
+            )
+        late = RosGraphNode(b, "late", "/r0", 0, bytes([0, 0, 0, 1]), qos)
+        late.subscription("cmd_vel", twist, on_twist)
+        if durability == "transient_local":
+            _wait(lambda: len(got) >= 2, 10.0, "the cached samples")
+        # Live samples until one arrives (a volatile subscription may be routed a moment later).
+        x = 0.4
+
+        def live() -> bool:
+            nonlocal x
+            with lock:
+                if any(v >= 0.4 for v, _ in got):
+                    return True
+            pub.publish(
+                rosmsg.message(twist, linear=rosmsg.message("geometry_msgs/msg/Vector3", x=x))
+            )
+            x += 0.1
+            time.sleep(0.05)
+            return False
+
+        _wait(live, 10.0, "a live sample")
+        with lock:
+            early = [(v, s) for v, s in got if v < 0.35]
+        if durability == "transient_local":
+            assert early == [(pytest.approx(0.2), 2), (pytest.approx(0.3), 3)]
+        else:
+            assert early == []
+    finally:
+        b.close()
+        a.close()
+
+
+def test_qos_profile_refuses_what_rmw_does_not_have() -> None:
+    assert QosProfile().depth == 10 and QosProfile(history="keep_all").depth == 42
+    for kwargs, needle in (
+        ({"reliability": "sometimes"}, "allowed: reliable, best_effort"),
+        ({"durability": "transient"}, "allowed: volatile, transient_local"),
+        ({"history": "all"}, "allowed: keep_last, keep_all"),
+        ({"depth": 0}, "qos depth must be in [1, 10000]"),
+    ):
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            QosProfile(**kwargs)
+
+
+def test_qos_options_reach_the_profile() -> None:
+    """``node`` and ``sim-robot`` take the same QoS options, parsed into one profile."""
+    from anchorcov.cli import _build_parser
+    from anchorcov.runtime.node_cli import _qos
+
+    parser = _build_parser()
+    flags = ["--qos-reliability", "best_effort", "--qos-durability", "transient_local",
+             "--qos-history", "keep_all", "--qos-depth", "3"]  # fmt: skip
+    for command in ("node", "sim-robot"):
+        args = parser.parse_args([command, "--scenario", "small", "--id", "0", *flags])
+        assert _qos(args) == QosProfile("best_effort", "transient_local", "keep_all", 3)
+        plain = parser.parse_args([command, "--scenario", "small", "--id", "0"])
+        assert _qos(plain) == QosProfile("reliable", "volatile", "keep_last", 10)
 
 
 # -- one node process ---------------------------------------------------------------------------
@@ -782,10 +941,15 @@ def test_fleet_survivors_recover_a_killed_robots_area(tmp_path: Path) -> None:
         (["node", "--scenario", "small", "--id", "0", "--method", "aoc-kf"],
          "estimator.kind 'kalman' (method 'aoc-kf') is not supported yet"),
         (["fleet", "small", "--method", "aoc-kf"], "--method aoc or aoc-nc only"),
+        (["node", "--scenario", "small", "--id", "0", "--qos-depth", "0"],
+         "--qos-depth: must be an integer in [1, 10000]"),
+        (["sim-robot", "--scenario", "small", "--id", "0", "--qos-durability", "forever"],
+         "choose from 'volatile', 'transient_local'"),
         # Its cost is measured around the anchor's start.
         (["fleet", "dynamic-anchor"], "fleet: the anchor must be static"),
     ],
-    ids=["bad-topic", "node-estimator", "fleet-estimator", "fleet-moving-anchor"],
+    ids=["bad-topic", "node-estimator", "fleet-estimator", "node-qos-depth",
+         "sim-robot-qos-durability", "fleet-moving-anchor"],
 )  # fmt: skip
 def test_refusals_end_the_process_in_one_line(args: list[str], needle: str) -> None:
     done = subprocess.run(

@@ -56,7 +56,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -67,7 +67,7 @@ from ..agent.observation import Command, Observation
 from ..geometry import SE2, Uniform
 from . import rosmsg, wire
 from .neighbours import NeighbourTable, clock_ms, to_wire
-from .rosgraph import RosGraphNode, resolve_topic
+from .rosgraph import QosProfile, RosGraphNode, resolve_topic
 from .session import NodeOptions, TeamKeys, close_session, open_node_session
 
 __all__ = [
@@ -143,6 +143,9 @@ class RobotTopics(NodeOptions):
     cmd_topic: str = "cmd_vel"
     odom_frame: str = "odom"
     base_frame: str = "base_link"
+    #: The QoS of every ROS 2 topic it publishes or subscribes to (the gossip is not ROS);
+    #: the ROS default profile (reliable, volatile, keep last 10) unless told otherwise.
+    qos: QosProfile = field(default_factory=QosProfile)
 
 
 @dataclass(kw_only=True)
@@ -265,7 +268,11 @@ class CoverageNode:
         self.converged_changes: list[float] = []
         self._next_viz = 0.0
         self.session = open_node_session(
-            opts, log, f"node {self.id}", "--listen tcp/127.0.0.1:PORT or --mode client"
+            opts,
+            log,
+            f"node {self.id}",
+            "--listen tcp/127.0.0.1:PORT or --mode client",
+            timestamping=opts.qos.transient_local,  # its advanced publishers order by stamps
         )
         import zenoh
 
@@ -277,7 +284,7 @@ class CoverageNode:
             allowed_destination=zenoh.Locality.REMOTE,
         )
         self.ros = RosGraphNode(
-            z, NODE_NAME, self.namespace, opts.domain_id, self.id.to_bytes(4, "big")
+            z, NODE_NAME, self.namespace, opts.domain_id, self.id.to_bytes(4, "big"), opts.qos
         )
         self.ros.subscription(opts.odom_topic, ODOMETRY_TYPE, self._on_odom)
         self.ros.subscription(opts.anchor_topic, ANCHOR_TYPE, self._on_anchor)

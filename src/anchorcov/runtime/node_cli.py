@@ -73,6 +73,7 @@ def _ros_opts(p: argparse.ArgumentParser, node: bool) -> None:
         p.add_argument(f"--{name}", default=default, help=f"{what} topic (default: {default})")
     p.add_argument("--odom-frame", default="odom", help="odometry frame id (default: odom)")
     p.add_argument("--base-frame", default="base_link", help="body frame id (default: base_link)")
+    _qos_opts(p)
     if not node:
         return
     for name, default, what in (
@@ -81,6 +82,52 @@ def _ros_opts(p: argparse.ArgumentParser, node: bool) -> None:
         ("diagnostics-topic", "coverage/diagnostics", "diagnostic_msgs/DiagnosticArray"),
     ):
         p.add_argument(f"--{name}", default=default, help=f"{what} topic (default: {default})")
+
+
+def _qos_opts(p: argparse.ArgumentParser) -> None:
+    """The QoS profile of every ROS 2 topic of a node or a driver (:class:`.rosgraph.QosProfile`);
+    the defaults are the ROS default profile, reliable, volatile, keep last 10."""
+    from .rosgraph import DURABILITIES, HISTORIES, MAX_QOS_DEPTH, RELIABILITIES
+
+    g = p.add_argument_group("ROS 2 QoS (every topic; see docs/robots.md)")
+    g.add_argument(
+        "--qos-reliability",
+        choices=RELIABILITIES,
+        default="reliable",
+        help="reliable or best_effort, Zenoh's reliability (default: reliable)",
+    )
+    g.add_argument(
+        "--qos-durability",
+        choices=DURABILITIES,
+        default="volatile",
+        help="transient_local keeps the last DEPTH samples of each topic for subscribers that "
+        "join late (default: volatile)",
+    )
+    g.add_argument(
+        "--qos-history",
+        choices=HISTORIES,
+        default="keep_last",
+        help="keep_last DEPTH, or keep_all: reliable keep_all blocks on congestion rather than "
+        "dropping (default: keep_last)",
+    )
+    g.add_argument(
+        "--qos-depth",
+        type=integer_option(1, MAX_QOS_DEPTH),
+        default=None,
+        metavar="N",
+        help="history depth (default: 10; 42, rmw_zenoh's, with keep_all)",
+    )
+
+
+def _qos(args: argparse.Namespace) -> Any:
+    from .rosgraph import QosProfile
+
+    return QosProfile(
+        reliability=args.qos_reliability,
+        durability=args.qos_durability,
+        history=args.qos_history,
+        depth=args.qos_depth,
+    )
 
 
 def _node_timing(p: argparse.ArgumentParser) -> None:
@@ -219,6 +266,7 @@ def _scenario_and_options(args: argparse.Namespace) -> tuple[Any, dict[str, Any]
         "cmd_topic": args.cmd_topic,
         "odom_frame": args.odom_frame,
         "base_frame": args.base_frame,
+        "qos": _qos(args),
     }
     return scenario, {**options, **ros, "robot_id": args.robot_id}, warning
 

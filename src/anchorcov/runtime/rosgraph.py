@@ -4,8 +4,18 @@ and the liveliness tokens ``ros2 node list`` / ``ros2 topic list`` read.
 Keys, tokens and attachments come from :mod:`.ros` (the layout of rmw_zenoh's
 ``liveliness_utils.cpp`` and ``rmw_publisher_data.cpp``), message bytes from :mod:`.rosmsg`
 (rosbags). Entity ids are drawn from one counter per node, the node first (0), as rmw_zenoh
-draws them per context; every entity uses the ROS default QoS profile (reliable, volatile,
-keep last 10), which is what its token says.
+draws them per context. Every entity of a node uses one :class:`QosProfile` (the ROS default
+profile, reliable, volatile, keep last 10, unless told otherwise); its token says which, and
+its Zenoh publisher or subscriber is declared as rmw_zenoh declares it for that profile
+(``rmw_publisher_data.cpp``, ``rmw_subscription_data.cpp``):
+
+* reliability: Zenoh ``Reliability.RELIABLE`` or ``BEST_EFFORT``; congestion control ``BLOCK``
+  for reliable keep-all, ``DROP`` otherwise;
+* transient local: a zenoh-ext advanced publisher caching the last ``depth`` samples, detectable
+  by late subscribers (and, when reliable, announcing its last sequence number every 0.5 s, so
+  a subscriber recovers a lost last sample); the subscription an advanced subscriber that
+  queries up to ``depth`` cached samples of every publisher it detects, joining early or late.
+  Volatile publishers and subscriptions are plain Zenoh ones: nothing is kept for late joiners.
 """
 
 from __future__ import annotations
@@ -14,11 +24,107 @@ import re
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
+from ..validate import integer
 from . import ros, rosmsg
 
-__all__ = ["RosGraphNode", "RosPublisher", "resolve_topic"]
+__all__ = [
+    "DURABILITIES",
+    "HISTORIES",
+    "MAX_QOS_DEPTH",
+    "RELIABILITIES",
+    "QosProfile",
+    "RosGraphNode",
+    "RosPublisher",
+    "resolve_topic",
+]
+
+RELIABILITIES = ("reliable", "best_effort")
+DURABILITIES = ("volatile", "transient_local")
+HISTORIES = ("keep_last", "keep_all")
+#: The deepest history a profile takes: a transient-local publisher caches that many samples
+#: of each topic (a MarkerArray is a few kB), and a late subscriber asks for as many.
+MAX_QOS_DEPTH = 10_000
+#: The depth rmw_zenoh gives a profile whose depth is 0, which is what rclcpp's ``KeepAll()``
+#: sets (``qos.cpp``, ``RMW_ZENOH_DEFAULT_HISTORY_DEPTH``); a keep-all profile here has it
+#: unless a depth is given.
+RMW_ZENOH_DEFAULT_DEPTH = 42
+#: Seconds between a reliable transient-local publisher's sporadic heartbeats (rmw_zenoh's
+#: ``SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD``, 500 ms).
+HEARTBEAT_PERIOD = 0.5
+
+
+@dataclass(frozen=True)
+class QosProfile:
+    """A ROS 2 QoS profile as far as rmw_zenoh maps it onto Zenoh: reliability, durability,
+    history and depth (deadline, lifespan and liveliness stay rmw's defaults).
+
+    ``depth`` None is 10 for keep last (the ROS default profile) and rmw_zenoh's 42 for keep
+    all; for keep all it is the transient-local cache's size, as in rmw_zenoh.
+
+    Raises:
+        ValueError: A field is not one of the allowed values; the message names them.
+    """
+
+    reliability: str = "reliable"
+    durability: str = "volatile"
+    history: str = "keep_last"
+    depth: int | None = None
+
+    def __post_init__(self) -> None:
+        for field, value, allowed in (
+            ("reliability", self.reliability, RELIABILITIES),
+            ("durability", self.durability, DURABILITIES),
+            ("history", self.history, HISTORIES),
+        ):
+            if value not in allowed:
+                raise ValueError(
+                    f"qos {field}: {value!r} is not allowed; allowed: {', '.join(allowed)}"
+                )
+        if self.depth is None:
+            default = RMW_ZENOH_DEFAULT_DEPTH if self.history == "keep_all" else 10
+            object.__setattr__(self, "depth", default)
+        else:
+            object.__setattr__(self, "depth", integer("qos depth", self.depth, 1, MAX_QOS_DEPTH))
+
+    @property
+    def reliable(self) -> bool:
+        return self.reliability == "reliable"
+
+    @property
+    def transient_local(self) -> bool:
+        return self.durability == "transient_local"
+
+    @property
+    def keep_all(self) -> bool:
+        return self.history == "keep_all"
+
+    def keyexpr(self) -> str:
+        """The ``<qos>`` field of the entities' liveliness tokens (:func:`.ros.rmw_qos_keyexpr`)."""
+        return ros.rmw_qos_keyexpr(
+            reliable=self.reliable,
+            transient_local=self.transient_local,
+            keep_all=self.keep_all,
+            depth=int(self.depth or 0),
+        )
+
+    def publisher_options(self) -> dict[str, Any]:
+        """Zenoh reliability and congestion control, as ``PublisherData::make`` sets them:
+        BLOCK only for reliable keep-all (a full queue waits rather than drops)."""
+        import zenoh
+
+        block = self.reliable and self.keep_all
+        return {
+            "reliability": zenoh.Reliability.RELIABLE
+            if self.reliable
+            else zenoh.Reliability.BEST_EFFORT,
+            "congestion_control": zenoh.CongestionControl.BLOCK
+            if block
+            else zenoh.CongestionControl.DROP,
+        }
+
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
@@ -42,13 +148,44 @@ class RosPublisher:
     """One ROS 2 publisher: CDR bytes of ``ros_type`` on its rmw_zenoh key, each with the
     33-byte attachment (sequence number from 1, wall-clock source time, gid)."""
 
-    def __init__(self, session: Any, topic: str, ros_type: str, domain_id: int, gid: bytes):
+    def __init__(
+        self,
+        session: Any,
+        topic: str,
+        ros_type: str,
+        domain_id: int,
+        gid: bytes,
+        qos: QosProfile | None = None,
+    ) -> None:
         self.topic = topic
         self.type = rosmsg.ros_type(ros_type)
+        self.qos = QosProfile() if qos is None else qos
         self.key = ros.ros_topic_key(
             topic, domain_id, type_name=self.type.dds_name, type_hash=self.type.hash
         )
-        self._pub = session.declare_publisher(self.key)
+        options = self.qos.publisher_options()
+        if self.qos.transient_local:
+            from zenoh import ext
+
+            # rmw_zenoh: a cache of `depth` samples, publisher detection (a late subscriber
+            # learns of it and queries the cache), and for reliable ones sporadic heartbeats
+            # with the last sequence number so a subscriber can recover a lost last sample.
+            miss = (
+                ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=HEARTBEAT_PERIOD)
+                if self.qos.reliable
+                else None
+            )
+            self._pub = ext.declare_advanced_publisher(
+                session,
+                self.key,
+                cache=ext.CacheConfig(self.qos.depth),
+                publisher_detection=True,
+                sample_miss_detection=miss,
+                **options,
+            )
+        else:
+            # rmw_zenoh declares an advanced publisher with no cache here, which is a plain one.
+            self._pub = session.declare_publisher(self.key, **options)
         self._gid = gid
         self._seq = 0
         self._lock = threading.Lock()
@@ -70,12 +207,20 @@ class RosGraphNode:
     """A ROS 2 node named ``name`` in ``namespace`` on ``domain_id``, in ``session``.
 
     ``gid_prefix`` (4 bytes) starts every publisher's gid, the entity id follows (rmw_zenoh
-    hashes the token instead; its subscribers only pass the gid up, see :mod:`.ros`)."""
+    hashes the token instead; its subscribers only pass the gid up, see :mod:`.ros`). Every
+    publisher and subscription has ``qos`` (the ROS default profile when None)."""
 
     def __init__(
-        self, session: Any, name: str, namespace: str, domain_id: int, gid_prefix: bytes
+        self,
+        session: Any,
+        name: str,
+        namespace: str,
+        domain_id: int,
+        gid_prefix: bytes,
+        qos: QosProfile | None = None,
     ) -> None:
         self.session = session
+        self.qos = QosProfile() if qos is None else qos
         self.name = name
         self.namespace = namespace
         self.domain_id = domain_id
@@ -100,7 +245,7 @@ class RosGraphNode:
         full = resolve_topic(topic, self.namespace)
         entity = self._entity()
         gid = self._gid_prefix + entity.to_bytes(4, "big") + bytes(8)
-        pub = RosPublisher(self.session, full, ros_type, self.domain_id, gid)
+        pub = RosPublisher(self.session, full, ros_type, self.domain_id, gid, self.qos)
         self.handles.append(pub)
         t = pub.type
         self._token(
@@ -114,6 +259,7 @@ class RosGraphNode:
                 domain_id=self.domain_id,
                 type_name=t.dds_name,
                 type_hash=t.hash,
+                qos=self.qos.keyexpr(),
             )
         )
         return pub
@@ -124,7 +270,24 @@ class RosGraphNode:
         full = resolve_topic(topic, self.namespace)
         t = rosmsg.ros_type(ros_type)
         key = ros.ros_topic_key(full, self.domain_id, type_name=t.dds_name, type_hash=t.hash)
-        self.handles.append(self.session.declare_subscriber(key, callback))
+        if self.qos.transient_local:
+            from zenoh import ext
+
+            # rmw_zenoh: history from every cached publisher it detects, early or late (up
+            # to `depth` samples each), and for reliable ones recovery of missed samples on
+            # the publishers' heartbeats. Zenoh subscribers have no reliability of their own.
+            recovery = ext.RecoveryConfig(periodic_queries=None, heartbeat=True)
+            handle = ext.declare_advanced_subscriber(
+                self.session,
+                key,
+                callback,
+                history=ext.HistoryConfig(detect_late_publishers=True, max_samples=self.qos.depth),
+                recovery=recovery if self.qos.reliable else None,
+                subscriber_detection=True,
+            )
+        else:
+            handle = self.session.declare_subscriber(key, callback)
+        self.handles.append(handle)
         self._token(
             ros.ros_subscription_liveliness_key(
                 self._zid,
@@ -136,6 +299,7 @@ class RosGraphNode:
                 domain_id=self.domain_id,
                 type_name=t.dds_name,
                 type_hash=t.hash,
+                qos=self.qos.keyexpr(),
             )
         )
         return key

@@ -132,10 +132,14 @@ def session_config(
     connect: list[str] | None = None,
     config_file: str | Path | None = None,
     connect_timeout: float = 30.0,
+    timestamping: bool = False,
 ) -> Any:
     """A ``zenoh.Config``: ``mode`` (peer, client or router), explicit endpoints (``connect``
     ones retried for up to ``connect_timeout`` s), multicast scouting off; ``config_file``
-    (JSON5) first, for what the options do not cover (TLS …)."""
+    (JSON5) first, for what the options do not cover (TLS …). ``timestamping`` stamps every
+    sample with the session's hybrid logical clock, as rmw_zenoh's default configuration does:
+    a zenoh-ext advanced publisher without sample-miss detection (a best-effort transient-local
+    ROS 2 publisher, :mod:`.rosgraph`) orders its cache by those stamps and is refused without."""
     import zenoh
 
     if mode not in MODES:
@@ -157,6 +161,8 @@ def session_config(
         config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
+    if timestamping:
+        config.insert_json5("timestamping/enabled", "true")
     if listen is not None:
         config.insert_json5("listen/endpoints", json.dumps(listen))
     if connect is not None:
@@ -237,12 +243,19 @@ def exposed_endpoints(config: Any, mode: str) -> list[str]:
 
 
 def open_node_session(
-    opts: NodeOptions, log: Callable[[str], None], who: str, keep_local: str
+    opts: NodeOptions,
+    log: Callable[[str], None],
+    who: str,
+    keep_local: str,
+    timestamping: bool = False,
 ) -> Any:
     """The Zenoh session of a node from its options (``mode``, ``listen``, ``connect``,
-    ``zenoh_config``), first saying in one line if it listens on every interface: ``who`` names
-    the node, ``keep_local`` the options that would keep it on this machine."""
-    config = session_config(opts.mode, opts.listen, opts.connect, opts.zenoh_config)
+    ``zenoh_config``; ``timestamping`` as :func:`session_config`'s), first saying in one line if
+    it listens on every interface: ``who`` names the node, ``keep_local`` the options that would
+    keep it on this machine."""
+    config = session_config(
+        opts.mode, opts.listen, opts.connect, opts.zenoh_config, timestamping=timestamping
+    )
     exposed = exposed_endpoints(config, opts.mode)
     if exposed:
         log(

@@ -91,7 +91,11 @@ class SimRobot:
         self.rejected = 0
         namespace = opts.namespace or default_namespace(opts.team, opts.robot_id)
         self.session = open_node_session(
-            opts, log, f"sim-robot {self.id}", "--listen tcp/127.0.0.1:PORT or --mode client"
+            opts,
+            log,
+            f"sim-robot {self.id}",
+            "--listen tcp/127.0.0.1:PORT or --mode client",
+            timestamping=opts.qos.transient_local,  # its advanced publishers order by stamps
         )
         self.ros = RosGraphNode(
             self.session,
@@ -99,6 +103,7 @@ class SimRobot:
             namespace,
             opts.domain_id,
             (0x8000_0000 | self.id).to_bytes(4, "big"),
+            opts.qos,
         )
         self.ros.subscription(opts.cmd_topic, TWIST_TYPE, self._on_cmd)
         self.odom = self.ros.publisher(opts.odom_topic, ODOMETRY_TYPE)
