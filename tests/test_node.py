@@ -406,9 +406,10 @@ def test_qos_profile_refuses_what_rmw_does_not_have() -> None:
 
 
 def test_qos_options_reach_the_profile() -> None:
-    """``node`` and ``sim-robot`` take the same QoS options, parsed into one profile."""
+    """``node`` and ``sim-robot`` take the same QoS options, parsed into one profile; ``fleet``
+    takes them and passes them on to both."""
     from anchorcov.cli import _build_parser
-    from anchorcov.runtime.node_cli import _qos
+    from anchorcov.runtime.node_cli import _qos, qos_arguments
 
     parser = _build_parser()
     flags = ["--qos-reliability", "best_effort", "--qos-durability", "transient_local",
@@ -418,6 +419,15 @@ def test_qos_options_reach_the_profile() -> None:
         assert _qos(args) == QosProfile("best_effort", "transient_local", "keep_all", 3)
         plain = parser.parse_args([command, "--scenario", "small", "--id", "0"])
         assert _qos(plain) == QosProfile("reliable", "volatile", "keep_last", 10)
+    # `fleet` takes them too and hands every node and driver the same profile.
+    for fleet_flags, want in (
+        (flags, QosProfile("best_effort", "transient_local", "keep_all", 3)),
+        ([], QosProfile("reliable", "volatile", "keep_last", 10)),
+    ):
+        handed = qos_arguments(parser.parse_args(["fleet", "small", *fleet_flags]))
+        for command in ("node", "sim-robot"):
+            args = parser.parse_args([command, "--scenario", "small", "--id", "0", *handed])
+            assert _qos(args) == want, (command, handed)
 
 
 # -- one node process ---------------------------------------------------------------------------

@@ -61,6 +61,9 @@ class FleetOptions:
     restart: list[tuple[int, float]] = field(default_factory=list)
     #: ``(robot, seconds)``: kill that robot's driver at that time (the robot dies).
     kill_driver: list[tuple[int, float]] = field(default_factory=list)
+    #: Arguments for every node and driver alike: the ROS 2 QoS profile of their topics
+    #: (``--qos-*``, :func:`.node_cli.qos_arguments`), which both sides of a topic must share.
+    ros_args: list[str] = field(default_factory=list)
 
 
 def check_faults(
@@ -190,8 +193,9 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
     drop = [] if opts.drop is None else ["--drop", repr(opts.drop)]
     try:
         for i in range(n):
-            start(f"driver{i}", ["sim-robot", *common, "--id", str(i)])
-            start(f"node{i}", ["node", *common, *key, *drop, "--id", str(i), *opts.node_args])
+            ros = opts.ros_args
+            start(f"driver{i}", ["sim-robot", *common, *ros, "--id", str(i)])
+            start(f"node{i}", ["node", *common, *ros, *key, *drop, "--id", str(i), *opts.node_args])
         deadline = time.monotonic() + STARTUP_TIMEOUT_S
         with lock:
             while len(covering) < n:

@@ -119,6 +119,16 @@ def _qos_opts(p: argparse.ArgumentParser) -> None:
     )
 
 
+def qos_arguments(args: argparse.Namespace) -> list[str]:
+    """The ``--qos-*`` options of ``args`` as command-line arguments again: what ``fleet``
+    hands every node and driver it starts, so that the whole fleet uses one profile."""
+    out = ["--qos-reliability", args.qos_reliability, "--qos-durability", args.qos_durability]
+    out += ["--qos-history", args.qos_history]
+    if args.qos_depth is not None:
+        out += ["--qos-depth", str(args.qos_depth)]
+    return out
+
+
 def _qos(args: argparse.Namespace) -> Any:
     from .rosgraph import QosProfile
 
@@ -245,6 +255,7 @@ def add_parsers(sub: Any, common: Callable[..., None], zenoh_opts: Callable[...,
         help="kill robot ROBOT's driver S seconds into the coverage: the robot dies, the cost "
         "is the survivors' (repeatable; default: none)",
     )
+    _qos_opts(fleet)
     fleet.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -335,6 +346,7 @@ def fleet_command(args: argparse.Namespace) -> int:
         duration=args.duration,
         restart=list(args.restart),
         kill_driver=list(args.kill_driver),
+        ros_args=qos_arguments(args),
     )
     try:
         summary = fleet(opts, log=log)
