@@ -157,14 +157,17 @@ def add_parsers(sub: Any) -> None:
             "fresh one)",
         )
 
+    def robot_id(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--id",
+            type=integer_option(0, MAX_ROBOTS - 1),
+            required=True,
+            dest="robot_id",
+            help="this robot's index in the team (required)",
+        )
+
     robot = sub.add_parser("robot", help="one robot agent in this process (over Zenoh)")
-    robot.add_argument(
-        "--id",
-        type=integer_option(0, MAX_ROBOTS - 1),
-        required=True,
-        dest="robot_id",
-        help="this robot's index in the team",
-    )
+    robot_id(robot)
     common(robot, positional=False)
     run_id(robot)
     zenoh_opts(robot, "peer")
@@ -253,7 +256,7 @@ def add_parsers(sub: Any) -> None:
     # The wall-clock robot (no world): node, sim-robot, fleet (runtime/node_cli.py).
     from . import node_cli
 
-    node_cli.add_parsers(sub, common, zenoh_opts, run_id)
+    node_cli.add_parsers(sub, common, zenoh_opts, run_id, robot_id)
 
 
 def _runtime_key(args: argparse.Namespace) -> tuple[bytes | None, str | None]:

@@ -181,19 +181,9 @@ def _node_timing(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: Any, common: Callable[..., None], zenoh_opts: Callable[..., None],
-                run_id: Callable[..., None]) -> None:  # fmt: skip
-    """``node``, ``sim-robot`` and ``fleet``."""
-    from ..limits import MAX_ROBOTS
-
-    def robot_id(p: argparse.ArgumentParser) -> None:
-        p.add_argument(
-            "--id",
-            type=integer_option(0, MAX_ROBOTS - 1),
-            required=True,
-            dest="robot_id",
-            help="this robot's index in the team (required)",
-        )
-
+                run_id: Callable[..., None], robot_id: Callable[..., None]) -> None:  # fmt: skip
+    """``node``, ``sim-robot`` and ``fleet``, with the option groups they share with ``robot``,
+    ``world`` and ``launch`` (runtime/cli.py)."""
     node = sub.add_parser("node", help="one robot on wall clock, ROS 2 topics in and out")
     robot_id(node)
     common(node, positional=False)
