@@ -212,6 +212,59 @@ def test_times_repeats_short_cases_within_the_budget() -> None:
     assert len(_times(lambda: sum(range(10_000)), 7, budget_s=1e-9)) == 7
 
 
+def test_blocked_times_alternate_the_cases_block_by_block() -> None:
+    """Each block times every case in turn (one warm-up call, then its share of the runs), so
+    a slow phase of the host falls on all of them; fewer runs than blocks: one block a run."""
+    calls: list[str] = []
+    fns = {k: (lambda k=k: calls.append(k)) for k in ("a", "b")}
+    times = bench._blocked_times(fns, 6, blocks=3)
+    assert calls == ["a"] * 3 + ["b"] * 3 + ["a"] * 3 + ["b"] * 3 + ["a"] * 3 + ["b"] * 3
+    assert {k: len(v) for k, v in times.items()} == {"a": 6, "b": 6}
+    calls.clear()
+    times = bench._blocked_times(fns, 2, blocks=20)
+    assert calls == ["a", "a", "b", "b"] * 2 and len(times["a"]) == 2
+
+
+def test_the_slope_cases_time_their_sizes_in_alternating_blocks(monkeypatch) -> None:
+    """cells, aoc-step and cvt-step hand every size to one :func:`bench._blocked_times` call
+    (a size timed after another would take the host's phase of its own)."""
+    seen: list[tuple] = []
+    real = bench._blocked_times
+
+    def spy(fns, runs, budget_s=0.0, blocks=bench.TIMING_BLOCKS):
+        seen.append(tuple(fns))
+        return real(fns, runs, budget_s, blocks)
+
+    monkeypatch.setattr(bench, "_blocked_times", spy)
+    cells = bench.bench_cells(1, sizes=(4, 8))
+    steps = bench.bench_aoc_step(1, sizes=(4, 5))
+    cvt = bench.bench_cvt_step(1, sizes=(4, 6))
+    assert seen == [(4, 8), (4, 8), (4, 5), (4, 6)]  # cells: uniform, then the mixture
+    assert [(r["case"], r["n"]) for r in cells + steps + cvt] == [
+        ("cells", 4), ("cells", 8), ("cells", 4), ("cells", 8),
+        ("aoc-step", 4), ("aoc-step", 5), ("cvt-step", 4), ("cvt-step", 6),
+    ]  # fmt: skip
+
+
+def test_the_cells_case_takes_the_next_point_set_at_every_call(monkeypatch) -> None:
+    """CELL_POINT_SETS different random sets of N points in [−1, 1]², in turn (one set timed
+    over and over would train the branch predictor on its cells), the same sets every run."""
+    seen: list[np.ndarray] = []
+    monkeypatch.setattr(bench, "_all_cells", lambda points, region, density: seen.append(points))
+    region, densities = bench._cells_setup()
+    call = bench._CellsCall(7, region, densities[0][1])
+    for _ in range(bench.CELL_POINT_SETS + 1):
+        call()
+    k = bench.CELL_POINT_SETS
+    assert k >= 4 and all(p.shape == (7, 2) and np.all(np.abs(p) <= 1.0) for p in seen)
+    assert all(not np.array_equal(seen[i], seen[j]) for i in range(k) for j in range(i))
+    assert seen[k] is seen[0]
+    again = []
+    monkeypatch.setattr(bench, "_all_cells", lambda points, region, density: again.append(points))
+    bench._CellsCall(7, region, densities[0][1])()
+    assert np.array_equal(again[0], seen[0])
+
+
 @pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="VmHWM is Linux's")
 def test_memory_is_the_childs_own_peak_not_its_parents() -> None:
     """A child of a big process reads its parent's peak from ``ru_maxrss`` (exec carries it
@@ -599,7 +652,7 @@ def test_the_filtered_step_case_steps_both_teams(monkeypatch) -> None:
     exact = ("sensors.anchor_sigma=0",)
     assert sorted(made) == [("aoc", ()), ("aoc", exact), ("aoc-kf", ()), ("aoc-kf", exact)]
     assert rec["case"] == "aoc-kf-step" and rec["n"] == 4
-    assert rec["runs"] == bench.ESTIMATOR_BLOCKS
+    assert rec["runs"] == 2  # one block per run when there are fewer runs than blocks
     assert all(np.isfinite(rec[k]) and rec[k] > 0 for k in ("ratio", "exact_anchor_ratio"))
 
 

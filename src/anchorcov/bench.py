@@ -4,7 +4,8 @@ Cases (each timed after a warm-up, at least 21 times and the short ones until a 
 second is spent, at most 2001 times; ``--quick`` keeps every case and size with fewer
 repetitions):
 
-1. ``cells``: every Voronoi cell and its moments for N random points in a square, uniform density
+1. ``cells``: every Voronoi cell and its moments for N random points in a square (the next of
+   8 point sets at each call: one set repeated trains the branch predictor), uniform density
    and a 3-component Gaussian mixture (:func:`~anchorcov.geometry.voronoi_cells_packed` +
    :func:`~anchorcov.geometry.cell_moments_packed`).
 2. ``aoc-step``: one full AOC control step of the team at steady state (sensing, the message
@@ -80,6 +81,7 @@ never runs inside the test suite and a test never asserts a time. The table, ``b
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -120,6 +122,8 @@ CASES = (
     "compile-all",
 )
 CELL_SIZES = (4, 50, 200, 1000)
+#: Random point sets per size of the ``cells`` case, one after another (:class:`_CellsCall`).
+CELL_POINT_SETS = 8
 #: The viewer cases' run (issue 20): robots, steps, the page's size target (MB) and how long
 #: the page plays for the frame timer (s).
 VIEW_ROBOTS = 50
@@ -153,8 +157,10 @@ SAFETY_RATIO_AT = 50
 SAFETY_SIZES = (4, 50, 200, 1000)
 #: ``aoc-kf-step``: the filtered step at most this many times the unfiltered one (issue 19).
 ESTIMATOR_RATIO_TARGET = 1.10
-#: Alternating blocks of the ``aoc-kf-step`` case: each method's samples are spread over them.
-ESTIMATOR_BLOCKS = 20
+#: Alternating blocks of the cases that compare timings (the sizes of a slope, the methods of a
+#: ratio): each one's samples are spread over them (:func:`_blocked_times`).
+TIMING_BLOCKS = 20
+ESTIMATOR_BLOCKS = TIMING_BLOCKS
 #: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
 SLOPE_TARGET = 1.2
 DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
@@ -238,6 +244,29 @@ def _times(
     return out
 
 
+def _blocked_times(
+    fns: Mapping[Any, Callable[[], object]],
+    runs: int,
+    budget_s: float = 0.0,
+    blocks: int = TIMING_BLOCKS,
+) -> dict[Any, list[float]]:
+    """:func:`_times` of each of ``fns`` in ``blocks`` alternating blocks (fewer when ``runs``
+    is smaller), each block with its share of ``runs`` and ``budget_s``.
+
+    The host's other work comes and goes over seconds: on this VM a busy neighbour on the
+    physical core halves the throughput of a compute-bound loop for a while (docs/performance.md,
+    "The uniform cells' slope", has the measurements). Timed one after the other,
+    the cases that are compared (two sizes for a slope, two methods for a ratio) would each
+    take whatever phase they fell in; alternating spreads every phase over all of them."""
+    blocks = max(1, min(blocks, runs))
+    per_block = max(1, math.ceil(runs / blocks))
+    times: dict[Any, list[float]] = {k: [] for k in fns}
+    for _ in range(blocks):
+        for key, fn in fns.items():
+            times[key] += _times(fn, per_block, 1, budget_s / blocks)
+    return times
+
+
 def nearest_rank(values: Sequence[float], q: float) -> float:
     """The ``q``-quantile (0 < q ≤ 1) by the nearest-rank definition: the ⌈q·n⌉-th smallest."""
     if not values:
@@ -278,6 +307,24 @@ def _all_cells(points: np.ndarray, region: Any, density: Any) -> None:
     cell_moments_packed(flat, offsets, density, points)
 
 
+class _CellsCall:
+    """:func:`_all_cells` of the next of :data:`CELL_POINT_SETS` random point sets at each call.
+
+    Not one set over and over: the walk's comparisons (which bisector cuts, the queue's order)
+    follow the points, and a branch predictor fed the same few hundred cells every call learns
+    them. Timed on one set, the serial walk took about 0.5 µs a cell up to some 500 points and
+    1 µs from about 600 on, where the pattern outgrows the predictor; on changing sets it takes
+    about 1 µs at every size (docs/performance.md, "The uniform cells' slope")."""
+
+    def __init__(self, n: int, region: Any, density: Any) -> None:
+        self._sets = itertools.cycle([_random_square(n, seed) for seed in range(CELL_POINT_SETS)])
+        self._region = region
+        self._density = density
+
+    def __call__(self) -> None:
+        _all_cells(next(self._sets), self._region, self._density)
+
+
 def _lloyd_step(state: dict[str, np.ndarray], region: Any, density: Any) -> None:
     """``p ← C_V(p)`` once, the generators kept in ``state["p"]``."""
     from .geometry import cell_moments_packed
@@ -308,14 +355,14 @@ def _cells_setup() -> tuple[Any, list[tuple[str, Any]]]:
 
 
 def bench_cells(runs: int, sizes: Sequence[int] = CELL_SIZES, budget_s: float = 0.0) -> list[dict]:
-    """All cells and their moments of N random points in the square [−1, 1]²."""
+    """All cells and their moments of N random points in the square [−1, 1]², the sizes of a
+    density timed in alternating blocks (their slope compares them)."""
     region, densities = _cells_setup()
     out = []
     for name, density in densities:
-        for n in sizes:
-            points = _random_square(n)
-            once = partial(_all_cells, points, region, density)
-            out.append(_record("cells", n, name, _times(once, runs, budget_s=budget_s)))
+        fns = {n: _CellsCall(n, region, density) for n in sizes}
+        times = _blocked_times(fns, runs, budget_s)
+        out += [_record("cells", n, name, times[n]) for n in sizes]
     return out
 
 
@@ -357,12 +404,11 @@ class _TeamStepper:
 def bench_aoc_step(
     runs: int, sizes: Sequence[int] = STEP_SIZES, budget_s: float = 0.0
 ) -> list[dict]:
-    out = []
-    for n in sizes:
-        stepper = _TeamStepper(n)
-        times = _times(stepper.step, runs, 1, budget_s)
-        out.append(_record("aoc-step", n, "gaussian_mixture", times))
-    return out
+    """The ``aoc-step`` teams, their sizes timed in alternating blocks (their slope compares
+    them)."""
+    steppers = {n: _TeamStepper(n) for n in sizes}
+    times = _blocked_times({n: st.step for n, st in steppers.items()}, runs, budget_s)
+    return [_record("aoc-step", n, "gaussian_mixture", times[n]) for n in sizes]
 
 
 def estimator_record(
@@ -405,11 +451,9 @@ def bench_estimator(
             for e in (False, True)
             for m in ("aoc-kf", "aoc")
         }
-        times: dict[tuple[str, bool], list[float]] = {k: [] for k in steppers}
-        per_block = max(1, math.ceil(runs / ESTIMATOR_BLOCKS))
-        for _ in range(ESTIMATOR_BLOCKS):
-            for key, stepper in steppers.items():
-                times[key] += _times(stepper.step, per_block, 1, budget_s / ESTIMATOR_BLOCKS)
+        times = _blocked_times(
+            {k: st.step for k, st in steppers.items()}, runs, budget_s, ESTIMATOR_BLOCKS
+        )
         pair = (times["aoc-kf", True], times["aoc", True])
         out.append(estimator_record(n, times["aoc-kf", False], times["aoc", False], pair))
     return out
@@ -422,17 +466,16 @@ def bench_cvt_step(
     from .experiments.runner import build_density
     from .geometry import Square
 
-    out = []
+    fns = {}
     for n in sizes:
         s = team_scenario(n)
         density = build_density(s)
         region = Square(s.anchor.position, s.workspace.radius, s.workspace.angle)
         state = {"p": region.sample(np.random.default_rng(0), n)}
-        once = partial(_lloyd_step, state, region, density)
-        out.append(
-            _record("cvt-step", n, "gaussian_mixture", _times(once, runs, budget_s=budget_s))
-        )
-    return out
+        fns[n] = partial(_lloyd_step, state, region, density)
+    # Alternating blocks, as the cells' sizes: their slope compares them.
+    times = _blocked_times(fns, runs, budget_s)
+    return [_record("cvt-step", n, "gaussian_mixture", times[n]) for n in sizes]
 
 
 class _SafeTeamStepper:
@@ -1087,9 +1130,8 @@ def _under_load_setups() -> Iterator[tuple[str, int, str, Callable[[], object], 
             yield of, n, "gaussian_mixture", _TeamStepper(n).step, 1
             continue
         region, densities = _cells_setup()
-        points = _random_square(n)
         for name, density in densities:
-            yield of, n, name, partial(_all_cells, points, region, density), 2
+            yield of, n, name, _CellsCall(n, region, density), 2
 
 
 def bench_under_load(runs: int, budget_s: float = 0.0, busy: int | None = None) -> list[dict]:
