@@ -65,6 +65,21 @@ _LONGEST_FIRST = (
 )
 
 
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """``-n auto`` (the README's test command): one worker per usable core, and one more.
+
+    A quarter of the suite's time is spent waiting, not computing: on its child processes' start
+    (each a second of imports and kernel loading), on message rounds between robot processes, on
+    wall-clock fleets and a browser. Measured in place on the 2-core VM (warm kernel cache):
+    2 workers used 84 % of both cores, 223–233 s; 3 workers 198 s; 4 workers 218 s. The extra
+    worker fills those waits. ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides where it is set
+    (None hands the choice back to xdist)."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return (cores or 1) + 1
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     def rank(item: pytest.Item) -> int:
         for k, prefix in enumerate(_LONGEST_FIRST):

@@ -78,11 +78,14 @@ _HEAVY = ("numba", "scipy.spatial", "pyarrow")
         ("from anchorcov.experiments.config import list_scenarios, load_scenario\n"
          "for name in list_scenarios(): load_scenario(name)", _HEAVY),
         ("from anchorcov.cli import main\nmain(['--version'])", _HEAVY),
+        # Every command builds the whole parser first: its choices (the nodes' QoS ones too)
+        # import no NumPy, which `--help` and every refusal would wait for.
+        ("from anchorcov.cli import main\nmain(['--help'])", ("numpy", *_HEAVY)),
         ("from anchorcov.cli import main\nmain(['show', 'dynamic-density'])", _HEAVY),
         # A robot process needs the kernels, never truth's k-d tree or the results' files.
         ("import anchorcov.runtime.robot, anchorcov.runtime.cli", ("scipy.spatial", "pyarrow")),
     ],
-    ids=["load-every-scenario", "version", "show", "robot-process"],
+    ids=["load-every-scenario", "version", "help", "show", "robot-process"],
 )  # fmt: skip
 def test_what_a_command_does_not_need_it_does_not_import(code: str, absent: tuple) -> None:
     check = (

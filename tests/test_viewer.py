@@ -332,7 +332,12 @@ def test_hover_names_the_robot_and_play_advances(page: Any) -> None:
     deadline = time.monotonic() + 60
     while _state(page)["step"] < 5 and time.monotonic() < deadline:
         time.sleep(0.02)
-    page.find_element("id", "play").click()
+    # Pause, unless the page already reached the last state and paused itself (a starved
+    # browser catches up in one burst): a click then would start it again from state 0. The
+    # test and the click run as one script, so no frame falls between them.
+    page.execute_script(
+        "if (window.anchorcovView.state().playing) document.getElementById('play').click();"
+    )
     after = _state(page)
     assert after["step"] >= 5 and not after["playing"] and after["fps"] > 0, after["step"]
 

@@ -85,9 +85,9 @@ def _ros_opts(p: argparse.ArgumentParser, node: bool) -> None:
 
 
 def _qos_opts(p: argparse.ArgumentParser) -> None:
-    """The QoS profile of every ROS 2 topic of a node or a driver (:class:`.rosgraph.QosProfile`);
+    """The QoS profile of every ROS 2 topic of a node or a driver (:class:`.qos.QosProfile`);
     the defaults are the ROS default profile, reliable, volatile, keep last 10."""
-    from .rosgraph import DURABILITIES, HISTORIES, MAX_QOS_DEPTH, RELIABILITIES
+    from .qos import DURABILITIES, HISTORIES, MAX_QOS_DEPTH, RELIABILITIES
 
     g = p.add_argument_group("ROS 2 QoS (every topic; see docs/robots.md)")
     g.add_argument(
@@ -130,7 +130,7 @@ def qos_arguments(args: argparse.Namespace) -> list[str]:
 
 
 def _qos(args: argparse.Namespace) -> Any:
-    from .rosgraph import QosProfile
+    from .qos import QosProfile
 
     return QosProfile(
         reliability=args.qos_reliability,
