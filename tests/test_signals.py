@@ -82,6 +82,57 @@ def test_deferred_turns_either_signal_into_a_flag_then_raises_it(handlers, signu
         time.sleep(1.0)
 
 
+@pytest.mark.parametrize(
+    ("signum", "expected"),
+    [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, _signals.Terminated)],
+)
+def test_a_signal_during_a_held_import_is_raised_once_the_module_is_in(
+    handlers, monkeypatch, signum, expected
+):
+    """A pyo3 extension's initialisation broken into by a signal panics (seen: SIGTERM to
+    `show small` on a loaded machine, "thread '<unnamed>' panicked … failed to import
+    `datetime` C API" and a PanicException traceback). import_held lets the import finish
+    and raises the interruption after it; a module already imported is returned as it is."""
+    import importlib
+    import types
+
+    _signals.install()
+    done: list[str] = []
+
+    def slow_import(name: str) -> types.ModuleType:
+        os.kill(os.getpid(), signum)  # lands while the "initialisation" runs
+        time.sleep(0.05)
+        for _ in range(100):  # Python code runs, where a raising handler would raise
+            sum(range(100))
+        done.append(name)
+        return types.ModuleType(name)
+
+    monkeypatch.setattr(importlib, "import_module", slow_import)
+    monkeypatch.delitem(sys.modules, "some_extension", raising=False)
+    with pytest.raises(expected):
+        _signals.import_held("some_extension")
+    assert done == ["some_extension"]  # the import ran to its end before the raise
+    assert _signals.import_held("signal") is signal  # already in: no import at all
+    assert done == ["some_extension"]
+
+
+def test_the_pyo3_extensions_are_imported_held(monkeypatch):
+    """pydantic-core by the config package before any of its modules, zenoh by the commands
+    whose processes talk Zenoh (before their first import of it)."""
+    import anchorcov.cli as cli
+
+    source = Path(_signals.__file__).parent / "experiments" / "config" / "__init__.py"
+    first = next(ln for ln in source.read_text().splitlines() if ln.startswith("from "))
+    assert first.startswith("from . import _pyo3")
+    pyo3 = (source.parent / "_pyo3.py").read_text()
+    assert '_signals.import_held("pydantic_core")' in pyo3
+    held: list[str] = []
+    monkeypatch.setattr(_signals, "import_held", lambda name: held.append(name))
+    for command in ("robot", "world", "launch", "node", "sim-robot", "fleet", "show", "run"):
+        cli._import_extensions(command)
+    assert held == ["zenoh"] * 6  # not for show or run, which never talk Zenoh
+
+
 def test_deferred_leaves_someone_elses_handler_alone(handlers):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     with _signals.deferred() as flag:

@@ -17,7 +17,10 @@ the cache) whose chain no longer holds the interruption: :func:`interruption` th
 interruption the signal raised, as any error after it is its consequence.
 
 :func:`deferred` turns both signals into a flag for a block that must not be broken into
-(a process pool's bookkeeping); the caller raises it at a safe point.
+(a process pool's bookkeeping); the caller raises it at a safe point. :func:`import_held`
+imports a compiled extension built with pyo3 (pydantic-core, zenoh) that way: an exception
+raised inside its initialisation is a Rust panic, whose message and traceback would replace
+the one line.
 
 An exception raised by a signal handler can also be lost: inside a ctypes callback (numba's
 compiler calls back into Python through llvmlite while it compiles) the interpreter prints
@@ -31,10 +34,12 @@ handles the interruption calls :func:`disarm` first.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import signal
 import sys
 import threading
+import types
 from collections.abc import Iterator
 
 __all__ = [
@@ -45,6 +50,7 @@ __all__ = [
     "deferred",
     "disarm",
     "exit_status",
+    "import_held",
     "install",
     "interruption",
     "say_interrupted",
@@ -205,3 +211,23 @@ def deferred() -> Iterator[Deferred]:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+
+
+def import_held(name: str) -> types.ModuleType:
+    """``importlib.import_module(name)`` with SIGINT and SIGTERM held (:func:`deferred`) until
+    it returns, and raised then.
+
+    For the compiled extensions built with pyo3 (pydantic-core, zenoh): their initialisation
+    runs Python code (pydantic-core imports ``datetime``'s C API), and an interruption raised
+    there makes it fail, which pyo3 turns into a panic: Rust's "thread '<unnamed>' panicked"
+    message on stderr and a ``PanicException`` (not an ``Exception``) with a traceback, instead
+    of the one line. Seen once in 160 SIGTERMs to ``show small`` on a loaded machine. Already
+    imported, it is a dictionary lookup."""
+    module = sys.modules.get(name)
+    if module is not None:
+        return module
+    with deferred() as flag:
+        try:
+            return importlib.import_module(name)
+        finally:
+            flag.raise_if_set()

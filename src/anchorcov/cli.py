@@ -980,8 +980,20 @@ def _interrupted(exc: KeyboardInterrupt) -> int:
     return status
 
 
+# The commands whose process talks Zenoh, a pyo3 extension (see _import_extensions).
+_ZENOH_COMMANDS = frozenset({"robot", "world", "launch", "node", "sim-robot", "fleet"})
+
+
+def _import_extensions(command: str) -> None:
+    """Import, with the signals held, the pyo3 extension ``command`` will import later
+    (:func:`anchorcov._signals.import_held`; pydantic-core is the config package's own)."""
+    if command in _ZENOH_COMMANDS:
+        _signals.import_held("zenoh")
+
+
 def _dispatch(argv: Sequence[str] | None) -> int:
     args = _build_parser().parse_args(argv)
+    _import_extensions(args.command)
     handlers = {
         "run": _cmd_run,
         "list": _cmd_list,

@@ -22,6 +22,7 @@ Every key but ``name`` has a default (the paper's small-scale experiment), so a 
 states its name and what differs.
 """
 
+from . import _pyo3  # noqa: F401  (first: pydantic-core imported with the signals held)
 from .errors import ConfigError
 from .loading import list_scenarios, load_scenario
 from .overrides import parse_override
