@@ -35,11 +35,76 @@ def test_every_shipped_scenario_and_method_is_warmed_on_every_path() -> None:
     # Every run is cut short by the overrides a user would type, and they still validate.
     from anchorcov.experiments.config import load_scenario
 
+    # One workload for the density kernels of every kind, last (run_warm moves it forward).
+    assert [w.path for w in todo].count(warm.DENSITY) == 1 and todo[-1].path == warm.DENSITY
     for w in todo:
-        if w.path != "bench":
+        if w.path not in ("bench", warm.DENSITY):
             assert w.overrides[: len(warm.CUT)] == warm.CUT
             s = load_scenario(w.scenario, w.overrides)
             assert s.steps == warm.STEPS and s.trials == 1
+
+
+def test_the_stages_run_the_density_kernels_beside_the_first_run_and_each_kind_alone() -> None:
+    """Every workload once; the density workload beside the first engine run (not beside the
+    bench's cells, which compile the mixture's moments themselves); then the second workload;
+    then one engine run of each density kind not yet run, each alone; the rest last."""
+    from anchorcov.experiments.config import load_scenario
+
+    def kind(w: warm.Workload) -> str:
+        return load_scenario(w.scenario, w.overrides).density.kind
+
+    for bench in (False, True):
+        todo = warm.workloads(bench=bench)
+        stages = warm._stages(todo)
+        flat = [w for stage in stages for w in stage]
+        assert sorted(flat, key=str) == sorted(todo, key=str) and len(set(flat)) == len(flat)
+        runs = [w for w in todo if w.path != warm.DENSITY]
+        if bench:
+            assert stages[0] == [runs[0]] and stages[-1][-1].path == warm.DENSITY
+        else:
+            assert stages[0] == [runs[0], todo[-1]] and todo[-1].path == warm.DENSITY
+        assert stages[1] == [runs[1]]
+        alone = [s[0] for s in stages[2:-1]]
+        assert all(len(s) == 1 and s[0].path == "engine" for s in stages[2:-1])
+        engine_kinds = {kind(w) for w in runs if w.path == "engine"}
+        first_two = {kind(w) for w in runs[:2] if w.path == "engine"}
+        assert sorted(kind(w) for w in alone) == sorted(engine_kinds - first_two)
+        assert len(stages[-1]) > 10
+
+
+def test_the_density_workload_compiles_every_kind_s_moments_and_no_cell(monkeypatch) -> None:
+    """It takes the moments of each shipped density kind (mixtures first) on the four quarters
+    of the workspace, with and without the cost, as the metrics and the team's step do, and
+    never computes a Voronoi cell (whose kernels the first run beside it compiles)."""
+    import anchorcov.geometry as geometry
+    from anchorcov.geometry import voronoi
+
+    def no_cells(*args, **kwargs):
+        raise AssertionError("the density workload computed Voronoi cells")
+
+    monkeypatch.setattr(voronoi, "voronoi_cells_packed", no_cells)
+    scenarios = warm._one_per_density_kind()
+    kinds = [s.density.kind for s in scenarios]
+    assert sorted(kinds) == ["gaussian_mixture", "moving_gaussian", "uniform"]
+    assert kinds[-1] == "uniform" and all(s.steps == warm.STEPS for s in scenarios)
+    radius = {s.density.kind: s.workspace.radius for s in scenarios}
+    moments = geometry.cell_moments_packed
+    seen: list[tuple[str, bool]] = []
+
+    def spy(flat, offsets, density, about, need_cost=True):
+        out = moments(flat, offsets, density, about, need_cost=need_cost)
+        name = type(density).__name__
+        seen.append((name, need_cost))
+        assert out.mass.shape == (4,) and (out.mass > 0).all()
+        if name == "Uniform":  # the quarters partition the square workspace: area (2 r*)²
+            r = radius["uniform"]
+            assert abs(out.mass.sum() - 4 * r * r) <= 1e-12 * r * r
+        return out
+
+    monkeypatch.setattr(geometry, "cell_moments_packed", spy)
+    warm.Workload("", "", warm.DENSITY).run()
+    names = ("GaussianMixture", "MovingGaussian", "Uniform")
+    assert sorted(seen) == sorted((n, c) for n in names for c in (True, False))
 
 
 def test_the_sweeps_reach_their_largest_team_and_their_other_settings() -> None:
@@ -329,3 +394,75 @@ def test_ctrl_c_ends_warm_and_its_workers_with_one_line() -> None:
     assert not alive, alive
     assert proc.returncode == 130, err
     assert err.strip() == "anchorcov: interrupted", err
+
+
+# -- compiling ahead of a first run ----------------------------------------------------------------
+
+
+def _load(name: str):
+    from anchorcov.experiments.config import load_scenario
+
+    return load_scenario(name)
+
+
+def test_ahead_is_worth_it_for_a_mixture_whose_kernels_are_not_cached(tmp_path, monkeypatch):
+    """A helper only for a Gaussian mixture (moving or not), only while its kernels are not in
+    this version's cache (nor numba's fallback beside the sources), only with a second core."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setattr(_jitcache, "cache_dir", lambda package=None: cache)
+    monkeypatch.setattr(_jitcache, "__file__", str(tmp_path / "pkg" / "_jitcache.py"))
+    swap, moving, small = _load("swap"), _load("dynamic-density"), _load("small")
+    assert warm.ahead_worth_it(swap, cores=2) and warm.ahead_worth_it(moving, cores=2)
+    assert not warm.ahead_worth_it(small, cores=2)  # uniform: nothing worth a process
+    assert not warm.ahead_worth_it(swap, cores=1)
+    folder = cache / "gaussian_58e51d"  # numba nests its files in a folder per source folder
+    folder.mkdir()
+    (folder / "mixture._mixture_core-269.py311.nbi").write_bytes(b"")
+    assert not warm.ahead_worth_it(swap, cores=2)
+
+
+def test_the_helper_compiles_beside_the_block_and_is_gone_after_it(monkeypatch, capfd):
+    """Started for a mixture on a cache without its kernels (here: said to be without them; the
+    suite's cache is full, so the helper finds them there): a process of its own while the
+    block runs, silent, and gone once the block ends, normally or by an exception."""
+    import multiprocessing
+
+    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: True)
+    s = _load("swap")
+    with warm.compiling_ahead(s) as started:
+        names = [p.name for p in multiprocessing.active_children()]
+        assert started and "anchorcov-compile-ahead" in names
+    assert "anchorcov-compile-ahead" not in [p.name for p in multiprocessing.active_children()]
+    with pytest.raises(RuntimeError), warm.compiling_ahead(s):
+        raise RuntimeError("the run failed")
+    assert "anchorcov-compile-ahead" not in [p.name for p in multiprocessing.active_children()]
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: False)
+    with warm.compiling_ahead(s) as started:
+        assert not started and not multiprocessing.active_children()
+
+
+def test_run_compiles_a_mixture_ahead_and_its_results_do_not_depend_on_it(monkeypatch, cli_here):
+    """`run` takes the helper for its scenario; the table is the same with and without it."""
+    seen: list[str] = []
+    real = warm.compiling_ahead
+
+    def spy(s):
+        seen.append(s.name)
+        return real(s)
+
+    monkeypatch.setattr(warm, "compiling_ahead", spy)
+    args = ("run", "swap", "--method", "aoc", "--trials", "1", "--set", "steps=3", "--json")
+    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: True)
+    helped = cli_here(*args)
+    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: False)
+    alone = cli_here(*args)
+    assert helped.returncode == alone.returncode == 0, helped.stderr + alone.stderr
+    assert seen == ["swap", "swap"]
+    strip = [json.loads(line) for line in helped.stdout.splitlines()]
+    again = [json.loads(line) for line in alone.stdout.splitlines()]
+    for row in strip + again:
+        row.pop("wall_s", None)
+    assert strip == again

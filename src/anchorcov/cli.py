@@ -275,7 +275,7 @@ def _build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=integer_option(1, MAX_JOBS),
         default=None,
-        help="worker processes (default 1: the kernels overlap, so more compile the same twice)",
+        help="worker processes (default: the cores available, at most 2)",
     )
     warm.add_argument("--quiet", action="store_true", help="print nothing but errors")
     warm.add_argument(
@@ -340,9 +340,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summaries: list[dict[str, Any]] = []
     runs = [(m, seed) for m in methods for seed in seeds]
     total = len(runs) * scenario.steps
+    from .warm import compiling_ahead
+
     # The bar goes when the run ends (the table follows); a JSON line meant for this same
-    # terminal is written with the bar off the screen, not through it.
-    with progress_bar("steps", args.quiet, transient=True) as bar:
+    # terminal is written with the bar off the screen, not through it. A first run's density
+    # kernels compile in a helper meanwhile (warm.compiling_ahead).
+    with compiling_ahead(scenario), progress_bar("steps", args.quiet, transient=True) as bar:
         paused = bar.paused if bar is not None and _stdout_is_terminal() else None
         for i, (method, seed) in enumerate(runs):
             hook = None
@@ -877,6 +880,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_warm(args: argparse.Namespace) -> int:
+    from .experiments.tasks import default_jobs
     from .warm import WarmFailed, run_warm, workloads, write_profile
 
     profile = None if args.profile is None else Path(args.profile)
@@ -885,10 +889,12 @@ def _cmd_warm(args: argparse.Namespace) -> int:
         fail(f"--profile: {profile} is a directory; allowed: a file to write")
     if profile is not None and not profile.parent.is_dir():
         fail(f"--profile: no directory {profile.parent}; allowed: a file in an existing directory")
-    # One worker by default: measured on 2 cores (issue 15), --jobs 2 took 76 s and 58.6 s of
-    # CPU where --jobs 1 took 32 s and 31 s, as most workloads need the same kernels and two
-    # workers compile them both.
-    jobs = 1 if args.jobs is None else args.jobs
+    # Two workers where two cores are free: the density kernels compile beside the first run's
+    # trunk, each density kind's step alone, then the rest at once (warm._stages). Measured on
+    # 2 cores, empty caches: --jobs 2 39.7 s and 46.3 s (57–58 s of CPU, 1.6 s of it twice),
+    # --jobs 1 62.4 s. (Before the stages, two workers compiled the trunk twice: 76 s against
+    # 32 s.) More than two were not measured (this machine has two cores).
+    jobs = min(2, default_jobs()) if args.jobs is None else args.jobs
     try:
         with _progress(args.quiet) as show:
             report = run_warm(jobs, show, workloads(bench=args.bench))

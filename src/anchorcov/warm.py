@@ -56,14 +56,17 @@ from . import _jitcache, _signals
 from ._terminal import PAPER_METHODS as METHODS
 
 __all__ = [
+    "AHEAD_KINDS",
     "CUT",
     "PATHS",
     "STEPS",
     "WarmFailed",
     "WarmReport",
     "Workload",
+    "ahead_worth_it",
     "bench_workloads",
     "cache_bytes",
+    "compiling_ahead",
     "run_warm",
     "sweep_variants",
     "workloads",
@@ -78,6 +81,9 @@ STEPS = 2
 CUT = (f"steps={STEPS}", "trials=1", "plot.frames=[]", "plot.trials_shown=1")
 #: How a run can be stepped (see the module docstring); "bench" marks the bench's set-ups.
 PATHS = ("engine", "replay", "per-agent")
+#: The path of a density's own kernels, once per density kind (:func:`_density_moments`), run
+#: beside the first seed (:func:`run_warm`).
+DENSITY = "density"
 
 
 class WarmFailed(Exception):
@@ -99,13 +105,19 @@ class Workload:
     def label(self) -> str:
         if self.path == "bench":
             return f"bench {self.scenario} N={','.join(map(str, self.sizes))}"
+        if self.path == DENSITY:
+            return "the density kernels of every density kind"
         extra = [o for o in self.overrides if o not in CUT]
-        return " ".join([self.scenario, self.method, self.path, *extra])
+        return " ".join([w for w in (self.scenario, self.method, self.path) if w] + extra)
 
     def run(self) -> None:
         """Run it here (in a worker): whatever it needs compiles or loads from the cache."""
         if self.path == "bench":
             _run_bench(self.scenario, self.method, self.sizes)
+            return
+        if self.path == DENSITY:
+            for s in _one_per_density_kind():
+                _density_moments(s)
             return
         from .experiments.config import load_scenario
 
@@ -127,6 +139,121 @@ class Workload:
                 density_grid(snap.density, box.min(axis=0), box.max(axis=0), 4)
         else:
             raise ValueError(f"warm: unknown path {self.path!r}; allowed: {', '.join(PATHS)}")
+
+
+def _one_per_density_kind() -> list[Any]:
+    """The first shipped scenario of each density kind, mixtures first (they compile longest),
+    cut as every warm run is."""
+    from .experiments.config import list_scenarios, load_scenario
+
+    kinds: dict[str, Any] = {}
+    for name in list_scenarios():
+        s = load_scenario(name, CUT)
+        kinds.setdefault(s.density.kind, s)
+    return sorted(kinds.values(), key=lambda s: s.density.kind == "uniform")
+
+
+def _density_moments(s: Any) -> None:
+    """The moments of the scenario's true density over the four quarters of its workspace, as
+    the metrics take them (both with and without the cost) and, for a mixture, as the robots'
+    step takes its centroids: the density's kernels, none of the Voronoi walk's."""
+    import numpy as np
+
+    from .experiments.runner import build_density
+    from .geometry import GaussianMixture, Square, cell_moments_packed
+    from .geometry.gaussian import mixture_centroid_moments_into
+
+    density = build_density(s)
+    square = Square(s.anchor.position, s.workspace.radius, s.workspace.angle).vertices
+    centre = square.mean(axis=0)
+    cells = []
+    for k in range(4):  # the quarter at corner k: corner, edge midpoint, centre, edge midpoint
+        a, b, d = square[k], square[(k + 1) % 4], square[(k - 1) % 4]
+        cells.append([a, (a + b) / 2, centre, (a + d) / 2])
+    flat = np.ascontiguousarray(np.concatenate(cells), dtype=np.float64)
+    offsets = np.arange(0, 17, 4, dtype=np.int64)
+    about = np.ascontiguousarray([np.mean(c, axis=0) for c in cells], dtype=np.float64)
+    for need_cost in (True, False):
+        cell_moments_packed(flat, offsets, density, about, need_cost=need_cost)
+    # A moving mixture's step takes its base mixture's table, moved (MovingGaussian.at).
+    mixture = density if isinstance(density, GaussianMixture) else getattr(density, "base", None)
+    if isinstance(mixture, GaussianMixture):
+        # As the team's step calls it: spans None, not omitted (one signature).
+        mass, first = np.zeros(4), np.zeros((4, 2))
+        mixture_centroid_moments_into(flat, offsets, about, mixture.table, mass, first, None)
+
+
+# -- compiling ahead of a first run -----------------------------------------------------------
+
+#: The density kinds whose own kernels are worth a helper process: a Gaussian mixture's moments
+#: (about 19 s of compiling, measured, all of it independent of the Voronoi walk's trunk).
+AHEAD_KINDS = ("gaussian_mixture", "moving_gaussian")
+# A cached mixture kernel's index file: numba names it <module>.<function>-<line>.py<ver>.nbi.
+_MIXTURE_INDEX = "mixture._mixture_core-*.nbi"
+
+
+def ahead_worth_it(s: Any, cores: int | None = None) -> bool:
+    """Whether :func:`compiling_ahead` starts its helper for scenario ``s``: a mixture density
+    whose kernels are not in the cache yet (this version's, or numba's fallback beside the
+    sources), and a second core to compile them on."""
+    from .experiments.tasks import default_jobs
+
+    if s.density.kind not in AHEAD_KINDS or (cores or default_jobs()) < 2:
+        return False
+    places = [_jitcache.cache_dir(), Path(_jitcache.__file__).parent]
+    for place in places:
+        with contextlib.suppress(OSError):
+            if next(place.rglob(_MIXTURE_INDEX), None) is not None:
+                return False
+    return True
+
+
+@contextlib.contextmanager
+def compiling_ahead(s: Any) -> Iterator[bool]:
+    """While the block runs, compile scenario ``s``'s density kernels in a helper process, when
+    :func:`ahead_worth_it`: the run's own process compiles the Voronoi walk and the steps'
+    trunk, which those kernels never call, and finds them in the cache when it needs them.
+    Yields whether the helper started. When the block ends the helper is ended if it has not
+    finished (what it compiled is in the cache; a kernel it was compiling is compiled by the
+    run, or by the next one). Only compiling moves to the helper: the run's path and results do
+    not depend on what is compiled. The helper ignores Ctrl-C (the run decides) and ends with
+    its parent."""
+    if not ahead_worth_it(s):
+        yield False
+        return
+    import multiprocessing
+
+    from .experiments.config import scenario_to_dict
+
+    context = multiprocessing.get_context("spawn")
+    helper = context.Process(
+        target=_ahead, args=(scenario_to_dict(s),), name="anchorcov-compile-ahead", daemon=True
+    )
+    with _spawning():
+        helper.start()
+    try:
+        yield True
+    finally:
+        if helper.is_alive():
+            helper.terminate()
+        helper.join(timeout=10)
+        if helper.is_alive():
+            helper.kill()
+            helper.join(timeout=10)
+
+
+def _ahead(data: dict[str, Any]) -> None:
+    """The helper of :func:`compiling_ahead`: the density workload for one scenario, silent
+    (it is only an optimisation: a failure here leaves the run to compile what it needs)."""
+    from .experiments.tasks import start_worker
+
+    start_worker()
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    warnings.simplefilter("ignore")
+    with contextlib.suppress(Exception):
+        from .experiments.config import scenario_from_dict
+
+        _density_moments(scenario_from_dict(data))
 
 
 def _run_bench(case: str, method: str, sizes: tuple[int, ...]) -> None:
@@ -217,7 +344,7 @@ def workloads(bench: bool = False) -> list[Workload]:
     out: list[Workload] = []
     for i in range(max(len(g) for g in groups)):
         out += [g[i] for g in groups if i < len(g)]
-    return out
+    return [*out, Workload("", "", DENSITY)]
 
 
 # -- the workers ---------------------------------------------------------------------------------
@@ -324,8 +451,40 @@ _POLL_S = 0.1
 # inline much of the same code again). Measured (2 cores, shared): with every workload shared
 # out from the start, both workers compiled that common trunk at once, 113 of 196 signatures
 # twice, 320 s of CPU against 182 s for one worker; once it is in the cache, the other
-# workloads compile little and only that part is worth running in parallel.
+# workloads compile little and only that part is worth running in parallel. Only the density
+# workloads run beside the first seed: a Gaussian mixture's moment kernels (about 19 s of
+# compiling, measured) call nothing of that trunk, and every run and metric calls them.
 _SEEDS = 2
+
+
+def _stages(todo: Sequence[Workload]) -> list[list[Workload]]:
+    """``todo`` in the stages :func:`run_warm` runs one after another, the workloads of a stage
+    at once: the first workload beside the density one (which needs none of its kernels), then
+    the second, then the first engine run of each density kind not run yet, each alone (a kind's
+    step and centroid signatures are its own: two workers given the same kind at once compiled
+    them both, 10 s of CPU measured), then the rest."""
+    from .experiments.config import load_scenario
+
+    densities = [w for w in todo if w.path == DENSITY]
+    runs = [w for w in todo if w.path != DENSITY]
+    if runs and runs[0].path == "bench":
+        # The bench's cells compile every density's moments already: the density workload
+        # beside them would compile the mixture's a second time; after them it is cheap.
+        runs, densities = [*runs, *densities], []
+    stages = [[*runs[:1], *densities], *[[w] for w in runs[1:_SEEDS]]]
+    done = list(runs[:_SEEDS])
+    kind = {}
+    for w in runs:
+        if w.path == "engine" and w.scenario not in kind:
+            kind[w.scenario] = load_scenario(w.scenario, w.overrides).density.kind
+    seen = {kind.get(w.scenario) for w in done}
+    for w in runs:
+        if w.path == "engine" and w not in done and kind[w.scenario] not in seen:
+            seen.add(kind[w.scenario])
+            stages.append([w])
+            done.append(w)
+    stages.append([w for w in runs if w not in done])
+    return [stage for stage in stages if stage]
 
 
 def _ready() -> _Done:
@@ -363,7 +522,7 @@ def run_warm(
 
     todo = list(workloads() if todo is None else todo)
     workers = max(1, min(jobs, len(todo)))
-    stages = [[w] for w in todo[:_SEEDS]] + [todo[_SEEDS:]]
+    stages = _stages(todo)
     start = time.perf_counter()
     cpu: dict[int, float] = {}
     index: dict[int, int] = {}
@@ -382,7 +541,8 @@ def run_warm(
                 pending.update({pool.submit(_run_one, w): w for w in stage})
                 if number == 0:
                     # The pool starts a worker per call it cannot hand to an idle one.
-                    pending.update({pool.submit(_ready): None for _ in range(workers - 1)})
+                    idle = max(0, workers - len(stage))
+                    pending.update({pool.submit(_ready): None for _ in range(idle)})
             while pending:
                 interrupted.raise_if_set()
                 done, _ = wait(pending, timeout=_POLL_S, return_when=FIRST_COMPLETED)
