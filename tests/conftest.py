@@ -75,8 +75,8 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
     2 workers used 84 % of both cores, 223–233 s; 3 workers 198 s; 4 workers 218 s. The extra
     worker fills those waits. ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides where it is set
     (None hands the choice back to xdist)."""
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
-        return None
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS") or config.option.numprocesses != "auto":
+        return None  # the user's number, or `-n logical`: xdist's own count
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return (cores or 1) + 1
 

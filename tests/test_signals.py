@@ -118,7 +118,7 @@ def test_a_signal_during_a_held_import_is_raised_once_the_module_is_in(
 
 def test_the_pyo3_extensions_are_imported_held(monkeypatch):
     """pydantic-core by the config package before any of its modules, zenoh by the commands
-    whose processes talk Zenoh (before their first import of it)."""
+    whose own processes talk Zenoh (before their first import of it)."""
     import anchorcov.cli as cli
 
     source = Path(_signals.__file__).parent / "experiments" / "config" / "__init__.py"
@@ -128,9 +128,11 @@ def test_the_pyo3_extensions_are_imported_held(monkeypatch):
     assert '_signals.import_held("pydantic_core")' in pyo3
     held: list[str] = []
     monkeypatch.setattr(_signals, "import_held", lambda name: held.append(name))
-    for command in ("robot", "world", "launch", "node", "sim-robot", "fleet", "show", "run"):
+    for command in ("robot", "world", "node", "sim-robot", "fleet", "launch", "show", "run"):
         cli._import_extensions(command)
-    assert held == ["zenoh"] * 6  # not for show or run, which never talk Zenoh
+    # Not for the launcher (its children talk Zenoh), show or run.
+    assert held == ["zenoh"] * 5
+    assert cli._ZENOH_COMMANDS == {"robot", "world", "node", "sim-robot", "fleet"}
 
 
 def test_deferred_leaves_someone_elses_handler_alone(handlers):

@@ -423,29 +423,80 @@ def test_ahead_is_worth_it_for_a_mixture_whose_kernels_are_not_cached(tmp_path, 
 
 
 def test_the_helper_compiles_beside_the_block_and_is_gone_after_it(monkeypatch, capfd):
-    """Started for a mixture on a cache without its kernels (here: said to be without them; the
-    suite's cache is full, so the helper finds them there): a process of its own while the
-    block runs, silent, and gone once the block ends, normally or by an exception."""
-    import multiprocessing
-
+    """Started for a mixture on a cache without its kernels (here: said to be without them): a
+    process of its own while the block runs, which compiles (or, on the suite's full cache,
+    loads) the density's kernels and exits 0, silently; ended and reaped when the block ends
+    first, normally or by an exception; none when it is not worth it."""
     monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: True)
     s = _load("swap")
-    with warm.compiling_ahead(s) as started:
-        names = [p.name for p in multiprocessing.active_children()]
-        assert started and "anchorcov-compile-ahead" in names
-    assert "anchorcov-compile-ahead" not in [p.name for p in multiprocessing.active_children()]
-    with pytest.raises(RuntimeError), warm.compiling_ahead(s):
+    with warm.compiling_ahead(s) as helper:
+        assert helper is not None and helper.pid != os.getpid()
+        assert helper.wait(timeout=600) == 0  # its workload ran to the end
+    with warm.compiling_ahead(s) as early:
+        assert early is not None
+    assert early.returncode is not None  # ended (or done) and reaped with the block
+    with pytest.raises(RuntimeError), warm.compiling_ahead(s) as failed:
         raise RuntimeError("the run failed")
-    assert "anchorcov-compile-ahead" not in [p.name for p in multiprocessing.active_children()]
+    assert failed is not None and failed.returncode is not None
     out, err = capfd.readouterr()
     assert out == "" and err == ""
     monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: False)
-    with warm.compiling_ahead(s) as started:
-        assert not started and not multiprocessing.active_children()
+    with warm.compiling_ahead(s) as none:
+        assert none is None
+
+
+def test_the_helper_ends_itself_once_the_process_it_helps_is_gone() -> None:
+    """The pid it is given, watched: here one that has ended already (as after an ``os._exit``
+    while the helper was still starting). Waiting for its scenario, it ends within seconds."""
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    helper = subprocess.Popen(
+        [sys.executable, "-c", warm._AHEAD_CODE, str(gone.pid)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        assert helper.wait(timeout=60) == 1
+    finally:
+        helper.kill()
+        helper.wait()
+        assert helper.stdin is not None
+        helper.stdin.close()
+
+
+@pytest.mark.parametrize("name", ["swap", "dynamic-density"])
+def test_the_helper_s_scenario_survives_the_trip_and_its_workload_runs(name) -> None:
+    """What the helper does, here, with nothing suppressed: the scenario from its JSON, then
+    the density workload (a failure there would only be an exit status in the helper)."""
+    from anchorcov.experiments.config import scenario_from_dict, scenario_to_dict
+
+    s = _load(name)
+    again = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(s))))
+    assert again == s
+    warm._density_moments(again)
+
+
+def test_ahead_is_not_worth_it_for_a_cache_nobody_may_write(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(_jitcache, "cache_dir", lambda package=None: tmp_path / "a" / "b")
+    monkeypatch.setattr(_jitcache, "__file__", str(tmp_path / "pkg" / "_jitcache.py"))
+    assert warm.ahead_worth_it(_load("swap"), cores=2)  # tmp_path, the nearest existing one
+    monkeypatch.setattr(warm.os, "access", lambda path, mode: False)
+    assert not warm.ahead_worth_it(_load("swap"), cores=2)
+
+
+def test_stages_keep_duplicates_and_a_workload_that_does_not_load() -> None:
+    todo = warm.workloads()
+    broken = warm.Workload("no-such-scenario", "aoc", "engine", warm.CUT)
+    mine = [*todo[:3], todo[2], broken]
+    flat = [w for stage in warm._stages(mine) for w in stage]
+    assert sorted(flat, key=str) == sorted(mine, key=str)
+    assert warm._stages(mine)[-1][-1] == broken  # with the rest: its worker reports it
 
 
 def test_run_compiles_a_mixture_ahead_and_its_results_do_not_depend_on_it(monkeypatch, cli_here):
-    """`run` takes the helper for its scenario; the table is the same with and without it."""
+    """`run` takes the helper for its scenario; what it prints is the same with and without it
+    (the helper's output never reaches the run's)."""
     seen: list[str] = []
     real = warm.compiling_ahead
 

@@ -227,15 +227,19 @@ MAX_RUNS = 2001
 
 
 def _times(
-    fn: Callable[[], object], runs: int, warmup: int = 2, budget_s: float = 0.0
+    fn: Callable[[], object],
+    runs: int,
+    warmup: int = 2,
+    budget_s: float = 0.0,
+    max_runs: int = MAX_RUNS,
 ) -> list[float]:
     """Wall times of ``fn()`` after ``warmup`` calls: ``runs`` of them, or more until their sum
-    reaches ``budget_s`` (at most :data:`MAX_RUNS`)."""
+    reaches ``budget_s`` (at most ``max_runs``)."""
     for _ in range(warmup):
         fn()
     out: list[float] = []
     spent = 0.0
-    while len(out) < runs or (spent < budget_s and len(out) < MAX_RUNS):
+    while len(out) < runs or (spent < budget_s and len(out) < max_runs):
         t0 = time.perf_counter()
         fn()
         dt = time.perf_counter() - t0
@@ -259,11 +263,12 @@ def _blocked_times(
     the cases that are compared (two sizes for a slope, two methods for a ratio) would each
     take whatever phase they fell in; alternating spreads every phase over all of them."""
     blocks = max(1, min(blocks, runs))
-    per_block = max(1, math.ceil(runs / blocks))
+    cap = math.ceil(MAX_RUNS / blocks)  # MAX_RUNS in all, as one unblocked case
     times: dict[Any, list[float]] = {k: [] for k in fns}
-    for _ in range(blocks):
+    for b in range(blocks):
+        share = runs // blocks + (1 if b < runs % blocks else 0)  # ``runs`` in all
         for key, fn in fns.items():
-            times[key] += _times(fn, per_block, 1, budget_s / blocks)
+            times[key] += _times(fn, share, 1, budget_s / blocks, cap)
     return times
 
 

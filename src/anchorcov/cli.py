@@ -889,7 +889,7 @@ def _cmd_warm(args: argparse.Namespace) -> int:
         fail(f"--profile: {profile} is a directory; allowed: a file to write")
     if profile is not None and not profile.parent.is_dir():
         fail(f"--profile: no directory {profile.parent}; allowed: a file in an existing directory")
-    # Two workers where two cores are free: the density kernels compile beside the first run's
+    # Two workers where two cores are usable: the density kernels compile beside the first run's
     # trunk, each density kind's step alone, then the rest at once (warm._stages). Measured on
     # 2 cores, empty caches: --jobs 2 39.7 s and 46.3 s (57–58 s of CPU, 1.6 s of it twice),
     # --jobs 1 62.4 s. (Before the stages, two workers compiled the trunk twice: 76 s against
@@ -986,8 +986,9 @@ def _interrupted(exc: KeyboardInterrupt) -> int:
     return status
 
 
-# The commands whose process talks Zenoh, a pyo3 extension (see _import_extensions).
-_ZENOH_COMMANDS = frozenset({"robot", "world", "launch", "node", "sim-robot", "fleet"})
+# The commands whose own process talks Zenoh, a pyo3 extension (see _import_extensions); the
+# launcher does not (its world and robots do).
+_ZENOH_COMMANDS = frozenset({"robot", "world", "node", "sim-robot", "fleet"})
 
 
 def _import_extensions(command: str) -> None:

@@ -28,9 +28,15 @@ scenario, ``reproduce``, ``animate`` and the bench's step cases compiled nothing
 (``tools/compile_profile.py``).
 
 The workloads run in worker processes (a spawned pool, each with numba's thread count: which
-kernels a run compiles depends on it), the first two alone (:data:`_SEEDS`: most kernels are
-shared, and two workers compiling them at once only do it twice); each records what it compiled
-(:mod:`anchorcov._compile_events`), which ``--profile FILE`` writes out.
+kernels a run compiles depends on it), in stages (:func:`_stages`): most kernels are shared, and
+two workers compiling the same ones at once only do it twice, so the first two workloads
+(:data:`_SEEDS`) and the first engine run of each density kind run alone, except for one
+workload of the density kernels, which call nothing the first run compiles and run beside it;
+then the rest on every worker. Each records what it compiled (:mod:`anchorcov._compile_events`),
+which ``--profile FILE`` writes out.
+
+:func:`compiling_ahead` uses the density workload on its own: a first ``run`` of a mixture has a
+helper process compile the density's kernels while the run compiles the rest.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ import math
 import os
 import resource
 import signal
+import subprocess
+import sys
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
@@ -81,8 +89,8 @@ STEPS = 2
 CUT = (f"steps={STEPS}", "trials=1", "plot.frames=[]", "plot.trials_shown=1")
 #: How a run can be stepped (see the module docstring); "bench" marks the bench's set-ups.
 PATHS = ("engine", "replay", "per-agent")
-#: The path of a density's own kernels, once per density kind (:func:`_density_moments`), run
-#: beside the first seed (:func:`run_warm`).
+#: The path of the density kernels of every shipped density kind (:func:`_density_moments`), run
+#: beside the first engine run (:func:`_stages`).
 DENSITY = "density"
 
 
@@ -195,65 +203,88 @@ _MIXTURE_INDEX = "mixture._mixture_core-*.nbi"
 def ahead_worth_it(s: Any, cores: int | None = None) -> bool:
     """Whether :func:`compiling_ahead` starts its helper for scenario ``s``: a mixture density
     whose kernels are not in the cache yet (this version's, or numba's fallback beside the
-    sources), and a second core to compile them on."""
+    sources), a cache the helper can write to, and a second usable core to compile on."""
     from .experiments.tasks import default_jobs
 
     if s.density.kind not in AHEAD_KINDS or (cores or default_jobs()) < 2:
         return False
-    places = [_jitcache.cache_dir(), Path(_jitcache.__file__).parent]
-    for place in places:
+    target = _jitcache.cache_dir()
+    for place in (target, Path(_jitcache.__file__).parent):
         with contextlib.suppress(OSError):
             if next(place.rglob(_MIXTURE_INDEX), None) is not None:
                 return False
-    return True
+    # What the helper compiles must outlast it: not for a cache nobody may write.
+    existing = next((p for p in (target, *target.parents) if p.exists()), None)
+    return existing is not None and os.access(existing, os.W_OK)
 
 
 @contextlib.contextmanager
-def compiling_ahead(s: Any) -> Iterator[bool]:
+def compiling_ahead(s: Any) -> Iterator[subprocess.Popen[bytes] | None]:
     """While the block runs, compile scenario ``s``'s density kernels in a helper process, when
     :func:`ahead_worth_it`: the run's own process compiles the Voronoi walk and the steps'
     trunk, which those kernels never call, and finds them in the cache when it needs them.
-    Yields whether the helper started. When the block ends the helper is ended if it has not
-    finished (what it compiled is in the cache; a kernel it was compiling is compiled by the
-    run, or by the next one). Only compiling moves to the helper: the run's path and results do
-    not depend on what is compiled. The helper ignores Ctrl-C (the run decides) and ends with
-    its parent."""
-    if not ahead_worth_it(s):
-        yield False
-        return
-    import multiprocessing
+    Yields the helper (None when there is none). When the block ends the helper is ended if it
+    has not finished (what it compiled is in the cache; a kernel it was compiling is compiled by
+    the run, or by the next one). Only compiling moves to the helper: the run's path and
+    results do not depend on what is compiled.
 
+    The helper is a new interpreter (not a multiprocessing child, which would import the
+    caller's ``__main__`` again), with no output (its standard streams are the null device),
+    ignoring Ctrl-C (the run decides) and ending itself once this process is gone, also when
+    this one ends by ``os._exit``. A helper that cannot start is no helper: the run compiles
+    everything itself, as it would on one core."""
+    if not ahead_worth_it(s):
+        yield None
+        return
     from .experiments.config import scenario_to_dict
 
-    context = multiprocessing.get_context("spawn")
-    helper = context.Process(
-        target=_ahead, args=(scenario_to_dict(s),), name="anchorcov-compile-ahead", daemon=True
-    )
-    with _spawning():
-        helper.start()
+    helper: subprocess.Popen[bytes] | None = None
     try:
-        yield True
+        # This interpreter and environment: it imports the anchorcov this process imported,
+        # unless this process changed its own path (then it fails, silently, and the run
+        # compiles everything itself).
+        with contextlib.suppress(OSError, ValueError):
+            helper = subprocess.Popen(
+                [sys.executable, "-c", _AHEAD_CODE, str(os.getpid())],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            assert helper.stdin is not None
+            helper.stdin.write(json.dumps(scenario_to_dict(s)).encode())
+            helper.stdin.close()
+        yield helper
     finally:
-        if helper.is_alive():
+        if helper is not None:
+            _end(helper)
+
+
+_AHEAD_CODE = "from anchorcov.warm import _ahead_main; _ahead_main()"
+
+
+def _end(helper: subprocess.Popen[bytes]) -> None:
+    """Terminate ``helper`` if it still runs, and reap it (SIGKILL after 10 s)."""
+    if helper.poll() is None:
+        with contextlib.suppress(OSError):
             helper.terminate()
-        helper.join(timeout=10)
-        if helper.is_alive():
+    try:
+        helper.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(OSError):
             helper.kill()
-            helper.join(timeout=10)
+        helper.wait(timeout=10)
 
 
-def _ahead(data: dict[str, Any]) -> None:
-    """The helper of :func:`compiling_ahead`: the density workload for one scenario, silent
-    (it is only an optimisation: a failure here leaves the run to compile what it needs)."""
+def _ahead_main() -> None:
+    """The helper of :func:`compiling_ahead`: the scenario (JSON, on standard input) and its
+    density workload; exit status 0 once its kernels are compiled or loaded, 1 (a traceback to
+    the null device) if anything failed, which leaves the run to compile them."""
+    from .experiments.config import scenario_from_dict
     from .experiments.tasks import start_worker
 
-    start_worker()
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    start_worker(int(sys.argv[1]))
     warnings.simplefilter("ignore")
-    with contextlib.suppress(Exception):
-        from .experiments.config import scenario_from_dict
-
-        _density_moments(scenario_from_dict(data))
+    _density_moments(scenario_from_dict(json.loads(sys.stdin.read())))
 
 
 def _run_bench(case: str, method: str, sizes: tuple[int, ...]) -> None:
@@ -459,32 +490,39 @@ _SEEDS = 2
 
 def _stages(todo: Sequence[Workload]) -> list[list[Workload]]:
     """``todo`` in the stages :func:`run_warm` runs one after another, the workloads of a stage
-    at once: the first workload beside the density one (which needs none of its kernels), then
-    the second, then the first engine run of each density kind not run yet, each alone (a kind's
+    at once: the first workload beside the density one (which needs none of its kernels; after
+    the bench's cells, which compile every density's moments, it goes with the rest), then the
+    second, then the first engine run of each density kind not run yet, each alone (a kind's
     step and centroid signatures are its own: two workers given the same kind at once compiled
-    them both, 10 s of CPU measured), then the rest."""
+    them both, 10 s of CPU measured), then the rest. Every entry of ``todo`` once, duplicates
+    too; a workload whose scenario does not load goes with the rest (its worker reports it)."""
     from .experiments.config import load_scenario
 
-    densities = [w for w in todo if w.path == DENSITY]
-    runs = [w for w in todo if w.path != DENSITY]
-    if runs and runs[0].path == "bench":
-        # The bench's cells compile every density's moments already: the density workload
-        # beside them would compile the mixture's a second time; after them it is cheap.
+    densities = [k for k, w in enumerate(todo) if w.path == DENSITY]
+    runs = [k for k, w in enumerate(todo) if w.path != DENSITY]
+    if runs and todo[runs[0]].path == "bench":
         runs, densities = [*runs, *densities], []
-    stages = [[*runs[:1], *densities], *[[w] for w in runs[1:_SEEDS]]]
-    done = list(runs[:_SEEDS])
-    kind = {}
-    for w in runs:
-        if w.path == "engine" and w.scenario not in kind:
-            kind[w.scenario] = load_scenario(w.scenario, w.overrides).density.kind
-    seen = {kind.get(w.scenario) for w in done}
-    for w in runs:
-        if w.path == "engine" and w not in done and kind[w.scenario] not in seen:
-            seen.add(kind[w.scenario])
-            stages.append([w])
-            done.append(w)
-    stages.append([w for w in runs if w not in done])
-    return [stage for stage in stages if stage]
+    stages = [[*runs[:1], *densities], *[[k] for k in runs[1:_SEEDS]]]
+    done = {*runs[:_SEEDS], *densities}
+
+    def kind(k: int) -> str | None:
+        w = todo[k]
+        if w.path != "engine":
+            return None
+        try:
+            return load_scenario(w.scenario, w.overrides).density.kind
+        except Exception:  # reported by the worker that runs it
+            return None
+
+    kinds = {k: kind(k) for k in runs}
+    seen = {kinds[k] for k in runs[:_SEEDS]}
+    for k in runs:
+        if k not in done and kinds[k] is not None and kinds[k] not in seen:
+            seen.add(kinds[k])
+            stages.append([k])
+            done.add(k)
+    stages.append([k for k in runs if k not in done])
+    return [[todo[k] for k in stage] for stage in stages if stage]
 
 
 def _ready() -> _Done:
@@ -513,7 +551,7 @@ def run_warm(
     todo: Sequence[Workload] | None = None,
 ) -> WarmReport:
     """Run ``todo`` (default :func:`workloads`, without the bench) in ``jobs`` worker
-    processes: its first :data:`_SEEDS` one after another, then the rest on every worker.
+    processes, stage after stage (:func:`_stages`).
 
     ``progress(done, total)`` is called with 0 first and after every workload. Raises
     :class:`WarmFailed` when a workload fails, KeyboardInterrupt (or ``Terminated``) on Ctrl-C

@@ -168,8 +168,15 @@ def plan_sweep(base: Scenario, trials: int | None = None) -> SweepPlan:
 
 
 def default_jobs() -> int:
-    """Worker processes of the local pool: the cores this process may use."""
-    count = getattr(os, "process_cpu_count", os.cpu_count)()
+    """Worker processes of the local pool: the cores this process may use (its CPU affinity,
+    which ``taskset`` and container cpusets set; ``os.cpu_count`` counts the machine's)."""
+    counter = getattr(os, "process_cpu_count", None)
+    if counter is not None:  # Python 3.13: the affinity, where there is one
+        count = counter()
+    elif hasattr(os, "sched_getaffinity"):
+        count = len(os.sched_getaffinity(0))
+    else:
+        count = os.cpu_count()
     return max(1, count or 1)
 
 
@@ -218,13 +225,18 @@ def _exit_with_parent(parent: int) -> None:
             os._exit(1)
 
 
-def start_worker() -> None:
+def start_worker(parent: int | None = None) -> None:
     """What every pool worker of anchorcov's (a sweep's, ``warm``'s) does first: ignore Ctrl-C,
     which in a terminal reaches the whole process group while the parent alone decides what
-    stops, and end itself once its parent is gone."""
+    stops, and end itself once its parent (``parent``, the pid it was given; default: this
+    process's parent now) is gone. A given pid is watched as it is: a parent that died while
+    this process was still starting is already gone, not replaced by init."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(
-        target=_exit_with_parent, args=(os.getppid(),), name="parent-watch", daemon=True
+        target=_exit_with_parent,
+        args=(os.getppid() if parent is None else parent,),
+        name="parent-watch",
+        daemon=True,
     ).start()
 
 
