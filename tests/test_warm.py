@@ -76,8 +76,13 @@ def test_the_density_workload_compiles_every_kind_s_moments_and_no_cell(monkeypa
     """It takes the moments of each shipped density kind (mixtures first) on the four quarters
     of the workspace, with and without the cost, as the metrics and the team's step do, and
     never computes a Voronoi cell (whose kernels the first run beside it compiles)."""
+    import anchorcov.experiments.runner  # noqa: F401  (see below)
     import anchorcov.geometry as geometry
     from anchorcov.geometry import voronoi
+
+    # Everything the workload imports is imported before the spies go in: a module imported
+    # for the first time under them would bind a spy into its own namespace for good (the
+    # metrics' module did, and a later run in the same worker called the spy).
 
     def no_cells(*args, **kwargs):
         raise AssertionError("the density workload computed Voronoi cells")
