@@ -77,8 +77,9 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
     (None hands the choice back to xdist)."""
     if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS") or config.option.numprocesses != "auto":
         return None  # the user's number, or `-n logical`: xdist's own count
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return (cores or 1) + 1
+    from anchorcov.experiments.tasks import default_jobs  # the usable cores, as a sweep counts
+
+    return default_jobs() + 1
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -96,11 +96,12 @@ def cache_dir(package: Path | None = None) -> Path:
     return _user_base() / source_digest(package or Path(__file__).parent)
 
 
-def index_files(directory: Path) -> int:
+def index_files(directory: Path, pattern: str = "*.nbi") -> int:
     """How many kernels are cached under ``directory``: its ``.nbi`` index files, one per
-    cached kernel (numba nests them in a folder per source directory); 0 when it is missing."""
+    cached kernel (numba nests them in a folder per source directory; ``pattern`` picks some,
+    e.g. ``"mixture._mixture_core-*.nbi"``); 0 when it is missing."""
     try:
-        return sum(1 for _ in directory.rglob("*.nbi"))
+        return sum(1 for _ in directory.rglob(pattern))
     except OSError:
         return 0
 

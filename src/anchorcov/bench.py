@@ -160,7 +160,6 @@ ESTIMATOR_RATIO_TARGET = 1.10
 #: Alternating blocks of the cases that compare timings (the sizes of a slope, the methods of a
 #: ratio): each one's samples are spread over them (:func:`_blocked_times`).
 TIMING_BLOCKS = 20
-ESTIMATOR_BLOCKS = TIMING_BLOCKS
 #: Step time may grow at most this fast in N (log-log slope) for N ≥ 200.
 SLOPE_TARGET = 1.2
 DISK_FROM = 200  # the aoc-step team talks over a disk graph from this size on
@@ -456,9 +455,7 @@ def bench_estimator(
             for e in (False, True)
             for m in ("aoc-kf", "aoc")
         }
-        times = _blocked_times(
-            {k: st.step for k, st in steppers.items()}, runs, budget_s, ESTIMATOR_BLOCKS
-        )
+        times = _blocked_times({k: st.step for k, st in steppers.items()}, runs, budget_s)
         pair = (times["aoc-kf", True], times["aoc", True])
         out.append(estimator_record(n, times["aoc-kf", False], times["aoc", False], pair))
     return out

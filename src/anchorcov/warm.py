@@ -209,10 +209,9 @@ def ahead_worth_it(s: Any, cores: int | None = None) -> bool:
     if s.density.kind not in AHEAD_KINDS or (cores or default_jobs()) < 2:
         return False
     target = _jitcache.cache_dir()
-    for place in (target, Path(_jitcache.__file__).parent):
-        with contextlib.suppress(OSError):
-            if next(place.rglob(_MIXTURE_INDEX), None) is not None:
-                return False
+    places = (target, Path(_jitcache.__file__).parent)
+    if any(_jitcache.index_files(place, _MIXTURE_INDEX) for place in places):
+        return False
     # What the helper compiles must outlast it: not for a cache nobody may write.
     existing = next((p for p in (target, *target.parents) if p.exists()), None)
     return existing is not None and os.access(existing, os.W_OK)
