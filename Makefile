@@ -9,21 +9,27 @@ STAMP := $(VENV)/.installed
 .PHONY: reproduce test lint warm clean
 
 # The packages are installed by uv where pip can install it (uv fetches and unpacks them in
-# parallel: 18 s against pip's 44 s on the 2-core machine), else by pip. uv does not read pip's
+# parallel: 4 s against pip's 44 s on the 2-core machine), else by pip. uv does not read pip's
 # configuration (its indexes, constraints): where uv cannot install from its index, pip does.
-# anchorcov's own sources are byte-compiled after installing: no import writes them where
-# PYTHONDONTWRITEBYTECODE is set, and every process (the tests start some 150) would compile
-# them again. Then the kernels are compiled ahead (`anchorcov warm`), so that the first
-# `make reproduce` or `make test` finds the kernel cache warm. Both are only optimisations: if
-# one fails, the commands compile what they need themselves (and the tests say what is wrong).
+# The venv is made without pip (ensurepip takes 6 s) and the invoking pip puts uv in it
+# (`pip --python`, pip >= 22.3); uv then installs pip too, for the commands the README gives.
+# Where that fails, ensurepip and pip do everything, as before.
+# Bytecode: no import writes it where PYTHONDONTWRITEBYTECODE is set, and every process (the
+# tests start some 200) would compile its imports again; compileall writes it in parallel,
+# leaving out the packages' own test suites, which nothing imports (7 s against uv's
+# --compile-bytecode 14 s). Then the kernels are compiled ahead (`anchorcov warm`), so that the
+# first `make reproduce` or `make test` finds the kernel cache warm. Bytecode and kernels are
+# only optimisations: if a step fails, the commands compile what they need themselves (and the
+# tests say what is wrong).
 $(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet uv || true
+	$(PYTHON) -m venv --without-pip $(VENV)
+	$(PYTHON) -m pip --python $(BIN)/python install --quiet uv 2>/dev/null || true
 	if [ -x $(BIN)/uv ] && $(BIN)/uv pip install --quiet --python $(BIN)/python \
-	    --compile-bytecode -e '.[test]'; then :; else \
+	    -e '.[test]' pip; then :; else \
+	  $(BIN)/python -m ensurepip --upgrade --default-pip >/dev/null && \
 	  $(BIN)/python -m pip install --quiet --upgrade pip && \
 	  $(BIN)/python -m pip install --quiet -e '.[test]'; fi
-	-$(BIN)/python -m compileall -qq src
+	-$(BIN)/python -m compileall -qq -j 0 -x '/tests?/' $(VENV)/lib src
 	-$(BIN)/anchorcov warm --quiet
 	touch $(STAMP)
 
