@@ -81,6 +81,10 @@ def _assert_same_state(a, b) -> None:  # type: ignore[no-untyped-def]
         np.testing.assert_array_equal(pa, pb)
 
 
+# One xdist worker runs both tests of the engine on its cases: they share step signatures
+# (a disk graph, a mixture) that a fresh clone's cache lacks, and two workers compiled them
+# at once (about 6 s of CPU each).
+@pytest.mark.xdist_group("fused-engine")
 @pytest.mark.parametrize(
     ("name", "method", "overrides"), CASES, ids=[f"{n}-{m}-{len(o)}" for n, m, o in CASES]
 )
@@ -120,6 +124,7 @@ def test_cells_that_overflow_the_buffer_are_recomputed() -> None:
     assert fused._flat.shape[0] > 1  # and the room grew
 
 
+@pytest.mark.xdist_group("fused-engine")
 @pytest.mark.parametrize(
     ("name", "method", "overrides"),
     [

@@ -138,3 +138,36 @@ def test_cached_serial_callers_of_parallel_kernels_survive_any_fill_order(tmp_pa
     if bare.returncode == 0:
         pytest.skip("this numba no longer drops the hook; _jitcache.start_parallel_runtime may go")
     assert bare.returncode == -signal.SIGSEGV, (bare.returncode, bare.stderr)
+
+
+# In a new process: what numba decided about BLAS with the check deferred, whether SciPy's
+# linalg was imported to decide it, and a BLAS product compiled and run afterwards.
+_BLAS_CHILD = """
+import sys
+import numpy as np
+import anchorcov.geometry  # prepares the cache: the deferred check is installed here
+from numba import njit
+from numba.core.registry import cpu_target
+
+cpu_target.target_context.refresh()  # what loading the first kernel does
+import numba.np.arraymath as arraymath
+
+quiet = "scipy.linalg" not in sys.modules
+matmul = njit(cache=False)(lambda a, b: np.dot(a, b))
+a = np.arange(12.0).reshape(3, 4)
+b = np.arange(8.0).reshape(4, 2) - 3.0
+print(arraymath._HAVE_BLAS, quiet, bool(np.array_equal(matmul(a, b), a @ b)))
+"""
+
+
+def test_numbas_blas_check_gives_its_answer_without_importing_scipy_linalg() -> None:
+    """``_jitcache.defer_scipy_linalg``: the same answer as numba's own check (SciPy's BLAS is
+    a dependency: True), made without importing ``scipy.linalg``; ``np.dot`` still compiles
+    to BLAS and runs, importing what it needs then."""
+    from numba.np.linalg import ensure_blas
+
+    ensure_blas()  # numba's own check passes here (it imports scipy.linalg in this process)
+    child = [sys.executable, "-c", _BLAS_CHILD]
+    done = subprocess.run(child, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["True", "True", "True"]

@@ -74,6 +74,16 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid``: a launch's fork server and the world and robots it forked."""
+    found, todo = [], [pid]
+    while todo:
+        below = _children(todo.pop())
+        found += below
+        todo += below
+    return found
+
+
 def _wait_gone(pids: list[int], timeout: float) -> float | None:
     """Seconds until every pid is gone, or None if one outlives ``timeout``."""
     start = time.monotonic()
@@ -196,8 +206,8 @@ def test_a_signal_to_a_stepping_launch_ends_it_and_every_child(
         assert err.wait_for("router listens on", LIMIT_S), err.lines
         port = int(err.wait_for("router listens on", 1).rsplit(":", 1)[1])
         _wait_stepping(port)
-        children = _children(launcher.pid)
-        assert len(children) == 3, children  # the world and 2 robots
+        children = _descendants(launcher.pid)
+        assert len(children) == 4, children  # the fork server, the world and 2 robots
         pids += children
         sent = time.monotonic()
         launcher.send_signal(signum)
@@ -221,10 +231,10 @@ def test_a_signal_during_start_up_ends_the_launch_and_every_child() -> None:
         err = _Lines(launcher.stderr)
         assert err.wait_for("router listens on", LIMIT_S)
         deadline = time.monotonic() + LIMIT_S
-        while len(_children(launcher.pid)) < 3 and time.monotonic() < deadline:
+        while len(_descendants(launcher.pid)) < 4 and time.monotonic() < deadline:
             time.sleep(0.05)
-        pids += _children(launcher.pid)
-        assert len(pids) == 4  # the launcher, the world and 2 robots
+        pids += _descendants(launcher.pid)
+        assert len(pids) == 5  # the launcher, its fork server, the world and 2 robots
         time.sleep(1.0)  # the children importing, compiling, connecting
         launcher.send_signal(signal.SIGTERM)
         gone = _wait_gone(pids, GONE_S)

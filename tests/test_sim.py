@@ -253,6 +253,10 @@ def test_moving_anchor_carries_the_workspace():
     assert r.regret[-1] < 0.05 * r.optimal[-1]
 
 
+# One xdist worker runs every size: the threaded disk-graph kernels the sizes share are not
+# in a fresh clone's cache (no shipped scenario runs them), and workers running the sizes at
+# once each compiled them (about 8 s of CPU each time).
+@pytest.mark.xdist_group("disk-graph-threads")
 @pytest.mark.parametrize(
     ("n", "side", "reach"),
     [

@@ -225,6 +225,9 @@ def test_observers_see_the_same_own_views(graph: str) -> None:
         np.testing.assert_allclose(b1, b0, rtol=1e-12)
 
 
+# One xdist worker runs these two: the gossip's threaded kernels are compiled once, not by
+# each worker that got a case (a fresh clone's cache has only the serial ones).
+@pytest.mark.xdist_group("gossip-threads")
 @pytest.mark.parametrize(
     ("n", "cap", "span"), [(1, 3, 1), (70, 51, 51), (130, 52, 7), (90, 99, 80)]
 )
@@ -239,6 +242,7 @@ def test_used_ages_is_the_set_of_held_ages(n: int, cap: int, span: int) -> None:
         np.testing.assert_array_equal(_used_ages(age, span, spans), expected)
 
 
+@pytest.mark.xdist_group("gossip-threads")
 @pytest.mark.parametrize("n", [1, 5, 300])
 def test_gossip_ages_in_threads_are_the_serial_merge(n: int) -> None:
     """The merge in spans of rows on threads (large teams) gives the serial loop's ages, which

@@ -76,8 +76,66 @@ def prepare() -> Path | None:
     imported (about half a second)."""
     if not _PREPARED:
         _PREPARED.append(configure(Path(__file__).parent))
+        defer_scipy_linalg()
         start_parallel_runtime()
     return _PREPARED[0]
+
+
+def defer_scipy_linalg() -> bool:
+    """Let numba check for SciPy's BLAS without importing ``scipy.linalg``; True if it did.
+
+    Numba's target context, built when a process loads its first kernel (even from the
+    cache), imports ``numba.np.arraymath``, whose import asks ``numba.np.linalg.ensure_blas``
+    whether a BLAS is there (it picks how ``np.dot`` compiles) by importing
+    ``scipy.linalg.cython_blas``; that imports all of ``scipy.linalg`` and SciPy's array-API
+    layer, which walks NumPy's lazy submodules: 0.3 s of CPU in every process (measured: a
+    robot's start-up 1.72 → 1.40 s CPU), none of which anchorcov's kernels use. For that
+    import only, ``ensure_blas`` is replaced by the same check made without importing: the
+    module's file is there and numba's own LAPACK integer-width check passes (its error, if
+    not, is numba's). The answer is the one the import gives, so every kernel compiles as it
+    did; a kernel that does call BLAS has numba import ``cython_blas`` when it first runs,
+    and compiling one runs the real check. Anything unexpected (another numba, the module
+    imported already) leaves numba as it is."""
+    import sys
+
+    if "numba.np.arraymath" in sys.modules:
+        return False
+    try:
+        import importlib.util
+
+        import numba.np.linalg as linalg
+
+        real = linalg.ensure_blas
+        check_width = linalg._check_lapack_int_width
+        spec = importlib.util.find_spec("scipy")
+    except (ImportError, AttributeError, ValueError):
+        return False
+    places = list(spec.submodule_search_locations or []) if spec is not None else []
+
+    def ensure_blas() -> None:
+        found = any(
+            name.startswith("cython_blas.") and name.endswith((".so", ".pyd"))
+            for place in places
+            for name in _listing(Path(place) / "linalg")
+        )
+        if not found:
+            raise ImportError("scipy 0.16+ is required for linear algebra")  # numba's words
+        check_width()
+
+    linalg.ensure_blas = ensure_blas
+    try:
+        import numba.np.arraymath as arraymath
+    finally:
+        linalg.ensure_blas = real
+    arraymath.ensure_blas = real  # its only use was the check at import
+    return True
+
+
+def _listing(directory: Path) -> list[str]:
+    try:
+        return os.listdir(directory)
+    except OSError:
+        return []
 
 
 def _user_base() -> Path:

@@ -34,7 +34,8 @@ from typing import IO, Any
 import numpy as np
 
 from .. import _signals
-from .launch import _spawn, free_port, new_run_id
+from . import forkserver
+from .launch import Child, _environment, _spawn, free_port, new_run_id
 
 __all__ = ["FleetOptions", "fleet", "fleet_summary"]
 
@@ -64,6 +65,9 @@ class FleetOptions:
     #: Arguments for every node and driver alike: the ROS 2 QoS profile of their topics
     #: (``--qos-*``, :func:`.node_cli.qos_arguments`), which both sides of a topic must share.
     ros_args: list[str] = field(default_factory=list)
+    #: Fork the nodes and drivers from one process that has imported them already
+    #: (:mod:`.forkserver`); False: a new interpreter each.
+    fork_server: bool = True
 
 
 def check_faults(
@@ -174,13 +178,14 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
         # A refusal (a team name no topic takes) must not leave the router's threads running.
         router.close()
         raise
-    procs: dict[str, subprocess.Popen[str]] = {}
+    procs: dict[str, Child] = {}
+    server: forkserver.ForkServer | None = None
     outputs: dict[str, list[str]] = {}
     threads: list[threading.Thread] = []
     arguments: dict[str, list[str]] = {}
 
     def start(name: str, args: list[str]) -> None:
-        p = _spawn(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        p = _spawn(args, server)
         procs[name] = p
         arguments[name] = args
         for suffix, stream in ((".out", p.stdout), (".err", p.stderr)):
@@ -192,6 +197,8 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
     key = [] if opts.key_file is None else ["--key-file", opts.key_file]
     drop = [] if opts.drop is None else ["--drop", repr(opts.drop)]
     try:
+        if opts.fork_server:
+            server = forkserver.start(_environment())
         for i in range(n):
             ros = opts.ros_args
             start(f"driver{i}", ["sim-robot", *common, *ros, "--id", str(i)])
@@ -232,6 +239,8 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
     finally:
         with _signals.deferred() as late:
             _stop(list(procs.values()))
+            if server is not None:
+                server.close()
             for th in threads:
                 th.join(timeout=1.0)
             for sub in subs:
@@ -416,7 +425,7 @@ def _report(lines: list[str]) -> dict[str, Any] | None:
     return None
 
 
-def _check_alive(procs: dict[str, subprocess.Popen[str]], outputs: dict[str, list[str]]) -> None:
+def _check_alive(procs: dict[str, Child], outputs: dict[str, list[str]]) -> None:
     for name, p in procs.items():
         if p.poll() is not None:
             err = [ln.strip() for ln in outputs.get(name + ".err", []) if ln.strip()]
@@ -425,14 +434,14 @@ def _check_alive(procs: dict[str, subprocess.Popen[str]], outputs: dict[str, lis
             )
 
 
-def _kill(p: subprocess.Popen[str]) -> None:
+def _kill(p: Child) -> None:
     """SIGKILL ``p``'s process group (a crash: no report, no last command) and reap it."""
     with contextlib.suppress(ProcessLookupError):
         os.killpg(p.pid, signal.SIGKILL)
     p.wait()
 
 
-def _stop(procs: list[subprocess.Popen[str]], grace: float = 2.0) -> None:
+def _stop(procs: list[Child], grace: float = 2.0) -> None:
     """SIGTERM every process group, SIGKILL what is left after ``grace`` seconds."""
     for p in procs:
         if p.poll() is None:

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from .. import _signals
+from . import forkserver
 
 __all__ = [
     "MAX_LAUNCH_ROBOTS",
@@ -103,6 +104,9 @@ class LaunchOptions:
     #: Called with each line of the world's stdout as it comes; with it set, the world prints
     #: every recorded state there (``world --view-lines``): the live viewer's hook.
     watch: Callable[[str], None] | None = None
+    #: Fork the world and the robots from one process that has imported them already
+    #: (:mod:`.forkserver`: a second of CPU less per process); False: a new interpreter each.
+    fork_server: bool = True
 
 
 def new_run_id() -> str:
@@ -122,16 +126,29 @@ def _common(opts: LaunchOptions, run_id: str) -> list[str]:
     return args
 
 
-def _spawn(args: list[str], **kw: Any) -> subprocess.Popen[str]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+def _environment() -> dict[str, str]:
+    return dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+#: A child process: a plain one, or one the fork server started (the same interface).
+Child = subprocess.Popen[str] | forkserver.Forked
+
+
+def _spawn(args: list[str], server: forkserver.ForkServer | None = None) -> Child:
+    """``anchorcov ARGS`` in a child process, its standard output and error on pipes: forked
+    by ``server`` when there is one, else a new interpreter."""
+    if server is not None:
+        with contextlib.suppress(forkserver.ForkServerError):  # then a new interpreter
+            return server.spawn(args)
     # Each child in its own session: a Ctrl-C in the terminal reaches the launcher alone, and
     # the launcher ends the children.
     return subprocess.Popen(
         [sys.executable, "-m", "anchorcov", *args],
-        env=env,
+        env=_environment(),
         text=True,
         start_new_session=True,
-        **kw,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
 
 
@@ -157,8 +174,9 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{port}"
     run_id = new_run_id() if opts.run_id is None else opts.run_id
     log(f"launch: the world's router listens on {endpoint}")
-    procs: list[subprocess.Popen[str]] = []
-    robots: dict[int, subprocess.Popen[str]] = {}
+    procs: list[Child] = []
+    robots: dict[int, Child] = {}
+    server: forkserver.ForkServer | None = None
     names: dict[int, str] = {}  # pid → output name
     outputs: dict[str, list[str]] = {}
     threads: list[threading.Thread] = []
@@ -183,6 +201,8 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         threads.append(t)
 
     try:
+        if opts.fork_server:
+            server = forkserver.start(_environment())
         world = _spawn(
             [
                 "world",
@@ -192,8 +212,7 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                 *["--step-period", repr(opts.step_period)],
                 *([] if opts.watch is None else ["--view-lines"]),
             ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
+            server,
         )
         procs.append(world)
         reader("world.out", world.stdout, opts.watch)
@@ -214,8 +233,7 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
                     *["--round-timeout", repr(opts.round_timeout)],
                     *["--world-silence", repr(opts.world_silence)],
                 ],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
+                server,
             )
             procs.append(p)
             robots[i] = p
@@ -275,6 +293,8 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         # A second Ctrl-C or SIGTERM must not cut this short: it would leave children behind.
         with _signals.deferred() as late:
             _stop_all(procs)
+            if server is not None:
+                server.close()  # it ends any child it forked that is not in procs yet
             for t in threads:
                 t.join(timeout=0.5)
         if opts.log_dir is not None:
@@ -321,7 +341,7 @@ def _last_line(lines: list[str]) -> str:
     return text[-1] if text else "(no output)"
 
 
-def _stop_all(procs: list[subprocess.Popen[str]]) -> None:
+def _stop_all(procs: list[Child]) -> None:
     """SIGTERM every process group still running, then SIGKILL whatever outlives
     ``STOP_GRACE_S``."""
     for p in procs:

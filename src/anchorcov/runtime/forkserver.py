@@ -1,0 +1,404 @@
+"""A fork server for ``anchorcov launch`` and ``fleet``: the world and the robots (the nodes and
+their drivers) forked from one process that has imported them already.
+
+Each ``python -m anchorcov robot`` spends over a second of CPU before its first step, none of
+it its own work: the interpreter imports NumPy, numba, pydantic, Zenoh and anchorcov, numba
+builds its target context (its ``refresh``, the first time a kernel is loaded from the cache)
+and rosbags its ROS 2 type store. A launch of 4 robots and a world paid that five times over;
+on 2 cores that is seconds of wall time per launch, and a minute over the test suite's
+launches. The fork server pays it once: a process (:func:`_serve`) imports everything a world
+or a robot imports, then waits on a Unix socket; for each request it forks, and the child runs
+``anchorcov ARGS`` exactly as a new ``python -m anchorcov ARGS`` would (:func:`_child`: its own
+session, standard output and error on the pipes the launcher passed with the request, the
+entry point's signal handling installed afresh, the same exit statuses). Forked children also
+share the imported pages with the server until they write to them.
+
+The launcher keeps the processes as :class:`Forked` handles with the part of
+``subprocess.Popen``'s interface it uses (``pid``, ``stdout``, ``stderr``, ``poll``, ``wait``,
+``returncode``: negative for a signal, as ``Popen``'s). The server reaps its children and sends
+each exit status back. When the launcher closes the socket, or dies, the server ends whatever
+children are left (SIGTERM, SIGKILL after :data:`GRACE_S`) and exits, so a killed launcher
+leaves no robot behind.
+
+Where no fork server can start (no ``os.fork`` or Unix sockets, the server failed to import),
+:func:`start` returns None and the launcher starts plain processes, as before. The server is
+started with the launcher's environment at that moment, so a child sees the environment a
+plain process would have.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from typing import IO, Any
+
+__all__ = ["GRACE_S", "ForkServer", "ForkServerError", "Forked", "start"]
+
+#: Seconds the server's children have to end after SIGTERM once the launcher has gone.
+GRACE_S = 1.5
+#: Seconds :meth:`ForkServer.spawn` waits for the server to fork (it imports first: a few
+#: seconds on a loaded machine).
+_SPAWN_TIMEOUT_S = 120.0
+#: How often the server looks for children that ended (seconds between ``waitpid`` polls).
+_REAP_PERIOD_S = 0.02
+_MAX_MESSAGE = 1 << 16
+
+
+class ForkServerError(RuntimeError):
+    """The fork server failed to start a process, or is gone."""
+
+
+class Forked:
+    """A process the fork server started, seen as ``subprocess.Popen`` would show it."""
+
+    def __init__(
+        self, server: ForkServer, pid: int, args: list[str], stdout: IO[str], stderr: IO[str]
+    ) -> None:
+        self.pid = pid
+        self.args = args
+        self.stdout = stdout
+        self.stderr = stderr
+        self.returncode: int | None = None
+        self._server = server
+
+    def poll(self) -> int | None:
+        """The exit status if the process has ended, else None (``Popen.poll``)."""
+        if self.returncode is None:
+            self.returncode = self._server._status(self.pid)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        """Wait for the end (``Popen.wait``: ``subprocess.TimeoutExpired`` after ``timeout``)."""
+        if self.poll() is None:
+            self.returncode = self._server._wait(self.pid, timeout, self.args)
+        return self.returncode  # type: ignore[return-value]
+
+    def send_signal(self, signum: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def __repr__(self) -> str:
+        return f"Forked(pid={self.pid}, returncode={self.returncode})"
+
+
+class ForkServer:
+    """The launcher's end of a fork server (see the module docstring); :func:`start` makes one."""
+
+    def __init__(self, proc: subprocess.Popen[bytes], sock: socket.socket) -> None:
+        self._proc = proc
+        self._sock = sock
+        self._lock = threading.Lock()  # one request at a time: a request, then its pid
+        self._cv = threading.Condition()
+        self._pids: list[int | str] = []  # the replies not taken yet (a pid, or an error)
+        self._ended: dict[int, int] = {}  # pid → exit status (Popen's convention)
+        self._gone = False  # the server's socket reached its end
+        self._reader = threading.Thread(target=self._read, name="forkserver", daemon=True)
+        self._reader.start()
+
+    # -- the server's messages, on a thread -------------------------------------------------
+
+    def _read(self) -> None:
+        buffer = b""
+        try:
+            while True:
+                data = self._sock.recv(_MAX_MESSAGE)
+                if not data:
+                    break
+                buffer += data
+                *lines, buffer = buffer.split(b"\n")
+                for line in lines:
+                    self._take(json.loads(line))
+        except (OSError, ValueError):
+            pass
+        with self._cv:
+            self._gone = True
+            self._cv.notify_all()
+
+    def _take(self, message: dict[str, Any]) -> None:
+        with self._cv:
+            if "exit" in message:
+                self._ended[int(message["exit"])] = int(message["status"])
+            elif "pid" in message:
+                self._pids.append(int(message["pid"]))
+            else:
+                self._pids.append(str(message.get("error", "unknown error")))
+            self._cv.notify_all()
+
+    def _status(self, pid: int) -> int | None:
+        with self._cv:
+            status = self._ended.get(pid)
+            if status is None and self._gone:
+                status = self._lost(pid)
+            return status
+
+    def _lost(self, pid: int) -> int | None:
+        """The status of a child whose server is gone: None while it still runs (it has a new
+        parent), else 255: its real status went with the server."""
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            self._ended[pid] = 255
+            return 255
+        except PermissionError:
+            return None
+        return None
+
+    def _wait(self, pid: int, timeout: float | None, args: list[str]) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cv:
+            while True:
+                status = self._ended.get(pid)
+                if status is None and self._gone:
+                    status = self._lost(pid)
+                if status is not None:
+                    return status
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    raise subprocess.TimeoutExpired(args, timeout or 0.0)
+                # A gone server's orphans are polled: nothing will notify their end.
+                self._cv.wait(0.05 if self._gone else left)
+
+    # -- the launcher's calls --------------------------------------------------------------
+
+    def spawn(self, args: list[str]) -> Forked:
+        """``anchorcov ARGS`` in a new process forked by the server, its standard output and
+        error on new pipes (the handle's ``stdout`` and ``stderr``, text)."""
+        out_r, out_w = os.pipe()
+        err_r, err_w = os.pipe()
+        try:
+            with self._lock:
+                request = json.dumps({"args": args}).encode() + b"\n"
+                try:
+                    socket.send_fds(self._sock, [request], [out_w, err_w])
+                except OSError as exc:
+                    raise ForkServerError(f"fork server: gone ({exc})") from None
+                finally:
+                    os.close(out_w)
+                    os.close(err_w)
+                reply = self._reply()
+        except BaseException:
+            os.close(out_r)
+            os.close(err_r)
+            raise
+        if isinstance(reply, str):
+            os.close(out_r)
+            os.close(err_r)
+            raise ForkServerError(f"fork server: {reply}")
+        stdout = open(out_r, encoding="utf-8", errors="replace")
+        stderr = open(err_r, encoding="utf-8", errors="replace")
+        return Forked(self, reply, args, stdout, stderr)
+
+    def _reply(self) -> int | str:
+        deadline = time.monotonic() + _SPAWN_TIMEOUT_S
+        with self._cv:
+            while not self._pids:
+                left = deadline - time.monotonic()
+                if self._gone or left <= 0:
+                    what = "exited" if self._gone else f"did not answer in {_SPAWN_TIMEOUT_S:g} s"
+                    raise ForkServerError(f"fork server: {what}")
+                self._cv.wait(left)
+            return self._pids.pop(0)
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Close the socket: the server ends what it still runs and exits; wait for it."""
+        with contextlib.suppress(OSError):
+            self._sock.shutdown(socket.SHUT_WR)
+        try:
+            self._proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(timeout=5)
+        self._reader.join(timeout=1.0)
+        self._sock.close()
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
+
+def start(env: dict[str, str] | None = None) -> ForkServer | None:
+    """A fork server with environment ``env`` (default: this process's), or None where none
+    can run here (no ``os.fork``, no Unix sockets)."""
+    if not (hasattr(os, "fork") and hasattr(socket, "send_fds") and hasattr(socket, "AF_UNIX")):
+        return None
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _SERVER_CODE, str(theirs.fileno())],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            pass_fds=(theirs.fileno(),),
+            start_new_session=True,  # a Ctrl-C in the terminal is the launcher's alone
+        )
+    except OSError:
+        ours.close()
+        return None
+    finally:
+        theirs.close()
+    return ForkServer(proc, ours)
+
+
+# -- the server ----------------------------------------------------------------------------------
+
+# `python -c`: no __main__ module of anchorcov's is imported, and sys.argv[1] is the socket.
+_SERVER_CODE = "from anchorcov.runtime.forkserver import _serve; _serve()"
+
+
+def _preload() -> None:
+    """Import what a world, a robot, a node and a driver import, and what the first cached
+    kernel costs."""
+    # _entry: the entry point's signal handling, which each child installs again (_child).
+    from .. import _entry, _signals, cli  # noqa: F401
+
+    _signals.import_held("zenoh")
+    from . import node, robot, simrobot, world  # noqa: F401
+    from .rosmsg import typestore
+
+    typestore()
+    # numba's target context, built when a process loads its first kernel from the cache.
+    from numba.core.registry import cpu_target
+
+    cpu_target.target_context.refresh()
+
+
+def _serve() -> None:
+    """The server's loop: fork a child per request, report each pid and each exit status."""
+    sock = socket.socket(fileno=int(sys.argv[1]))
+    try:
+        _preload()
+    except BaseException as exc:  # every request is answered with the error
+        failure: str | None = f"cannot import what a robot needs: {type(exc).__name__}: {exc}"
+    else:
+        failure = None
+    children: set[int] = set()
+    selector = selectors.DefaultSelector()
+    selector.register(sock, selectors.EVENT_READ)
+    pending = b""
+    try:
+        while True:
+            ready = selector.select(timeout=_REAP_PERIOD_S)
+            _reap(sock, children)
+            if not ready:
+                continue
+            data, fds, _, _ = socket.recv_fds(sock, _MAX_MESSAGE, 2)
+            if not data:
+                break  # the launcher closed its end, or died
+            pending += data
+            if b"\n" not in pending:  # a request is one message (the launcher waits for
+                for fd in fds:  # its reply before the next): a partial one is refused
+                    os.close(fd)
+                pending = b""
+                _send(sock, {"error": "a request arrived in parts"})
+                continue
+            line, _, pending = pending.partition(b"\n")
+            if failure is not None or len(fds) != 2:
+                for fd in fds:
+                    os.close(fd)
+                _send(sock, {"error": failure or f"a request carries 2 pipes, not {len(fds)}"})
+                continue
+            args = [str(a) for a in json.loads(line)["args"]]
+            sys.stdout.flush()
+            sys.stderr.flush()
+            ready_r, ready_w = os.pipe()
+            pid = os.fork()
+            if pid == 0:
+                os.close(ready_r)
+                _child(args, fds, sock, ready_w)  # never returns
+            for fd in (*fds, ready_w):
+                os.close(fd)
+            # The pid goes out once the child leads its own session, as Popen's does: a
+            # killpg(pid) right after finds the group.
+            os.read(ready_r, 1)
+            os.close(ready_r)
+            children.add(pid)
+            _send(sock, {"pid": pid})
+    except (OSError, ValueError):
+        pass  # the launcher's end is broken: end the children below
+    _end_children(sock, children)
+
+
+def _send(sock: socket.socket, message: dict[str, Any]) -> None:
+    with contextlib.suppress(OSError):
+        sock.sendall(json.dumps(message).encode() + b"\n")
+
+
+def _reap(sock: socket.socket, children: set[int]) -> None:
+    for pid in list(children):
+        try:
+            done, status = os.waitpid(pid, os.WNOHANG)
+        except ChildProcessError:
+            children.discard(pid)
+            continue
+        if done:
+            children.discard(pid)
+            _send(sock, {"exit": pid, "status": os.waitstatus_to_exitcode(status)})
+
+
+def _end_children(sock: socket.socket, children: set[int]) -> None:
+    """SIGTERM to each child still there, SIGKILL after :data:`GRACE_S`, then reap them."""
+    for pid in children:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pid, signal.SIGTERM)
+    deadline = time.monotonic() + GRACE_S
+    while children and time.monotonic() < deadline:
+        _reap(sock, children)
+        time.sleep(_REAP_PERIOD_S)
+    for pid in children:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(pid, signal.SIGKILL)
+    while children:
+        _reap(sock, children)
+        time.sleep(_REAP_PERIOD_S)
+
+
+def _child(args: list[str], fds: list[int], sock: socket.socket, ready: int) -> None:
+    """In the forked child: become what ``python -m anchorcov ARGS`` would be, run it, exit.
+    Closing ``ready`` tells the server it has its own session."""
+    code = 1
+    try:
+        sock.close()
+        os.setsid()  # its own session and process group, as Popen(start_new_session=True)
+        os.dup2(fds[0], 1)
+        os.dup2(fds[1], 2)
+        for fd in (*fds, ready):
+            os.close(fd)
+        from .. import _entry
+
+        # The entry point's first step (see anchorcov._entry): a signal before the command
+        # line's own handling is installed ends the process with its one line.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _entry._early)
+        sys.argv = [sys.argv[0], *args]
+        try:
+            _entry.main()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            if not isinstance(exc.code, int | None):
+                print(exc.code, file=sys.stderr)
+    except BaseException:
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)

@@ -1,0 +1,188 @@
+"""The fork server of ``launch`` and ``fleet`` (``anchorcov.runtime.forkserver``): a forked child
+is the process ``python -m anchorcov ARGS`` would be (output, exit status, signals, its own
+session), the server ends its children when its launcher goes, and a launch without it runs
+as before."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from anchorcov.experiments import load_scenario, simulate
+from anchorcov.runtime import forkserver
+from anchorcov.runtime.launch import LaunchOptions, _environment, _spawn, free_port, launch
+
+LIMIT_S = 120.0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+def _gone_within(pid: int, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if not _alive(pid):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def _plain(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "anchorcov", *args],
+        capture_output=True, text=True, env=_environment(), timeout=LIMIT_S, check=False,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def server() -> forkserver.ForkServer:
+    started = forkserver.start(_environment())
+    assert started is not None, "no fork server on Linux"
+    yield started
+    started.close()
+
+
+def _waiting_robot() -> list[str]:
+    """A robot whose router does not answer: it waits (in Zenoh's connect) until a signal."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
+    return ["robot", "--scenario", "small", "--id", "0", "--mode", "client", "--connect", endpoint]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--version"],
+        ["show", "small"],
+        ["run", "small", "--set", "steps=3", "--trials", "1", "--json", "--quiet"],
+        ["run", "small", "--set", "steps=-1"],  # a refusal: one line, status 2
+        ["no-such-command"],
+        ["robot", "--scenario", "small", "--id", "9"],  # out of range: refused before Zenoh
+    ],
+)
+def test_a_forked_command_prints_and_exits_as_a_new_interpreter_would(
+    server: forkserver.ForkServer, args: list[str]
+) -> None:
+    child = server.spawn(args)
+    out, err = child.stdout.read(), child.stderr.read()
+    status = child.wait(timeout=LIMIT_S)
+    plain = _plain(*args)
+    assert (status, out, err) == (plain.returncode, plain.stdout, plain.stderr)
+    assert child.poll() == status and child.returncode == status
+
+
+def test_a_forked_child_has_its_own_session_and_the_servers_parent(
+    server: forkserver.ForkServer,
+) -> None:
+    child = server.spawn(_waiting_robot())
+    try:
+        assert os.getsid(child.pid) == child.pid  # its own session (a terminal's Ctrl-C: ours)
+        assert os.getpgid(child.pid) == child.pid  # so killpg(pid) reaches it and only it
+        with open(f"/proc/{child.pid}/stat") as f:
+            assert int(f.read().rsplit(")", 1)[1].split()[1]) == server.pid
+        assert child.poll() is None
+        with pytest.raises(subprocess.TimeoutExpired):
+            child.wait(timeout=0.2)
+    finally:
+        os.killpg(child.pid, signal.SIGKILL)
+    assert child.wait(timeout=10) == -signal.SIGKILL  # Popen's convention for a signal
+
+
+@pytest.mark.parametrize(
+    ("signum", "status", "word"),
+    [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")],
+)
+def test_a_signal_ends_a_forked_child_with_its_one_line(
+    server: forkserver.ForkServer, signum: int, status: int, word: str
+) -> None:
+    child = server.spawn(_waiting_robot())
+    time.sleep(1.5)  # past start-up, into the connect wait
+    assert child.poll() is None
+    child.send_signal(signum)
+    assert child.wait(timeout=10) == status
+    lines = child.stderr.read().strip().splitlines()
+    assert lines[-1] == f"anchorcov: {word}", lines
+    assert not any("Traceback" in line for line in lines), lines
+
+
+def test_a_closed_server_ends_its_children() -> None:
+    started = forkserver.start(_environment())
+    assert started is not None
+    child = started.spawn(_waiting_robot())
+    started.close()
+    assert _gone_within(child.pid, forkserver.GRACE_S + 5.0)
+    assert not _alive(started.pid)
+    assert child.poll() is not None  # its end is known, though the server is gone
+
+
+def test_a_killed_launcher_leaves_no_child(tmp_path: Path) -> None:
+    """The server sees its socket close when the launcher dies, and ends what it forked."""
+    code = (
+        "import sys, time\n"
+        "from anchorcov.runtime import forkserver\n"
+        "from anchorcov.runtime.launch import _environment\n"
+        "server = forkserver.start(_environment())\n"
+        f"child = server.spawn({_waiting_robot()!r})\n"
+        "print(server.pid, child.pid, flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    launcher = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        server_pid, child_pid = map(int, launcher.stdout.readline().split())
+        assert _alive(child_pid)
+        launcher.kill()
+        launcher.wait(timeout=10)
+        assert _gone_within(child_pid, forkserver.GRACE_S + 5.0)
+        assert _gone_within(server_pid, 5.0)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+
+
+def test_a_server_that_cannot_import_refuses_and_the_launch_starts_plain_processes(
+    tmp_path: Path,
+) -> None:
+    broken = tmp_path / "zenoh.py"
+    broken.write_text("raise ImportError('no zenoh on this machine')\n")
+    path = os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])
+    env = dict(_environment(), PYTHONPATH=path)
+    started = forkserver.start(env)
+    assert started is not None
+    try:
+        with pytest.raises(forkserver.ForkServerError, match="no zenoh on this machine"):
+            started.spawn(["--version"])
+        child = _spawn(["--version"], started)  # the launcher's fallback: a new interpreter
+        assert isinstance(child, subprocess.Popen)
+        assert child.wait(timeout=LIMIT_S) == 0
+        child.stdout.close()
+        child.stderr.close()
+    finally:
+        started.close()
+
+
+def test_a_launch_without_the_fork_server_is_the_same_run() -> None:
+    overrides = ["steps=12", "robots.count=3"]
+    results = [
+        launch(LaunchOptions(scenario="small", overrides=overrides, robots=3, timeout=LIMIT_S,
+                             fork_server=forking))
+        for forking in (False, True)
+    ]  # fmt: skip
+    reference = simulate(load_scenario("small", overrides), "aoc", None).summary()
+    for out in results:
+        got, want = np.array(out["final_positions"]), np.array(reference["final_positions"])
+        assert np.abs(got - want).max() <= 1e-9
+        assert out["total_rounds"] == reference["total_rounds"]
+        assert len(out["robots"]) == 3
+    plain, forked = results
+    assert plain["final_positions"] == forked["final_positions"]
