@@ -186,3 +186,46 @@ def test_a_launch_without_the_fork_server_is_the_same_run() -> None:
         assert len(out["robots"]) == 3
     plain, forked = results
     assert plain["final_positions"] == forked["final_positions"]
+
+
+_THREADS_CHILD = """
+import os, sys
+from anchorcov import _jitcache
+
+_jitcache.start_threads_after_fork()  # what the fork server does before its imports
+import anchorcov.geometry  # noqa: F401 - prepares the cache
+import numba.np.ufunc.parallel as layer
+import numpy as np
+from numba import njit, prange
+
+assert not layer._is_initialized, "the server started numba's threads"
+
+
+@njit(parallel=True, cache=False)
+def total(x):
+    s = 0.0
+    for i in prange(x.shape[0]):
+        s += x[i]
+    return s
+
+
+pid = os.fork()
+if pid == 0:
+    _jitcache.start_parallel_runtime()  # what each forked child does
+    ok = layer._is_initialized and total(np.arange(1000.0)) == 499500.0
+    os._exit(0 if ok else 1)
+_, status = os.waitpid(pid, 0)
+print(os.waitstatus_to_exitcode(status))
+"""
+
+
+def test_numbas_threads_start_in_each_forked_child_not_in_the_server() -> None:
+    """numba's threading layer does not survive a fork: the server never starts it, and a
+    forked child that starts it runs a threaded kernel (here: a prange sum, 2 threads)."""
+    env = dict(_environment(), NUMBA_NUM_THREADS="2")
+    done = subprocess.run(
+        [sys.executable, "-c", _THREADS_CHILD],
+        capture_output=True, text=True, env=env, timeout=LIMIT_S, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["0"], (done.stdout, done.stderr[-2000:])

@@ -65,6 +65,16 @@ def source_digest(package: Path) -> str:
 
 
 _PREPARED: list[Path | None] = []
+# Set in a fork server (runtime/forkserver.py) before it imports: numba's threading layer
+# (OpenMP's or the workqueue's threads) does not survive fork(), so each forked child starts
+# it itself (start_parallel_runtime) and the server never does.
+_THREADS_IN_CHILDREN: list[bool] = []
+
+
+def start_threads_after_fork() -> None:
+    """In a process that forks children which run kernels: :func:`prepare` leaves numba's
+    threading layer unstarted; each child calls :func:`start_parallel_runtime` after the fork."""
+    _THREADS_IN_CHILDREN.append(True)
 
 
 def prepare() -> Path | None:
@@ -77,7 +87,8 @@ def prepare() -> Path | None:
     if not _PREPARED:
         _PREPARED.append(configure(Path(__file__).parent))
         defer_scipy_linalg()
-        start_parallel_runtime()
+        if not _THREADS_IN_CHILDREN:
+            start_parallel_runtime()
     return _PREPARED[0]
 
 

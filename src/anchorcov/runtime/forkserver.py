@@ -263,6 +263,9 @@ _SERVER_CODE = "from anchorcov.runtime.forkserver import _serve; _serve()"
 def _preload() -> None:
     """Import what a world, a robot, a node and a driver import, and what the first cached
     kernel costs."""
+    from .. import _jitcache
+
+    _jitcache.start_threads_after_fork()  # numba's threads would not survive the fork
     # _entry: the entry point's signal handling, which each child installs again (_child).
     from .. import _entry, _signals, cli  # noqa: F401
 
@@ -378,7 +381,9 @@ def _child(args: list[str], fds: list[int], sock: socket.socket, ready: int) -> 
         os.dup2(fds[1], 2)
         for fd in (*fds, ready):
             os.close(fd)
-        from .. import _entry
+        from .. import _entry, _jitcache
+
+        _jitcache.start_parallel_runtime()  # the server left it to each child (see _preload)
 
         # The entry point's first step (see anchorcov._entry): a signal before the command
         # line's own handling is installed ends the process with its one line.
