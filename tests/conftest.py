@@ -50,14 +50,10 @@ def cli_here(capfd: pytest.CaptureFixture[str]) -> Callable[..., subprocess.Comp
 # The longest tests (each 10-30 s: a run with an empty cache, team launches, wall-clock fleets),
 # started first: `make test` spreads the suite over the cores, and one of these drawn last would
 # keep a core busy after the others ran out of work. Only an order; a name that no longer
-# matches moves nothing. On a fresh clone's cache (`anchorcov warm` compiles what `reproduce`
-# uses, not the threaded large-team kernels) the threaded walk's and the mixture's tests compile
-# them: about 30 s and 20 s of CPU, which were drawn last (their files sort late).
+# matches moves nothing.
 _LONGEST_FIRST = (
     "tests/test_first_use.py::",
-    "tests/test_voronoi_index.py::",  # one group: the reference cells and the threaded walk
     "tests/test_viewer.py::",  # one group (a browser, a results directory, a launch): ~25 s
-    "tests/test_gaussian.py::test_parallel_spans_equal_single_cell_calls",
     "tests/test_runtime.py::test_a_restarted_robot_rejoins",
     "tests/test_node.py::test_fleet_converges",
     "tests/test_runtime.py::test_a_recording_of_an_earlier_run",
