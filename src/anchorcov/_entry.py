@@ -22,10 +22,16 @@ def _early(signum: int, _frame: object) -> None:
     os._exit(128 + signum)
 
 
-# First of all, before anything else is imported (a signal the parent ignores stays ignored).
-for _signum in (_signal.SIGINT, _signal.SIGTERM):
-    if _signal.getsignal(_signum) is not _signal.SIG_IGN:
-        _signal.signal(_signum, _early)
+def install_early() -> None:
+    """:func:`_early` for SIGINT and SIGTERM, except where the parent ignores the signal (it
+    stays ignored). Also the first step of a child the launcher's fork server starts."""
+    for signum in (_signal.SIGINT, _signal.SIGTERM):
+        if _signal.getsignal(signum) is not _signal.SIG_IGN:
+            _signal.signal(signum, _early)
+
+
+# First of all, before anything else is imported.
+install_early()
 
 from . import _signals  # noqa: E402
 

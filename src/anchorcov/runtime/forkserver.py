@@ -141,30 +141,22 @@ class ForkServer:
 
     def _status(self, pid: int) -> int | None:
         with self._cv:
-            status = self._ended.get(pid)
-            if status is None and self._gone:
-                status = self._lost(pid)
-            return status
+            return self._known(pid)
 
-    def _lost(self, pid: int) -> int | None:
-        """The status of a child whose server is gone: None while it still runs (it has a new
-        parent), else 255: its real status went with the server."""
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            self._ended[pid] = 255
-            return 255
-        except PermissionError:
-            return None
-        return None
+    def _known(self, pid: int) -> int | None:
+        """``pid``'s exit status if known (the caller holds ``_cv``). A child whose server is
+        gone has a new parent and its real status went with the server: 255 once it has ended,
+        None while it runs."""
+        status = self._ended.get(pid)
+        if status is None and self._gone and not _exists(pid):
+            status = self._ended[pid] = 255
+        return status
 
     def _wait(self, pid: int, timeout: float | None, args: list[str]) -> int:
         deadline = None if timeout is None else time.monotonic() + timeout
         with self._cv:
             while True:
-                status = self._ended.get(pid)
-                if status is None and self._gone:
-                    status = self._lost(pid)
+                status = self._known(pid)
                 if status is not None:
                     return status
                 left = None if deadline is None else deadline - time.monotonic()
@@ -229,6 +221,16 @@ class ForkServer:
     @property
     def pid(self) -> int:
         return self._proc.pid
+
+
+def _exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # a process we may not signal holds the pid: counted as there
+    return True
 
 
 def start(env: dict[str, str] | None = None) -> ForkServer | None:
@@ -387,8 +389,7 @@ def _child(args: list[str], fds: list[int], sock: socket.socket, ready: int) -> 
 
         # The entry point's first step (see anchorcov._entry): a signal before the command
         # line's own handling is installed ends the process with its one line.
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, _entry._early)
+        _entry.install_early()
         sys.argv = [sys.argv[0], *args]
         try:
             _entry.main()
