@@ -404,6 +404,9 @@ def test_the_live_view_streams_the_world(tmp_path: Path, browser: Any) -> None:
     key.chmod(0o600)
     sets = ["steps=25", "robots.count=3"]
     args = ["launch", "small", *(f"--set={s}" for s in sets), "--view", "--port", "0"]
+    # Steps of at least 0.2 s: the run lasts past the page's loading, whatever the machine's
+    # load (the robots' start-up, 1.5 s each before the fork server, used to give that time).
+    args += ["--step-period", "0.2"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "anchorcov", *args, "--key-file", str(key), "--json"],
         stdout=subprocess.PIPE,
