@@ -558,6 +558,17 @@ def _walk_queries(
 
 # -- batched kernels -----------------------------------------------------------------------------
 @njit(cache=True)
+def _copy_rows(dst: FloatArray, d0: int, src: FloatArray, s0: int, m: int) -> None:
+    """``dst[d0 : d0 + m] = src[s0 : s0 + m]`` for ``(·, 2)`` arrays, as a loop: numba's slice
+    assignment from an array compiles a shape-mismatch error message (string formatting of
+    both shapes, ~5 s of CPU in every kernel that has one), and these sizes are right by
+    construction."""
+    for v in range(m):
+        dst[d0 + v, 0] = src[s0 + v, 0]
+        dst[d0 + v, 1] = src[s0 + v, 1]
+
+
+@njit(cache=True)
 def _cells_all_pairs(
     points: FloatArray, region: FloatArray, indices: IntArray
 ) -> tuple[FloatArray, IntArray]:
@@ -569,16 +580,20 @@ def _cells_all_pairs(
     buf_b = np.empty((cap, 2))
     m = indices.shape[0]
     offsets = np.zeros(m + 1, dtype=np.int64)
-    chunks = []
+    flat = np.empty((max(4 * m, 1), 2))
     for c in range(m):
         k, which = _cell_into(points, indices[c], region, buf_a, buf_b)
         src = buf_a if which == 0 else buf_b
-        chunks.append(src[:k].copy())
-        offsets[c + 1] = offsets[c] + k
-    flat = np.empty((offsets[m], 2))
-    for c in range(m):
-        flat[offsets[c] : offsets[c + 1]] = chunks[c]
-    return flat, offsets
+        used = offsets[c]
+        if used + k > flat.shape[0]:  # grow: explicit copies (see _copy_rows)
+            grown = np.empty((2 * (used + k), 2))
+            _copy_rows(grown, 0, flat, 0, used)
+            flat = grown
+        _copy_rows(flat, used, src, 0, k)
+        offsets[c + 1] = used + k
+    out = np.empty((offsets[m], 2))
+    _copy_rows(out, 0, flat, 0, offsets[m])
+    return out, offsets
 
 
 @njit(cache=True)
@@ -757,7 +772,9 @@ def _walk_spans(
             m = offsets[c + 1] - offsets[c]
             count[c0 + c] = m
             if m <= _SLOT:
-                slots[c0 + c, :m] = flat[offsets[c] : offsets[c + 1]]
+                for v in range(m):
+                    slots[c0 + c, v, 0] = flat[offsets[c] + v, 0]
+                    slots[c0 + c, v, 1] = flat[offsets[c] + v, 1]
     out_offsets = np.zeros(nq + 1, dtype=np.int64)
     for c in range(nq):
         out_offsets[c + 1] = out_offsets[c] + count[c]
@@ -765,14 +782,14 @@ def _walk_spans(
     for c in range(nq):
         m = count[c]
         if m <= _SLOT:
-            out[out_offsets[c] : out_offsets[c + 1]] = slots[c, :m]
+            _copy_rows(out, out_offsets[c], slots[c], 0, m)
         else:
             flat, _ = _walk_queries(
                 points, bx, by, start, pcell, gx, gy, gtie, gstamp, sites[c : c + 1],
                 site_tie[c : c + 1], view[c : c + 1], regions_flat, rlo[c : c + 1],
                 rhi[c : c + 1],
             )  # fmt: skip
-            out[out_offsets[c] : out_offsets[c + 1]] = flat
+            _copy_rows(out, out_offsets[c], flat, 0, m)
     return out, out_offsets
 
 
