@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -186,6 +187,119 @@ def test_a_launch_without_the_fork_server_is_the_same_run() -> None:
         assert len(out["robots"]) == 3
     plain, forked = results
     assert plain["final_positions"] == forked["final_positions"]
+
+
+def test_a_second_launch_forks_from_the_kept_server_and_runs_the_same() -> None:
+    """A launch that ended cleanly leaves its server for the next launch of this process with
+    the same environment: no second server's imports, the same run, no child left running."""
+    opts = LaunchOptions(scenario="small", overrides=["steps=8", "robots.count=2"], robots=2,
+                         timeout=LIMIT_S)  # fmt: skip
+    first = launch(opts)
+    kept = forkserver._kept
+    assert kept is not None and kept.alive() and kept.running() == []
+    second = launch(opts)
+    assert forkserver._kept is kept  # the same process served the second launch
+    assert first["final_positions"] == second["final_positions"]
+    assert first["run_id"] != second["run_id"]
+
+
+def test_another_environment_gets_its_own_server_and_the_kept_one_is_closed() -> None:
+    env = _environment()
+    a = forkserver.acquire(env)
+    assert a is not None
+    forkserver.release(a)
+    assert forkserver._kept is a and forkserver.acquire(env) is a  # taken again, not new
+    b = forkserver.acquire(dict(env, ANCHORCOV_TEST_ENVIRONMENT="b"))
+    assert b is not None and b is not a and b.pid != a.pid
+    forkserver.release(a)
+    forkserver.release(b)  # b replaces a, which is closed
+    assert forkserver._kept is b
+    assert _gone_within(a.pid, 10.0)
+    assert forkserver.acquire(env) is not b  # b's environment is another
+
+
+def test_a_server_with_a_child_still_running_is_closed_not_kept() -> None:
+    server = forkserver.acquire(dict(_environment(), ANCHORCOV_TEST_ENVIRONMENT="running"))
+    assert server is not None
+    child = server.spawn(_waiting_robot())
+    forkserver.release(server)  # the child still runs: kept, it would outlive its launch
+    assert forkserver._kept is not server
+    assert _gone_within(child.pid, forkserver.GRACE_S + 5.0)
+    assert _gone_within(server.pid, 10.0)
+
+
+def test_a_launch_that_fails_closes_its_server(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A launch that ends by an error gives its server back closed: whatever it forked ends."""
+    used: list[forkserver.ForkServer] = []
+    acquire = forkserver.acquire
+
+    def spy(env: dict[str, str]) -> forkserver.ForkServer | None:
+        server = acquire(env)
+        if server is not None:
+            used.append(server)
+        return server
+
+    monkeypatch.setattr(forkserver, "acquire", spy)
+    opts = LaunchOptions(scenario="small", overrides=["steps=100000"], robots=2, timeout=3.0)
+    with pytest.raises(RuntimeError, match="did not finish within 3 s"):
+        launch(opts)
+    (server,) = used
+    assert forkserver._kept is not server
+    assert _gone_within(server.pid, 10.0)
+
+
+def test_a_forked_child_runs_in_the_launchers_directory(
+    server: forkserver.ForkServer, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The server started elsewhere; a relative path in the arguments is the launcher's."""
+    small = resources.files("anchorcov.experiments").joinpath("scenarios", "small.toml")
+    (tmp_path / "mine.toml").write_text(small.read_text(encoding="utf-8"), encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    child = server.spawn(["show", "mine.toml"])
+    out, err = child.stdout.read(), child.stderr.read()
+    assert child.wait(timeout=LIMIT_S) == 0, err
+    assert out == _plain("show", "mine.toml").stdout
+
+
+def test_a_forked_copy_of_the_launcher_forgets_the_kept_server() -> None:
+    """A process forked from the launcher (a pool worker) must not share its server's socket:
+    it starts its own; the parent's stays alive and kept."""
+    server = forkserver.acquire(_environment())
+    assert server is not None
+    forkserver.release(server)
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0 if forkserver._kept is None else 1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
+    assert forkserver._kept is server and server.alive()
+
+
+def test_the_kept_server_ends_with_its_process() -> None:
+    code = (
+        "from anchorcov.runtime import forkserver\n"
+        "from anchorcov.runtime.launch import _environment\n"
+        "server = forkserver.acquire(_environment())\n"
+        "forkserver.release(server)\n"
+        "print(server.pid, flush=True)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=LIMIT_S, check=True)  # fmt: skip
+    assert _gone_within(int(done.stdout), 5.0)
+
+
+def test_a_pid_that_comes_round_again_is_a_running_child() -> None:
+    """An earlier child's exit status is not the next child's that gets the same pid."""
+    server = forkserver.start(_environment())
+    assert server is not None
+    try:
+        server._take({"exit": 4242, "status": 0})
+        assert server._status(4242) == 0
+        server._take({"pid": 4242})
+        assert server._status(4242) is None
+    finally:
+        server._pids.clear()
+        server.close()
 
 
 _THREADS_CHILD = """

@@ -196,9 +196,10 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
 
     key = [] if opts.key_file is None else ["--key-file", opts.key_file]
     drop = [] if opts.drop is None else ["--drop", repr(opts.drop)]
+    ended = False  # the fleet ran its time: its fork server may serve the next one
     try:
         if opts.fork_server:
-            server = forkserver.start(_environment())
+            server = forkserver.acquire(_environment())
         for i in range(n):
             ros = opts.ros_args
             start(f"driver{i}", ["sim-robot", *common, *ros, "--id", str(i)])
@@ -236,11 +237,11 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
             _check_alive(procs, outputs)
             wake = end if not events else min(end, began + events[0][0])
             time.sleep(min(0.2, max(0.0, wake - time.monotonic())))
+        ended = True
     finally:
         with _signals.deferred() as late:
             _stop(list(procs.values()))
-            if server is not None:
-                server.close()
+            forkserver.release(server, reuse=ended)
             for th in threads:
                 th.join(timeout=1.0)
             for sub in subs:

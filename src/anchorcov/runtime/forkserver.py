@@ -23,11 +23,20 @@ leaves no robot behind.
 Where no fork server can start (no ``os.fork`` or Unix sockets, the server failed to import),
 :func:`start` returns None and the launcher starts plain processes, as before. The server is
 started with the launcher's environment at that moment, so a child sees the environment a
-plain process would have.
+plain process would have; each request carries the launcher's working directory, which the
+child enters.
+
+A launch takes its server with :func:`acquire` and gives it back with :func:`release`: a
+server whose launch ended cleanly, with no child of it still running, is kept for the next
+launch of this process with the same environment (a script or a test session that launches
+many teams pays the imports once, not once per launch); any other is closed, which ends what
+it still runs. The kept server is closed when the process exits (and ends by itself if the
+process dies: its socket reaches its end).
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import json
 import os
@@ -40,7 +49,7 @@ import threading
 import time
 from typing import IO, Any
 
-__all__ = ["GRACE_S", "ForkServer", "ForkServerError", "Forked", "start"]
+__all__ = ["GRACE_S", "ForkServer", "ForkServerError", "Forked", "acquire", "release", "start"]
 
 #: Seconds the server's children have to end after SIGTERM once the launcher has gone.
 GRACE_S = 1.5
@@ -107,6 +116,8 @@ class ForkServer:
         self._pids: list[int | str] = []  # the replies not taken yet (a pid, or an error)
         self._ended: dict[int, int] = {}  # pid → exit status (Popen's convention)
         self._gone = False  # the server's socket reached its end
+        self._spawned: set[int] = set()  # every pid it forked for this process
+        self.key: tuple[tuple[str, str], ...] = ()  # the environment it runs in (acquire)
         self._reader = threading.Thread(target=self._read, name="forkserver", daemon=True)
         self._reader.start()
 
@@ -134,7 +145,11 @@ class ForkServer:
             if "exit" in message:
                 self._ended[int(message["exit"])] = int(message["status"])
             elif "pid" in message:
-                self._pids.append(int(message["pid"]))
+                pid = int(message["pid"])
+                # A kept server lives through many launches: a pid can come round again, and
+                # an earlier child's status under it is not this one's.
+                self._ended.pop(pid, None)
+                self._pids.append(pid)
             else:
                 self._pids.append(str(message.get("error", "unknown error")))
             self._cv.notify_all()
@@ -174,7 +189,7 @@ class ForkServer:
         err_r, err_w = os.pipe()
         try:
             with self._lock:
-                request = json.dumps({"args": args}).encode() + b"\n"
+                request = json.dumps({"args": args, "cwd": os.getcwd()}).encode() + b"\n"
                 try:
                     socket.send_fds(self._sock, [request], [out_w, err_w])
                 except OSError as exc:
@@ -191,6 +206,7 @@ class ForkServer:
             os.close(out_r)
             os.close(err_r)
             raise ForkServerError(f"fork server: {reply}")
+        self._spawned.add(reply)
         stdout = open(out_r, encoding="utf-8", errors="replace")
         stderr = open(err_r, encoding="utf-8", errors="replace")
         return Forked(self, reply, args, stdout, stderr)
@@ -205,6 +221,25 @@ class ForkServer:
                     raise ForkServerError(f"fork server: {what}")
                 self._cv.wait(left)
             return self._pids.pop(0)
+
+    def alive(self) -> bool:
+        """Whether the server still runs and answers (its socket has not reached its end)."""
+        with self._cv:
+            gone = self._gone
+        return not gone and self._proc.poll() is None
+
+    def running(self, wait: float = 0.0) -> list[int]:
+        """The children it forked whose end it has not reported, after waiting up to ``wait``
+        seconds for them (a child just killed is reaped within :data:`_REAP_PERIOD_S`)."""
+        deadline = time.monotonic() + wait
+        with self._cv:
+            while True:
+                left = [pid for pid in sorted(self._spawned) if self._known(pid) is None]
+                self._spawned.intersection_update(left)  # the ended need no more looking at
+                remaining = deadline - time.monotonic()
+                if not left or remaining <= 0 or self._gone:
+                    return left
+                self._cv.wait(min(remaining, 0.05))
 
     def close(self, timeout: float = 10.0) -> None:
         """Close the socket: the server ends what it still runs and exits; wait for it."""
@@ -254,6 +289,77 @@ def start(env: dict[str, str] | None = None) -> ForkServer | None:
     finally:
         theirs.close()
     return ForkServer(proc, ours)
+
+
+# -- one kept server per environment ------------------------------------------------------------
+
+#: Seconds :func:`release` waits for a launch's last children to be reported ended.
+_RELEASE_WAIT_S = 1.0
+_pool_lock = threading.Lock()
+#: The server kept for the next launch (at most one: each holds some 150 MB), or None.
+_kept: ForkServer | None = None
+_at_exit = [False]
+
+
+def acquire(env: dict[str, str]) -> ForkServer | None:
+    """A fork server running in environment ``env``: the one kept from an earlier launch of
+    this process with the same environment if it is still alive, else a new one (:func:`start`;
+    None where none can run here). Give it back with :func:`release`."""
+    global _kept
+    key = tuple(sorted(env.items()))
+    stale = None
+    with _pool_lock:
+        if _kept is not None and _kept.key == key and _kept.alive():
+            server, _kept = _kept, None
+            return server
+        if _kept is not None and _kept.key == key:  # dead: a new one replaces it
+            stale, _kept = _kept, None
+    if stale is not None:
+        stale.close(timeout=1.0)
+    server = start(env)
+    if server is not None:
+        server.key = key
+    return server
+
+
+def release(server: ForkServer | None, reuse: bool = True) -> None:
+    """Give back a server from :func:`acquire`. It is kept for the next launch if ``reuse``
+    (the launch ended cleanly), it is alive and none of its children is still running after
+    :data:`_RELEASE_WAIT_S`; otherwise it is closed, which ends whatever it still runs. A kept
+    server replaces the one kept before (closed), and is closed at exit."""
+    global _kept
+    if server is None:
+        return
+    if not (reuse and server.alive() and not server.running(wait=_RELEASE_WAIT_S)):
+        server.close()
+        return
+    with _pool_lock:
+        old, _kept = _kept, server
+        if not _at_exit[0]:
+            _at_exit[0] = True
+            atexit.register(_close_kept)
+    if old is not None and old is not server:
+        old.close()
+
+
+def _close_kept() -> None:
+    global _kept
+    with _pool_lock:
+        server, _kept = _kept, None
+    if server is not None:
+        server.close(timeout=5.0)
+
+
+def _forget_kept() -> None:
+    """In a forked copy of this process: the kept server is the parent's (its socket too), so
+    this copy forgets it, without closing it."""
+    global _kept, _pool_lock
+    _kept = None
+    _pool_lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_kept)
 
 
 # -- the server ----------------------------------------------------------------------------------
@@ -317,14 +423,16 @@ def _serve() -> None:
                     os.close(fd)
                 _send(sock, {"error": failure or f"a request carries 2 pipes, not {len(fds)}"})
                 continue
-            args = [str(a) for a in json.loads(line)["args"]]
+            request = json.loads(line)
+            args = [str(a) for a in request["args"]]
+            cwd = str(request.get("cwd", os.getcwd()))
             sys.stdout.flush()
             sys.stderr.flush()
             ready_r, ready_w = os.pipe()
             pid = os.fork()
             if pid == 0:
                 os.close(ready_r)
-                _child(args, fds, sock, ready_w)  # never returns
+                _child(args, cwd, fds, sock, ready_w)  # never returns
             for fd in (*fds, ready_w):
                 os.close(fd)
             # The pid goes out once the child leads its own session, as Popen's does: a
@@ -372,9 +480,9 @@ def _end_children(sock: socket.socket, children: set[int]) -> None:
         time.sleep(_REAP_PERIOD_S)
 
 
-def _child(args: list[str], fds: list[int], sock: socket.socket, ready: int) -> None:
-    """In the forked child: become what ``python -m anchorcov ARGS`` would be, run it, exit.
-    Closing ``ready`` tells the server it has its own session."""
+def _child(args: list[str], cwd: str, fds: list[int], sock: socket.socket, ready: int) -> None:
+    """In the forked child: become what ``python -m anchorcov ARGS`` started in directory
+    ``cwd`` would be, run it, exit. Closing ``ready`` tells the server it has its own session."""
     code = 1
     try:
         sock.close()
@@ -383,6 +491,11 @@ def _child(args: list[str], fds: list[int], sock: socket.socket, ready: int) -> 
         os.dup2(fds[1], 2)
         for fd in (*fds, ready):
             os.close(fd)
+        try:
+            os.chdir(cwd)  # the launcher's, as a new process started there would have it
+        except OSError as exc:
+            print(f"anchorcov: cannot enter the launcher's directory: {exc}", file=sys.stderr)
+            return  # exit status 1 (the finally below)
         from .. import _entry, _jitcache
 
         _jitcache.start_parallel_runtime()  # the server left it to each child (see _preload)

@@ -200,9 +200,10 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
         t.start()
         threads.append(t)
 
+    ended = False  # the run ended cleanly: its fork server may serve the next launch
     try:
         if opts.fork_server:
-            server = forkserver.start(_environment())
+            server = forkserver.acquire(_environment())
         world = _spawn(
             [
                 "world",
@@ -289,12 +290,14 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
             summary: dict[str, Any] = json.loads(text.splitlines()[-1])
         except (IndexError, json.JSONDecodeError):
             raise RuntimeError("launch: the world printed no summary") from None
+        ended = True
     finally:
         # A second Ctrl-C or SIGTERM must not cut this short: it would leave children behind.
         with _signals.deferred() as late:
             _stop_all(procs)
-            if server is not None:
-                server.close()  # it ends any child it forked that is not in procs yet
+            # Closed unless the run ended cleanly: it ends any child it forked that is not
+            # in procs yet (a request interrupted before its reply).
+            forkserver.release(server, reuse=ended)
             for t in threads:
                 t.join(timeout=0.5)
         if opts.log_dir is not None:
