@@ -189,14 +189,18 @@ def test_a_launch_without_the_fork_server_is_the_same_run() -> None:
     assert plain["final_positions"] == forked["final_positions"]
 
 
-def test_a_second_launch_forks_from_the_kept_server_and_runs_the_same() -> None:
+def test_a_second_launch_forks_from_the_kept_server_and_runs_the_same(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """A launch that ended cleanly leaves its server for the next launch of this process with
-    the same environment: no second server's imports, the same run, no child left running."""
+    the same environment: no second server's imports, the same run, no child left running.
+    The next test's name (pytest's PYTEST_CURRENT_TEST) is not another environment."""
     opts = LaunchOptions(scenario="small", overrides=["steps=8", "robots.count=2"], robots=2,
                          timeout=LIMIT_S)  # fmt: skip
     first = launch(opts)
     kept = forkserver._kept
     assert kept is not None and kept.alive() and kept.running() == []
+    monkeypatch.setenv("PYTEST_CURRENT_TEST", "tests/test_other.py::test_next (call)")
     second = launch(opts)
     assert forkserver._kept is kept  # the same process served the second launch
     assert first["final_positions"] == second["final_positions"]
@@ -216,6 +220,33 @@ def test_another_environment_gets_its_own_server_and_the_kept_one_is_closed() ->
     assert forkserver._kept is b
     assert _gone_within(a.pid, 10.0)
     assert forkserver.acquire(env) is not b  # b's environment is another
+
+
+def test_the_per_request_variables_are_the_launchers_at_each_request(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A variable of :data:`PER_REQUEST_ENV` is left out of the kept server's environment and
+    sent with each request: the child sees the launcher's value of that moment. Here COLUMNS,
+    which the help's line width follows, stands in for pytest's PYTEST_CURRENT_TEST."""
+    monkeypatch.setattr(forkserver, "PER_REQUEST_ENV", ("COLUMNS",))
+    monkeypatch.setenv("COLUMNS", "60")
+    server = forkserver.acquire(_environment())
+    assert server is not None
+    forkserver.release(server)
+    monkeypatch.setenv("COLUMNS", "140")
+    assert forkserver.acquire(_environment()) is server
+    try:
+        helps = []
+        for columns in ("60", "140"):
+            monkeypatch.setenv("COLUMNS", columns)
+            child = server.spawn(["run", "--help"])
+            out = child.stdout.read()
+            assert child.wait(timeout=LIMIT_S) == 0
+            assert out == _plain("run", "--help").stdout
+            helps.append(out)
+        assert helps[0] != helps[1]  # the width did reach the child
+    finally:
+        forkserver.release(server)
 
 
 def test_a_server_with_a_child_still_running_is_closed_not_kept() -> None:

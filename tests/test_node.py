@@ -924,8 +924,12 @@ def test_fleet_survivors_recover_a_killed_robots_area(tmp_path: Path) -> None:
         )
     )  # fmt: skip
     assert got["survivors"] == [0, 1, 2] and len(got["final_positions"]) == 3
-    assert got["final_cost"] <= 1.03 * got["optimal_cost"]
-    assert got["final_centroid_distance"] <= 0.10
+    # What a miss needs to be understood (a run of wall-clock time): each node's ticks, its
+    # neighbours at the end, its status and commands.
+    state = [{k: n.get(k) for k in ("ticks", "neighbours", "status", "commands", "zero_commands")}
+             for n in got["nodes"]]  # fmt: skip
+    assert got["final_cost"] <= 1.03 * got["optimal_cost"], (got["final_cost"], state)
+    assert got["final_centroid_distance"] <= 0.10, (got["final_centroid_distance"], state)
     dead = got["nodes"][3]
     assert dead["status"] == "stale odometry: zero velocity"
     assert dead["zero_commands"] > 0 and dead["commands"] < got["nodes"][0]["commands"]

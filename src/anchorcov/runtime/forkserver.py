@@ -24,7 +24,7 @@ Where no fork server can start (no ``os.fork`` or Unix sockets, the server faile
 :func:`start` returns None and the launcher starts plain processes, as before. The server is
 started with the launcher's environment at that moment, so a child sees the environment a
 plain process would have; each request carries the launcher's working directory, which the
-child enters.
+child enters, and the few variables that change from call to call (:data:`PER_REQUEST_ENV`).
 
 A launch takes its server with :func:`acquire` and gives it back with :func:`release`: a
 server whose launch ended cleanly, with no child of it still running, is kept for the next
@@ -59,6 +59,11 @@ _SPAWN_TIMEOUT_S = 120.0
 #: How often the server looks for children that ended (seconds between ``waitpid`` polls).
 _REAP_PERIOD_S = 0.02
 _MAX_MESSAGE = 1 << 16
+#: Environment variables each request carries, which the child sets (or unsets) itself,
+#: rather than being part of the environment a server is started and kept for: pytest sets
+#: PYTEST_CURRENT_TEST to the running test's name, anew for every test of a session, and no
+#: import reads it; a server keyed on it would serve one test only.
+PER_REQUEST_ENV = ("PYTEST_CURRENT_TEST",)
 
 
 class ForkServerError(RuntimeError):
@@ -189,7 +194,9 @@ class ForkServer:
         err_r, err_w = os.pipe()
         try:
             with self._lock:
-                request = json.dumps({"args": args, "cwd": os.getcwd()}).encode() + b"\n"
+                own = {k: os.environ.get(k) for k in PER_REQUEST_ENV}
+                request = json.dumps({"args": args, "cwd": os.getcwd(), "env": own}).encode()
+                request += b"\n"
                 try:
                     socket.send_fds(self._sock, [request], [out_w, err_w])
                 except OSError as exc:
@@ -291,12 +298,13 @@ def start(env: dict[str, str] | None = None) -> ForkServer | None:
     return ForkServer(proc, ours)
 
 
-# -- one kept server per environment ------------------------------------------------------------
+# -- the server kept for the next launch ---------------------------------------------------------
 
 #: Seconds :func:`release` waits for a launch's last children to be reported ended.
 _RELEASE_WAIT_S = 1.0
 _pool_lock = threading.Lock()
-#: The server kept for the next launch (at most one: each holds some 150 MB), or None.
+#: The server kept for the next launch, or None: at most one (each holds its imports in
+#: memory), for the environment of the last launch that ended cleanly.
 _kept: ForkServer | None = None
 _at_exit = [False]
 
@@ -306,7 +314,7 @@ def acquire(env: dict[str, str]) -> ForkServer | None:
     this process with the same environment if it is still alive, else a new one (:func:`start`;
     None where none can run here). Give it back with :func:`release`."""
     global _kept
-    key = tuple(sorted(env.items()))
+    key = tuple(sorted((k, v) for k, v in env.items() if k not in PER_REQUEST_ENV))
     stale = None
     with _pool_lock:
         if _kept is not None and _kept.key == key and _kept.alive():
@@ -426,13 +434,14 @@ def _serve() -> None:
             request = json.loads(line)
             args = [str(a) for a in request["args"]]
             cwd = str(request.get("cwd", os.getcwd()))
+            own = {str(k): v for k, v in dict(request.get("env", {})).items()}
             sys.stdout.flush()
             sys.stderr.flush()
             ready_r, ready_w = os.pipe()
             pid = os.fork()
             if pid == 0:
                 os.close(ready_r)
-                _child(args, cwd, fds, sock, ready_w)  # never returns
+                _child(args, cwd, own, fds, sock, ready_w)  # never returns
             for fd in (*fds, ready_w):
                 os.close(fd)
             # The pid goes out once the child leads its own session, as Popen's does: a
@@ -480,9 +489,17 @@ def _end_children(sock: socket.socket, children: set[int]) -> None:
         time.sleep(_REAP_PERIOD_S)
 
 
-def _child(args: list[str], cwd: str, fds: list[int], sock: socket.socket, ready: int) -> None:
+def _child(
+    args: list[str],
+    cwd: str,
+    own: dict[str, str | None],
+    fds: list[int],
+    sock: socket.socket,
+    ready: int,
+) -> None:
     """In the forked child: become what ``python -m anchorcov ARGS`` started in directory
-    ``cwd`` would be, run it, exit. Closing ``ready`` tells the server it has its own session."""
+    ``cwd`` would be (with the :data:`PER_REQUEST_ENV` variables ``own``: a value, or None
+    for unset), run it, exit. Closing ``ready`` tells the server it has its own session."""
     code = 1
     try:
         sock.close()
@@ -491,6 +508,11 @@ def _child(args: list[str], cwd: str, fds: list[int], sock: socket.socket, ready
         os.dup2(fds[1], 2)
         for fd in (*fds, ready):
             os.close(fd)
+        for name, value in own.items():  # the launcher's, at its request
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = str(value)
         try:
             os.chdir(cwd)  # the launcher's, as a new process started there would have it
         except OSError as exc:
