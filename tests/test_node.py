@@ -902,7 +902,12 @@ def test_fleet_survivors_recover_a_killed_robots_area(tmp_path: Path) -> None:
     within 3 % of the three-robot optimum H* and each is within 10 cm of its cell's centroid.
     The bounds can fail: three of the four robots of the four-robot optimum, which is where a
     team that still partitioned against the dead robot would stay, cost about 26 % more and
-    stand 0.48 m from their centroids (computed here)."""
+    stand 0.48 m from their centroids (computed here).
+
+    The fleet runs 15 s of wall clock: with 10 s about one run in six ended with the survivors
+    still on their way (cost 1.04–1.10 H*, up to 0.19 m from the centroids; Lloyd's iteration
+    from those final positions reaches H* itself, so they were heading for it, not for another
+    fixed point); 7 runs of 15 s ended within 1.006 H* and 0.03 m."""
     from anchorcov.experiments import load_scenario
     from anchorcov.experiments.runner import build_density, reference_boundary, trial_start
     from anchorcov.geometry import Square
@@ -919,7 +924,7 @@ def test_fleet_survivors_recover_a_killed_robots_area(tmp_path: Path) -> None:
     ]
     got = fleet(
         FleetOptions(
-            scenario="small", overrides=overrides, seed=0, key_file=str(key), duration=10.0,
+            scenario="small", overrides=overrides, seed=0, key_file=str(key), duration=15.0,
             kill_driver=[(3, 1.0)],
         )
     )  # fmt: skip
