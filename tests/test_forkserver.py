@@ -219,7 +219,9 @@ def test_another_environment_gets_its_own_server_and_the_kept_one_is_closed() ->
     forkserver.release(b)  # b replaces a, which is closed
     assert forkserver._kept is b
     assert _gone_within(a.pid, 10.0)
-    assert forkserver.acquire(env) is not b  # b's environment is another
+    c = forkserver.acquire(env)
+    assert c is not None and c is not b  # b's environment is another
+    forkserver.release(c)
 
 
 def test_the_per_request_variables_are_the_launchers_at_each_request(
