@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -675,3 +676,33 @@ def test_the_safety_case_times_the_filter_itself_and_gives_it_a_slope() -> None:
     ]
     (slope,) = slopes(fake)
     assert slope["case"] == "safety-filter" and slope["slope"] == pytest.approx(1.0)
+
+
+def test_the_report_carries_the_machines_speed_before_and_after(
+    monkeypatch, tmp_path: Path, cli_here
+) -> None:
+    """A shared VM's speed moves within minutes: the bench times a fixed loop before and after
+    its cases, writes both in the report and prints them in the table's title."""
+    calls = iter([0.31, 0.47])
+    monkeypatch.setattr(bench, "speed_reference", lambda repeats=3: next(calls))
+    monkeypatch.setattr(bench, "_timed_child", lambda args, env, timeout=0.0: (1.0, 1, "boom\n"))
+    done = cli_here("bench", "--quick", "--only", "first-run", "--out", str(tmp_path / "b"))
+    assert done.returncode == 1  # the faked child failed: an error record, exit 1
+    report = json.loads((tmp_path / "b" / "bench.json").read_text())
+    assert report["machine"]["speed_reference_s"] == [0.31, 0.47]
+    assert "speed reference 0.31 → 0.47 s" in " ".join(done.stdout.split())
+
+
+def test_the_speed_reference_is_the_best_of_its_repeats(monkeypatch) -> None:
+    monkeypatch.setattr(bench, "SPEED_REFERENCE_N", 1000)
+    one = bench.speed_reference(1)
+    assert 0.0 < one < 1.0 and math.isfinite(one)
+    ticks = iter([0.0, 5.0, 10.0, 12.0, 20.0, 27.0])  # loops of 5, 2 and 7 s
+
+    class Clock:
+        @staticmethod
+        def perf_counter() -> float:
+            return next(ticks)
+
+    monkeypatch.setattr(bench, "time", Clock)
+    assert bench.speed_reference(3) == 2.0

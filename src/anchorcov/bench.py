@@ -1153,6 +1153,23 @@ def bench_under_load(runs: int, budget_s: float = 0.0, busy: int | None = None) 
 # -- the report ------------------------------------------------------------------------------
 
 
+#: The speed reference's loop: ``sum(i * i for i in range(...))`` in the interpreter.
+SPEED_REFERENCE_N = 5_000_000
+
+
+def speed_reference(repeats: int = 3) -> float:
+    """Seconds for a fixed pure-Python loop (:data:`SPEED_REFERENCE_N` squares summed), the
+    best of ``repeats``: how fast this machine is *now*. A shared VM's speed moves by half
+    within minutes (the 2-core VM: 0.30 s fast, 0.45–0.50 s slow), so a bench's figures carry
+    it, taken before and after, and figures are compared only where it agrees."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sum(i * i for i in range(SPEED_REFERENCE_N))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def machine_info() -> dict[str, Any]:
     """Where the numbers were measured."""
     cpu = platform.processor() or platform.machine()
@@ -1229,7 +1246,9 @@ class BenchPlan:
 
 
 def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None) -> dict:
-    """Run the planned cases; returns ``{"machine": …, "cases": […], "slopes": […]}``."""
+    """Run the planned cases; returns ``{"machine": …, "cases": […], "slopes": […]}``; the
+    machine's ``speed_reference_s`` is :func:`speed_reference` before and after the cases."""
+    before = speed_reference()
     cases: list[dict] = []
     for case in plan.cases:
         progress(case)
@@ -1265,7 +1284,8 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += _or_error(case, bench_compile_all)
         else:
             raise ValueError(f"bench: unknown case {case!r}; allowed: {', '.join(CASES)}")
-    return {"machine": machine_info(), "cases": cases, "slopes": slopes(cases)}
+    machine = machine_info() | {"speed_reference_s": [before, speed_reference()]}
+    return {"machine": machine, "cases": cases, "slopes": slopes(cases)}
 
 
 def _or_error(case: str, bench: Callable[[], list[dict]]) -> list[dict]:

@@ -863,9 +863,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     m = report["machine"]
+    speed = " → ".join(f"{x:.2f}" for x in m.get("speed_reference_s", []))
     table = Table(
         title=f"anchorcov bench · {m['cores']} cores · {m['cpu']} · Python {m['python']} · "
         f"numpy {m['packages']['numpy']} · numba {m['packages']['numba']}"
+        + (f" · speed reference {speed} s" if speed else ""),
+        caption=(
+            "speed reference: a fixed Python loop's best of 3, before → after (lower is "
+            "faster); compare figures only where it agrees"
+        )
+        if speed
+        else None,
     )
     for title in ("case", "N", "density", "median", "min", "max", "runs", "target"):
         table.add_column(title, justify="left" if title in ("case", "density") else "right")
