@@ -44,6 +44,16 @@ from anchorcov.bench import (
 )
 from anchorcov.cli import main
 
+#: The real speed reference, for the test that times it (the others get a constant).
+_speed_reference = bench.speed_reference
+
+
+@pytest.fixture(autouse=True)
+def _constant_speed_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bench times its speed reference's loop before and after the cases (about 2 s of
+    CPU); the tests of the bench's logic get a constant instead."""
+    monkeypatch.setattr(bench, "speed_reference", lambda repeats=3: 0.5)
+
 
 def _report() -> dict:
     cases = [
@@ -695,7 +705,7 @@ def test_the_report_carries_the_machines_speed_before_and_after(
 
 def test_the_speed_reference_is_the_best_of_its_repeats(monkeypatch) -> None:
     monkeypatch.setattr(bench, "SPEED_REFERENCE_N", 1000)
-    one = bench.speed_reference(1)
+    one = _speed_reference(1)
     assert 0.0 < one < 1.0 and math.isfinite(one)
     ticks = iter([0.0, 5.0, 10.0, 12.0, 20.0, 27.0])  # loops of 5, 2 and 7 s
 
@@ -705,4 +715,4 @@ def test_the_speed_reference_is_the_best_of_its_repeats(monkeypatch) -> None:
             return next(ticks)
 
     monkeypatch.setattr(bench, "time", Clock)
-    assert bench.speed_reference(3) == 2.0
+    assert _speed_reference(3) == 2.0
