@@ -19,7 +19,7 @@ from numba import njit
 
 from ..geometry.gaussian import mixture_centroid_moments_into
 from ..geometry.moments import centroids_packed
-from ..geometry.polygon import FloatArray, IntArray, _moments_about
+from ..geometry.polygon import FloatArray, IntArray, _copy_rows, _moments_about
 from ..geometry.se2 import wrap_scalar
 from ..geometry.voronoi import cells_with_views, snap_points
 from .law import lloyd_command
@@ -174,16 +174,6 @@ def team_commands(
 
 
 @njit(cache=True)
-def _copy_points(src: FloatArray, dst: FloatArray) -> None:
-    """``dst[:] = src`` for ``(N, 2)`` arrays of equal shape, element by element: a slice
-    assignment compiles numba's shape-mismatch error formatting (about a second of a first
-    run; issue 15)."""
-    for i in range(src.shape[0]):
-        dst[i, 0] = src[i, 0]
-        dst[i, 1] = src[i, 1]
-
-
-@njit(cache=True)
 def centroids_and_commands(
     flat: FloatArray,
     offsets: IntArray,
@@ -214,7 +204,7 @@ def centroids_and_commands(
         world_flat, about = own_to_world(own_flat, offsets, own_from_world, odometry[:, :2])
         mixture_centroid_moments_into(world_flat, offsets, about, table, mass, first, spans)
         world_c = centroids_packed(world_flat, offsets, about, mass, first)
-        _copy_points(world_to_own(world_c, own_from_world), centroid)
+        _copy_rows(centroid, 0, world_to_own(world_c, own_from_world), 0, centroid.shape[0])
     else:
         for i in range(n):
             a, fx, fy, _ = _moments_about(
@@ -225,7 +215,8 @@ def centroids_and_commands(
             first[i, 1] = fy
         rel = centroids_packed(flat, offsets, offset, mass, first)
         # Back to each robot's own frame, one point per robot.
-        _copy_points(to_own_frames(rel, np.arange(n + 1), anchor, delta), centroid)
+        own = to_own_frames(rel, np.arange(n + 1), anchor, delta)
+        _copy_rows(centroid, 0, own, 0, centroid.shape[0])
     team_commands(
         law, centroid, offsets, half, boundary, anchor, delta, odometry, converged, commands
     )

@@ -135,6 +135,17 @@ def uniform_moments_packed(
 
 
 @njit(cache=True)
+def _copy_rows(dst: FloatArray, d0: int, src: FloatArray, s0: int, m: int) -> None:
+    """``dst[d0 : d0 + m] = src[s0 : s0 + m]`` for ``(·, 2)`` arrays, as a loop: numba's slice
+    assignment from an array compiles a shape-mismatch error message (string formatting of
+    both shapes, about 1–5 s of CPU in every kernel that has one; issue 15), and the kernels'
+    sizes are right by construction."""
+    for v in range(m):
+        dst[d0 + v, 0] = src[s0 + v, 0]
+        dst[d0 + v, 1] = src[s0 + v, 1]
+
+
+@njit(cache=True)
 def clip_into(src: FloatArray, k: int, nx: float, ny: float, h: float, dst: FloatArray) -> int:
     """Sutherland–Hodgman: clip the convex polygon ``src[:k]`` by ``n·q ≤ h`` into ``dst``.
 

@@ -60,7 +60,7 @@ from numpy.typing import ArrayLike
 
 from ._checks import check_reach, integer, points_array
 from ._parallel import spans_for
-from .polygon import FloatArray, IntArray, clip_into, unpack
+from .polygon import FloatArray, IntArray, _copy_rows, clip_into, unpack
 from .regions import ConvexPolygon
 
 __all__ = [
@@ -557,17 +557,6 @@ def _walk_queries(
 
 
 # -- batched kernels -----------------------------------------------------------------------------
-@njit(cache=True)
-def _copy_rows(dst: FloatArray, d0: int, src: FloatArray, s0: int, m: int) -> None:
-    """``dst[d0 : d0 + m] = src[s0 : s0 + m]`` for ``(·, 2)`` arrays, as a loop: numba's slice
-    assignment from an array compiles a shape-mismatch error message (string formatting of
-    both shapes, ~5 s of CPU in every kernel that has one), and these sizes are right by
-    construction."""
-    for v in range(m):
-        dst[d0 + v, 0] = src[s0 + v, 0]
-        dst[d0 + v, 1] = src[s0 + v, 1]
-
-
 @njit(cache=True)
 def _cells_all_pairs(
     points: FloatArray, region: FloatArray, indices: IntArray
