@@ -306,7 +306,6 @@ _pool_lock = threading.Lock()
 #: The server kept for the next launch, or None: at most one (each holds its imports in
 #: memory), for the environment of the last launch that ended cleanly.
 _kept: ForkServer | None = None
-_at_exit = [False]
 
 
 def acquire(env: dict[str, str]) -> ForkServer | None:
@@ -343,9 +342,6 @@ def release(server: ForkServer | None, reuse: bool = True) -> None:
         return
     with _pool_lock:
         old, _kept = _kept, server
-        if not _at_exit[0]:
-            _at_exit[0] = True
-            atexit.register(_close_kept)
     if old is not None and old is not server:
         old.close()
 
@@ -366,6 +362,7 @@ def _forget_kept() -> None:
     _pool_lock = threading.Lock()
 
 
+atexit.register(_close_kept)  # nothing to do unless a server is kept
 if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_kept)
 
