@@ -835,14 +835,22 @@ def test_forged_gossip_changes_nothing_and_a_heard_position_ages() -> None:
         report = json.loads(node.summary())
         assert (report["replayed"], report["duplicates"], report["rejected_total"]) == (1, 1, 4)
         assert report["neighbours"] == [1]
-        _wait(
-            lambda: bool(d.of("coverage/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")),
-            5.0, "diagnostics",
-        )  # fmt: skip
-        data = d.of("coverage/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")[-1][0]
-        (status,) = rosmsg.decode(data, "diagnostic_msgs/msg/DiagnosticArray").status
-        values = {kv.key: kv.value for kv in status.values}
-        assert (values["rejected"], values["replayed"], values["duplicates"]) == ("4", "1", "1")
+
+        # Diagnostics published before the forged messages (all counts 0) may still be the last
+        # sample received when this tick's are on their way: wait for this tick's, and say what
+        # arrived on a miss.
+        def diagnosed() -> list[tuple[str, str, str]]:
+            seen = []
+            for data, _, _ in d.of("coverage/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"):
+                (status,) = rosmsg.decode(data, "diagnostic_msgs/msg/DiagnosticArray").status
+                values = {kv.key: kv.value for kv in status.values}
+                seen.append((values["rejected"], values["replayed"], values["duplicates"]))
+            return seen
+
+        deadline = time.monotonic() + 5.0
+        while ("4", "1", "1") not in diagnosed():
+            assert time.monotonic() < deadline, f"(rejected, replayed, duplicates): {diagnosed()}"
+            time.sleep(0.05)
         assert counts.unlocked == []
         assert counts["ticks"] == counts["commands"] + counts["zero_commands"]
     finally:
