@@ -12,6 +12,7 @@ import sys
 import time
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -266,8 +267,8 @@ def test_a_launch_that_fails_closes_its_server(monkeypatch: pytest.MonkeyPatch) 
     used: list[forkserver.ForkServer] = []
     acquire = forkserver.acquire
 
-    def spy(env: dict[str, str]) -> forkserver.ForkServer | None:
-        server = acquire(env)
+    def spy(env: dict[str, str], warm: Any = None) -> forkserver.ForkServer | None:
+        server = acquire(env, warm)
         if server is not None:
             used.append(server)
         return server
@@ -376,3 +377,87 @@ def test_numbas_threads_start_in_each_forked_child_not_in_the_server() -> None:
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["0"], (done.stdout, done.stderr[-2000:])
+
+
+def _cache_loads(log_dir: Path) -> dict[str, int]:
+    """Kernels each child of a launch loaded from numba's cache: ``NUMBA_DEBUG_CACHE`` prints
+    a line for each to the child's standard output, which the launch's log directory keeps."""
+    return {f.stem: f.read_text().count("data loaded") for f in sorted(log_dir.glob("*.out"))}
+
+
+def test_a_warmed_server_forks_a_world_and_robots_that_load_no_kernel(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Before its first fork a launch has its server run the scenario (``ForkServer.warm``):
+    the world and every robot find the kernels they call in the server's memory and load none
+    from the cache. Without the warm, each loads its own. (Each launch has an environment of
+    its own, so neither takes a server kept by an earlier test.)"""
+    monkeypatch.setenv("NUMBA_DEBUG_CACHE", "1")
+    opts = {"scenario": "small", "overrides": ["steps=2", "robots.count=2"], "robots": 2,
+            "timeout": LIMIT_S}  # fmt: skip
+    monkeypatch.setenv("ANCHORCOV_TEST_ENVIRONMENT", "warmed")
+    launch(LaunchOptions(**opts, log_dir=str(tmp_path / "warmed")))
+    assert _cache_loads(tmp_path / "warmed") == {"robot0": 0, "robot1": 0, "world": 0}
+
+    monkeypatch.setattr(forkserver.ForkServer, "warm", lambda self, *run: None)
+    monkeypatch.setenv("ANCHORCOV_TEST_ENVIRONMENT", "not warmed")
+    launch(LaunchOptions(**opts, log_dir=str(tmp_path / "cold")))
+    cold = _cache_loads(tmp_path / "cold")
+    assert sorted(cold) == ["robot0", "robot1", "world"] and min(cold.values()) > 0, cold
+
+
+def test_a_warm_the_server_cannot_run_leaves_it_forking(server: forkserver.ForkServer) -> None:
+    """A scenario the warm cannot load is the children's to report: the server answers the
+    warm and forks as before."""
+    server.warm("no-such-scenario", [], "aoc")
+    child = server.spawn(["--version"])
+    assert child.wait(timeout=LIMIT_S) == 0
+    assert child.stdout.read().startswith("anchorcov ")
+    child.stdout.close()
+    child.stderr.close()
+
+
+def test_a_failed_warm_gives_no_server_and_the_launch_plain_processes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A server that is gone when warmed raises ``ForkServerError``; ``acquire`` then closes
+    the server it would have given and gives None (the launch starts new interpreters)."""
+    started = forkserver.start(_environment())
+    assert started is not None
+    os.kill(started.pid, signal.SIGKILL)
+    with pytest.raises(forkserver.ForkServerError, match=r"fork server: (exited|gone)"):
+        started.warm("small", [], "aoc")
+    started.close()
+
+    closed: list[forkserver.ForkServer] = []
+
+    def gone(self: forkserver.ForkServer, *run: Any) -> None:
+        closed.append(self)
+        raise forkserver.ForkServerError("fork server: exited")
+
+    monkeypatch.setattr(forkserver.ForkServer, "warm", gone)
+    env = dict(_environment(), ANCHORCOV_TEST_ENVIRONMENT="failed warm")
+    assert forkserver.acquire(env, ("small", [], "aoc")) is None
+    (server,) = closed
+    assert _gone_within(server.pid, 10.0) and forkserver._kept is not server
+
+
+def test_a_warm_that_started_numbas_threads_says_so() -> None:
+    """The server must not fork once numba's threading layer runs in it (the threads would not
+    be in the children): ``_warm`` says so, which the server then answers every request with.
+    A small team's warm starts no thread (the server's own case: no failure)."""
+    code = (
+        "import os, sys\n"
+        "from anchorcov import _jitcache\n"
+        "from anchorcov.runtime import forkserver\n"
+        "_jitcache.start_threads_after_fork()\n"
+        "spec = {'scenario': 'small', 'overrides': [], 'method': 'aoc', 'cwd': os.getcwd()}\n"
+        "print(forkserver._warm(spec))\n"
+        "_jitcache.start_parallel_runtime()\n"
+        "print(forkserver._warm(spec))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=_environment(),
+        timeout=LIMIT_S, check=True,
+    ).stdout.splitlines()  # fmt: skip
+    assert out == ["None", "numba's threads started in the fork server, which cannot fork them"]

@@ -199,7 +199,8 @@ def fleet(opts: FleetOptions, log: Any = lambda _: None) -> dict[str, Any]:
     ended = False  # the fleet ran its time: its fork server may serve the next one
     try:
         if opts.fork_server:
-            server = forkserver.acquire(_environment())
+            run = (opts.scenario, list(opts.overrides), opts.method)  # what it warms
+            server = forkserver.acquire(_environment(), run)
         for i in range(n):
             ros = opts.ros_args
             start(f"driver{i}", ["sim-robot", *common, *ros, "--id", str(i)])

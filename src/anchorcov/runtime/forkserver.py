@@ -26,6 +26,13 @@ started with the launcher's environment at that moment, so a child sees the envi
 plain process would have; each request carries the launcher's working directory, which the
 child enters, and the few variables that change from call to call (:data:`PER_REQUEST_ENV`).
 
+Before the first fork, a launch has the server run its scenario for two steps
+(:meth:`ForkServer.warm`, :func:`_warm`): the kernels a world and a robot call are then loaded
+from numba's cache, or on an empty cache compiled, once, in the server, and every child finds
+them in memory. Measured on the 2-core VM: a robot's first steps took 0.35 s of CPU loading its
+kernels, 0.011 s forked from a warmed server; on an empty cache a world and four robots compiled
+the same kernels five times over, at once.
+
 A launch takes its server with :func:`acquire` and gives it back with :func:`release`: a
 server whose launch ended cleanly, with no child of it still running, is kept for the next
 launch of this process with the same environment (a script or a test session that launches
@@ -49,13 +56,29 @@ import threading
 import time
 from typing import IO, Any
 
-__all__ = ["GRACE_S", "ForkServer", "ForkServerError", "Forked", "acquire", "release", "start"]
+__all__ = [
+    "GRACE_S",
+    "WARM_MAX_ROBOTS",
+    "ForkServer",
+    "ForkServerError",
+    "Forked",
+    "acquire",
+    "release",
+    "start",
+]
 
 #: Seconds the server's children have to end after SIGTERM once the launcher has gone.
 GRACE_S = 1.5
 #: Seconds :meth:`ForkServer.spawn` waits for the server to fork (it imports first: a few
 #: seconds on a loaded machine).
 _SPAWN_TIMEOUT_S = 120.0
+#: Seconds :meth:`ForkServer.warm` waits for the server's warm run: on an empty kernel cache it
+#: compiles what the launch's processes would have compiled (a minute or two on a loaded
+#: 2-core machine).
+_WARM_TIMEOUT_S = 600.0
+#: The largest team the server warms for: its run takes two steps and the cost's best CVT, both
+#: growing with the team; a larger team's children each load their own kernels, as before.
+WARM_MAX_ROBOTS = 64
 #: How often the server looks for children that ended (seconds between ``waitpid`` polls).
 _REAP_PERIOD_S = 0.02
 _MAX_MESSAGE = 1 << 16
@@ -122,6 +145,7 @@ class ForkServer:
         self._ended: dict[int, int] = {}  # pid → exit status (Popen's convention)
         self._gone = False  # the server's socket reached its end
         self._spawned: set[int] = set()  # every pid it forked for this process
+        self._warmed: list[str | None] = []  # the warm replies not taken yet
         self.key: tuple[tuple[str, str], ...] = ()  # the environment it runs in (acquire)
         self._reader = threading.Thread(target=self._read, name="forkserver", daemon=True)
         self._reader.start()
@@ -149,6 +173,8 @@ class ForkServer:
         with self._cv:
             if "exit" in message:
                 self._ended[int(message["exit"])] = int(message["status"])
+            elif "warmed" in message:
+                self._warmed.append(message.get("failure"))
             elif "pid" in message:
                 pid = int(message["pid"])
                 # A kept server lives through many launches: a pid can come round again, and
@@ -186,6 +212,30 @@ class ForkServer:
                 self._cv.wait(0.05 if self._gone else left)
 
     # -- the launcher's calls --------------------------------------------------------------
+
+    def warm(self, scenario: str, overrides: list[str], method: str) -> None:
+        """Have the server run scenario ``scenario`` (with ``overrides``) by ``method`` for two
+        steps before it forks anything (:func:`_warm`), and wait for it: the kernels the
+        launch's world and robots call are then in the server's memory, and in every child it
+        forks. A scenario the warm cannot load is left to the children, which say what is
+        wrong. Raises :class:`ForkServerError` if the server is gone or has not finished within
+        :data:`_WARM_TIMEOUT_S` (it then must not be used: a request sent now would be answered
+        after the warm)."""
+        spec = {"scenario": scenario, "overrides": overrides, "method": method, "cwd": os.getcwd()}
+        with self._lock:
+            try:
+                self._sock.sendall(json.dumps({"warm": spec}).encode() + b"\n")
+            except OSError as exc:
+                raise ForkServerError(f"fork server: gone ({exc})") from None
+            deadline = time.monotonic() + _WARM_TIMEOUT_S
+            with self._cv:
+                while not self._warmed:
+                    left = deadline - time.monotonic()
+                    if self._gone or left <= 0:
+                        what = "exited" if self._gone else f"not warm in {_WARM_TIMEOUT_S:g} s"
+                        raise ForkServerError(f"fork server: {what}")
+                    self._cv.wait(left)
+                self._warmed.pop(0)
 
     def spawn(self, args: list[str]) -> Forked:
         """``anchorcov ARGS`` in a new process forked by the server, its standard output and
@@ -308,10 +358,25 @@ _pool_lock = threading.Lock()
 _kept: ForkServer | None = None
 
 
-def acquire(env: dict[str, str]) -> ForkServer | None:
+def acquire(
+    env: dict[str, str], warm: tuple[str, list[str], str] | None = None
+) -> ForkServer | None:
     """A fork server running in environment ``env``: the one kept from an earlier launch of
     this process with the same environment if it is still alive, else a new one (:func:`start`;
-    None where none can run here). Give it back with :func:`release`."""
+    None where none can run here). With ``warm`` (scenario, overrides, method), warmed for
+    that run (:meth:`ForkServer.warm`); a server whose warm failed is closed, and None
+    returned. Give it back with :func:`release`."""
+    server = _acquire(env)
+    if server is not None and warm is not None:
+        try:
+            server.warm(*warm)
+        except ForkServerError:
+            server.close(timeout=1.0)
+            return None
+    return server
+
+
+def _acquire(env: dict[str, str]) -> ForkServer | None:
     global _kept
     key = tuple(sorted((k, v) for k, v in env.items() if k not in PER_REQUEST_ENV))
     stale = None
@@ -393,6 +458,37 @@ def _preload() -> None:
     cpu_target.target_context.refresh()
 
 
+def _warm(spec: dict[str, Any]) -> str | None:
+    """In the server, for :meth:`ForkServer.warm`: the scenario cut as ``anchorcov warm`` cuts
+    it (two steps, one trial), run along the per-agent path, whose kernels are a robot's
+    (:class:`~anchorcov.agent.agent.CoverageAgent`) and whose engine, truth and cost are the
+    world's; a team above :data:`WARM_MAX_ROBOTS` is not run. Anything that fails is left to
+    the children (they load the scenario themselves and report it). Returns None, or the
+    failure that must stop every later fork: numba's threading layer started here (its
+    threads would not survive a fork); a small team's kernels run no threads
+    (:mod:`anchorcov.geometry._parallel`), so this is a guard, not a path."""
+    import warnings
+
+    with contextlib.suppress(Exception):
+        os.chdir(str(spec["cwd"]))  # a relative scenario path is the launcher's
+        from ..experiments.config import load_scenario
+        from ..experiments.runner import simulate
+        from ..warm import CUT
+
+        s = load_scenario(str(spec["scenario"]), [*map(str, spec["overrides"]), *CUT])
+        if s.robots.count <= WARM_MAX_ROBOTS:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the server's stderr is the launcher's
+                simulate(s, str(spec["method"]), s.seed, batched=False)
+    import numba
+
+    try:
+        numba.threading_layer()
+    except ValueError:  # not started: forking stays safe
+        return None
+    return "numba's threads started in the fork server, which cannot fork them"
+
+
 def _serve() -> None:
     """The server's loop: fork a child per request, report each pid and each exit status."""
     sock = socket.socket(fileno=int(sys.argv[1]))
@@ -423,12 +519,19 @@ def _serve() -> None:
                 _send(sock, {"error": "a request arrived in parts"})
                 continue
             line, _, pending = pending.partition(b"\n")
+            request = json.loads(line)
+            if "warm" in request:
+                for fd in fds:
+                    os.close(fd)
+                if failure is None:
+                    failure = _warm(request["warm"])
+                _send(sock, {"warmed": True, "failure": failure})
+                continue
             if failure is not None or len(fds) != 2:
                 for fd in fds:
                     os.close(fd)
                 _send(sock, {"error": failure or f"a request carries 2 pipes, not {len(fds)}"})
                 continue
-            request = json.loads(line)
             args = [str(a) for a in request["args"]]
             cwd = str(request.get("cwd", os.getcwd()))
             own = {str(k): v for k, v in dict(request.get("env", {})).items()}

@@ -203,7 +203,8 @@ def launch(opts: LaunchOptions, log: Any = lambda _: None) -> dict[str, Any]:
     ended = False  # the run ended cleanly: its fork server may serve the next launch
     try:
         if opts.fork_server:
-            server = forkserver.acquire(_environment())
+            run = (opts.scenario, list(opts.overrides), opts.method)  # what it warms
+            server = forkserver.acquire(_environment(), run)
         world = _spawn(
             [
                 "world",

@@ -90,22 +90,39 @@ def optimal_cost(
     return best_cost, best_p, converged
 
 
+#: Robots from which :func:`separation` searches a k-d tree rather than measuring all
+#: ``N(N − 1)/2`` pairs (below it, the pairs take microseconds).
+_TREE_FROM = 64
+
+
 def separation(positions: FloatArray, radius: float) -> tuple[float, IntArray]:
     """``min_{i<j} ‖p_i − p_j‖`` (``inf`` for fewer than two robots) and the pairs in contact,
     ``‖p_i − p_j‖ < 2·radius``, as a ``(K, 2)`` array of ``(i, j)``, ``i < j``, sorted.
 
-    A k-d tree keeps it O(N log N) for a spread-out team (N = 1000 robots: about a millisecond):
-    the smallest distance is the smallest nearest-neighbour distance, and the pairs are looked
-    for only when it is below ``2·radius``. Distances are ``hypot`` of the coordinate
-    differences, the same formula for the minimum and the contact test, so a state has a pair in
-    contact exactly when its minimum is below ``2·radius``.
+    A team below :data:`_TREE_FROM` robots has every pair measured; a larger one a k-d tree,
+    O(N log N) for a spread-out team (N = 1000 robots: about a millisecond): the smallest
+    distance is the smallest nearest-neighbour distance, and the pairs are looked for only when
+    it is below ``2·radius``. Distances are ``hypot`` of the coordinate differences, the same
+    formula for the minimum and the contact test, so a state has a pair in contact exactly when
+    its minimum is below ``2·radius``.
     """
     p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
     none = np.zeros((0, 2), dtype=np.int64)
-    if p.shape[0] < 2:
+    n = p.shape[0]
+    if n < 2:
         return math.inf, none
-    # Imported here, not with the module: a robot process imports the engine for its types
-    # and never measures truth; SciPy's spatial package is a fifth of a second to import.
+    reach = 2.0 * float(radius)
+    if n < _TREE_FROM:
+        i, j = np.triu_indices(n, k=1)  # (i, j), i < j, in the order the result is sorted by
+        gap = p[i] - p[j]
+        d = np.hypot(gap[:, 0], gap[:, 1])
+        closest = float(d.min())
+        if not closest < reach:
+            return closest, none
+        inside = d < reach
+        return closest, np.column_stack([i[inside], j[inside]]).astype(np.int64)
+    # Imported here, not with the module: SciPy's spatial package is a fifth of a second to
+    # import, which a small team's run (every shipped scenario's) does not pay.
     from scipy.spatial import cKDTree
 
     tree = cKDTree(p)
@@ -113,7 +130,6 @@ def separation(positions: FloatArray, radius: float) -> tuple[float, IntArray]:
     # Column 0 is each robot itself (or a robot on the same spot, at distance 0 either way).
     gap = p - p[nearest[:, 1]]
     closest = float(np.hypot(gap[:, 0], gap[:, 1]).min())
-    reach = 2.0 * float(radius)
     if not closest < reach:
         return closest, none
     # The tree's own distance may round differently from hypot: look a little further, then
