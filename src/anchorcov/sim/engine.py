@@ -591,6 +591,7 @@ class Recorder:
         self.placed.append(placed.reshape(-1, n, 2))
         self.centres.clear()
         self.frames.clear()
+
     def result(
         self,
         *,
