@@ -408,8 +408,28 @@ def test_a_warmed_server_forks_a_world_and_robots_that_load_no_kernel(
 
 def test_a_warm_the_server_cannot_run_leaves_it_forking(server: forkserver.ForkServer) -> None:
     """A scenario the warm cannot load is the children's to report: the server answers the
-    warm and forks as before."""
+    warm and forks as before; the same run's warm is not asked for again."""
     server.warm("no-such-scenario", [], "aoc")
+    sent: list[bytes] = []
+
+    class Counting:  # the server's socket, counting what the launcher sends
+        def __init__(self, sock: Any) -> None:
+            self.sock = sock
+
+        def sendall(self, data: bytes) -> None:
+            sent.append(data)
+            self.sock.sendall(data)
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.sock, name)
+
+    original = server._sock
+    server._sock = Counting(original)  # type: ignore[assignment]
+    try:
+        server.warm("no-such-scenario", [], "aoc")  # warmed for that run already: not sent
+        assert sent == []
+    finally:
+        server._sock = original
     child = server.spawn(["--version"])
     assert child.wait(timeout=LIMIT_S) == 0
     assert child.stdout.read().startswith("anchorcov ")
@@ -420,13 +440,18 @@ def test_a_warm_the_server_cannot_run_leaves_it_forking(server: forkserver.ForkS
 def test_a_failed_warm_gives_no_server_and_the_launch_plain_processes(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """A server that is gone when warmed raises ``ForkServerError``; ``acquire`` then closes
-    the server it would have given and gives None (the launch starts new interpreters)."""
+    """A warm that does not finish in time raises ``ForkServerError`` and kills the server (it
+    would answer nothing else until its warm ended); a server that is gone raises it too.
+    ``acquire`` then closes the server it would have given and gives None (the launch starts
+    new interpreters)."""
     started = forkserver.start(_environment())
     assert started is not None
-    os.kill(started.pid, signal.SIGKILL)
-    with pytest.raises(forkserver.ForkServerError, match=r"fork server: (exited|gone)"):
+    monkeypatch.setattr(forkserver, "_WARM_TIMEOUT_S", 0.0)
+    with pytest.raises(forkserver.ForkServerError, match="fork server: not warm in 0 s"):
         started.warm("small", [], "aoc")
+    assert _gone_within(started.pid, 10.0)
+    with pytest.raises(forkserver.ForkServerError, match=r"fork server: (exited|gone)"):
+        started.warm("small", ["steps=3"], "aoc")
     started.close()
 
     closed: list[forkserver.ForkServer] = []

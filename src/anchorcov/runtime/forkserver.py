@@ -146,6 +146,7 @@ class ForkServer:
         self._gone = False  # the server's socket reached its end
         self._spawned: set[int] = set()  # every pid it forked for this process
         self._warmed: list[str | None] = []  # the warm replies not taken yet
+        self._warm_runs: set[str] = set()  # the runs it warmed for (ForkServer.warm)
         self.key: tuple[tuple[str, str], ...] = ()  # the environment it runs in (acquire)
         self._reader = threading.Thread(target=self._read, name="forkserver", daemon=True)
         self._reader.start()
@@ -218,24 +219,35 @@ class ForkServer:
         steps before it forks anything (:func:`_warm`), and wait for it: the kernels the
         launch's world and robots call are then in the server's memory, and in every child it
         forks. A scenario the warm cannot load is left to the children, which say what is
-        wrong. Raises :class:`ForkServerError` if the server is gone or has not finished within
-        :data:`_WARM_TIMEOUT_S` (it then must not be used: a request sent now would be answered
-        after the warm)."""
+        wrong. A kept server warmed for the same run already is not asked again.
+
+        Raises :class:`ForkServerError` if the server is gone or has not finished within
+        :data:`_WARM_TIMEOUT_S`. A warm cut short (that, or Ctrl-C) kills the server: it has
+        forked nothing since it was last idle, and it would answer nothing else until its warm
+        ended (a minute or more of compiling on an empty cache), not even a close."""
         spec = {"scenario": scenario, "overrides": overrides, "method": method, "cwd": os.getcwd()}
+        key = json.dumps(spec, sort_keys=True)
+        if key in self._warm_runs:
+            return
         with self._lock:
             try:
                 self._sock.sendall(json.dumps({"warm": spec}).encode() + b"\n")
-            except OSError as exc:
-                raise ForkServerError(f"fork server: gone ({exc})") from None
-            deadline = time.monotonic() + _WARM_TIMEOUT_S
-            with self._cv:
-                while not self._warmed:
-                    left = deadline - time.monotonic()
-                    if self._gone or left <= 0:
-                        what = "exited" if self._gone else f"not warm in {_WARM_TIMEOUT_S:g} s"
-                        raise ForkServerError(f"fork server: {what}")
-                    self._cv.wait(left)
-                self._warmed.pop(0)
+                deadline = time.monotonic() + _WARM_TIMEOUT_S
+                with self._cv:
+                    while not self._warmed:
+                        left = deadline - time.monotonic()
+                        if self._gone or left <= 0:
+                            what = "exited" if self._gone else f"not warm in {_WARM_TIMEOUT_S:g} s"
+                            raise ForkServerError(f"fork server: {what}")
+                        self._cv.wait(left)
+                    self._warmed.pop(0)
+            except BaseException as exc:
+                with contextlib.suppress(OSError):
+                    self._proc.kill()
+                if isinstance(exc, OSError):
+                    raise ForkServerError(f"fork server: gone ({exc})") from None
+                raise
+        self._warm_runs.add(key)
 
     def spawn(self, args: list[str]) -> Forked:
         """``anchorcov ARGS`` in a new process forked by the server, its standard output and
@@ -373,6 +385,9 @@ def acquire(
         except ForkServerError:
             server.close(timeout=1.0)
             return None
+        except BaseException:  # Ctrl-C while it warmed: the warm killed it
+            server.close(timeout=1.0)
+            raise
     return server
 
 
