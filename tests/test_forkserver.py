@@ -5,10 +5,13 @@ as before."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from importlib import resources
 from pathlib import Path
@@ -486,3 +489,28 @@ def test_a_warm_that_started_numbas_threads_says_so() -> None:
         timeout=LIMIT_S, check=True,
     ).stdout.splitlines()  # fmt: skip
     assert out == ["None", "numba's threads started in the fork server, which cannot fork them"]
+
+
+def test_a_server_that_can_no_longer_fork_after_its_warm_is_not_used() -> None:
+    """A warm answered with a failure (the server would refuse every fork: ``_warm``'s guard)
+    raises ``ForkServerError`` naming it, and the server's process is killed. The server here
+    is this test's end of a socket, answering as ``_serve`` does, over a stand-in process."""
+    ours, theirs = socket.socketpair()
+    stand_in = subprocess.Popen(["sleep", "60"])
+    client = forkserver.ForkServer(stand_in, ours)
+    try:
+
+        def answer() -> None:
+            request = json.loads(theirs.makefile("rb").readline())
+            assert set(request["warm"]) == {"scenario", "overrides", "method", "cwd"}
+            theirs.sendall(b'{"warmed": true, "failure": "threads started"}\n')
+
+        replier = threading.Thread(target=answer)
+        replier.start()
+        with pytest.raises(forkserver.ForkServerError, match="fork server: threads started"):
+            client.warm("small", [], "aoc")
+        replier.join(timeout=10)
+        assert stand_in.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        theirs.close()
+        client.close(timeout=1.0)

@@ -29,9 +29,9 @@ child enters, and the few variables that change from call to call (:data:`PER_RE
 Before the first fork, a launch has the server run its scenario for two steps
 (:meth:`ForkServer.warm`, :func:`_warm`): the kernels a world and a robot call are then loaded
 from numba's cache, or on an empty cache compiled, once, in the server, and every child finds
-them in memory. Measured on the 2-core VM: a robot's first steps took 0.35 s of CPU loading its
-kernels, 0.011 s forked from a warmed server; on an empty cache a world and four robots compiled
-the same kernels five times over, at once.
+them in memory. Measured on the 2-core VM (``launch small --set steps=20``): the world loaded 7
+kernels from the cache and each robot 3 before, none after; a robot's first step took 130–180
+ms before, 25–31 ms after; on an empty cache the launch took 21.3 s of CPU before, 19.4 s after.
 
 A launch takes its server with :func:`acquire` and gives it back with :func:`release`: a
 server whose launch ended cleanly, with no child of it still running, is kept for the next
@@ -221,10 +221,11 @@ class ForkServer:
         forks. A scenario the warm cannot load is left to the children, which say what is
         wrong. A kept server warmed for the same run already is not asked again.
 
-        Raises :class:`ForkServerError` if the server is gone or has not finished within
-        :data:`_WARM_TIMEOUT_S`. A warm cut short (that, or Ctrl-C) kills the server: it has
-        forked nothing since it was last idle, and it would answer nothing else until its warm
-        ended (a minute or more of compiling on an empty cache), not even a close."""
+        Raises :class:`ForkServerError` if the server is gone, has not finished within
+        :data:`_WARM_TIMEOUT_S` or can no longer fork (:func:`_warm`). A warm cut short (that,
+        or Ctrl-C) kills the server: it has forked nothing since it was last idle, and it would
+        answer nothing else until its warm ended (a minute or more of compiling on an empty
+        cache), not even a close."""
         spec = {"scenario": scenario, "overrides": overrides, "method": method, "cwd": os.getcwd()}
         key = json.dumps(spec, sort_keys=True)
         if key in self._warm_runs:
@@ -240,7 +241,9 @@ class ForkServer:
                             what = "exited" if self._gone else f"not warm in {_WARM_TIMEOUT_S:g} s"
                             raise ForkServerError(f"fork server: {what}")
                         self._cv.wait(left)
-                    self._warmed.pop(0)
+                    failure = self._warmed.pop(0)
+                if failure is not None:  # it refuses every fork from now on
+                    raise ForkServerError(f"fork server: {failure}")
             except BaseException as exc:
                 with contextlib.suppress(OSError):
                     self._proc.kill()

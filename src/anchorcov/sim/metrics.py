@@ -122,7 +122,7 @@ def separation(positions: FloatArray, radius: float) -> tuple[float, IntArray]:
         inside = d < reach
         return closest, np.column_stack([i[inside], j[inside]]).astype(np.int64)
     # Imported here, not with the module: SciPy's spatial package is a fifth of a second to
-    # import, which a small team's run (every shipped scenario's) does not pay.
+    # import, which a small team's run does not pay.
     from scipy.spatial import cKDTree
 
     tree = cKDTree(p)
