@@ -233,15 +233,7 @@ class ForkServer:
         with self._lock:
             try:
                 self._sock.sendall(json.dumps({"warm": spec}).encode() + b"\n")
-                deadline = time.monotonic() + _WARM_TIMEOUT_S
-                with self._cv:
-                    while not self._warmed:
-                        left = deadline - time.monotonic()
-                        if self._gone or left <= 0:
-                            what = "exited" if self._gone else f"not warm in {_WARM_TIMEOUT_S:g} s"
-                            raise ForkServerError(f"fork server: {what}")
-                        self._cv.wait(left)
-                    failure = self._warmed.pop(0)
+                failure = self._next(self._warmed, _WARM_TIMEOUT_S, "not warm")
                 if failure is not None:  # it refuses every fork from now on
                     raise ForkServerError(f"fork server: {failure}")
             except BaseException as exc:
@@ -284,15 +276,20 @@ class ForkServer:
         return Forked(self, reply, args, stdout, stderr)
 
     def _reply(self) -> int | str:
-        deadline = time.monotonic() + _SPAWN_TIMEOUT_S
+        return self._next(self._pids, _SPAWN_TIMEOUT_S, "did not answer")
+
+    def _next(self, replies: list[Any], timeout: float, late: str) -> Any:
+        """The first of ``replies`` (a list the reader fills), within ``timeout`` seconds, or
+        :class:`ForkServerError`: the server is gone, or ``late`` in ``timeout`` s."""
+        deadline = time.monotonic() + timeout
         with self._cv:
-            while not self._pids:
+            while not replies:
                 left = deadline - time.monotonic()
                 if self._gone or left <= 0:
-                    what = "exited" if self._gone else f"did not answer in {_SPAWN_TIMEOUT_S:g} s"
+                    what = "exited" if self._gone else f"{late} in {timeout:g} s"
                     raise ForkServerError(f"fork server: {what}")
                 self._cv.wait(left)
-            return self._pids.pop(0)
+            return replies.pop(0)
 
     def alive(self) -> bool:
         """Whether the server still runs and answers (its socket has not reached its end)."""
