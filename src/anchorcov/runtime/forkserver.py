@@ -56,16 +56,7 @@ import threading
 import time
 from typing import IO, Any
 
-__all__ = [
-    "GRACE_S",
-    "WARM_MAX_ROBOTS",
-    "ForkServer",
-    "ForkServerError",
-    "Forked",
-    "acquire",
-    "release",
-    "start",
-]
+__all__ = ["GRACE_S", "ForkServer", "ForkServerError", "Forked", "acquire", "release", "start"]
 
 #: Seconds the server's children have to end after SIGTERM once the launcher has gone.
 GRACE_S = 1.5
@@ -76,9 +67,6 @@ _SPAWN_TIMEOUT_S = 120.0
 #: compiles what the launch's processes would have compiled (a minute or two on a loaded
 #: 2-core machine).
 _WARM_TIMEOUT_S = 600.0
-#: The largest team the server warms for: its run takes two steps and the cost's best CVT, both
-#: growing with the team; a larger team's children each load their own kernels, as before.
-WARM_MAX_ROBOTS = 64
 #: How often the server looks for children that ended (seconds between ``waitpid`` polls).
 _REAP_PERIOD_S = 0.02
 _MAX_MESSAGE = 1 << 16
@@ -477,7 +465,8 @@ def _warm(spec: dict[str, Any]) -> str | None:
     """In the server, for :meth:`ForkServer.warm`: the scenario cut as ``anchorcov warm`` cuts
     it (two steps, one trial), run along the per-agent path, whose kernels are a robot's
     (:class:`~anchorcov.agent.agent.CoverageAgent`) and whose engine, truth and cost are the
-    world's; a team above :data:`WARM_MAX_ROBOTS` is not run. Anything that fails is left to
+    world's; a team larger than a launch may start (``launch.MAX_LAUNCH_ROBOTS``: the run grows
+    with the team, and such a team is refused anyway) is not run. Anything that fails is left to
     the children (they load the scenario themselves and report it). Returns None, or the
     failure that must stop every later fork: numba's threading layer started here (its
     threads would not survive a fork); a small team's kernels run no threads
@@ -489,9 +478,10 @@ def _warm(spec: dict[str, Any]) -> str | None:
         from ..experiments.config import load_scenario
         from ..experiments.runner import simulate
         from ..warm import CUT
+        from .launch import MAX_LAUNCH_ROBOTS
 
         s = load_scenario(str(spec["scenario"]), [*map(str, spec["overrides"]), *CUT])
-        if s.robots.count <= WARM_MAX_ROBOTS:
+        if s.robots.count <= MAX_LAUNCH_ROBOTS:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # the server's stderr is the launcher's
                 simulate(s, str(spec["method"]), s.seed, batched=False)
