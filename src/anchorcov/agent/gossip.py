@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from ..geometry._parallel import PRANGE_ONLY
 from ..geometry.polygon import FloatArray, IntArray
 
 __all__ = ["fresh_points", "gossip_ages"]
@@ -42,7 +43,7 @@ def gossip_ages(
     _merge_rows_parallel(age, indptr, indices, cap, out, spans)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=PRANGE_ONLY)
 def _merge_rows_parallel(
     age: np.ndarray, indptr: IntArray, indices: IntArray, cap: int, out: np.ndarray, spans: int
 ) -> None:
@@ -99,7 +100,7 @@ def _used_ages(age: np.ndarray, horizon: int, spans: int | None) -> np.ndarray:
     return used
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=PRANGE_ONLY)
 def _used_columns_parallel(age: np.ndarray, horizon: int, used: np.ndarray, spans: int) -> None:
     """:func:`_used_columns` over up to ``spans`` blocks of columns, in threads."""
     n = age.shape[1]

@@ -20,7 +20,7 @@ there), and a busy machine makes threads slower still.
 
 from __future__ import annotations
 
-__all__ = ["MAX_SPANS", "THREADS_FROM", "spans_for"]
+__all__ = ["MAX_SPANS", "PRANGE_ONLY", "THREADS_FROM", "spans_for"]
 
 #: Work items (cells, queries, rows) from which a kernel runs threads. Measured (2 threads,
 #: sleeping when idle): the Voronoi cells of 500 points took 257 µs serial and 490 µs on
@@ -31,6 +31,23 @@ THREADS_FROM = 1000
 #: Most spans a parallel kernel splits its work into: a fixed number rather than the thread
 #: count, so that one compiled kernel serves any thread count (and caches).
 MAX_SPANS = 16
+
+#: numba's ``parallel`` option for the kernels that run spans in threads: their ``prange`` loop
+#: and nothing else. ``parallel=True`` also turns each NumPy allocation, array expression and
+#: slice assignment of the kernel into a parallel loop of its own, each outlined and compiled as
+#: a gufunc of its own: in the threaded walk two ``np.zeros`` of one entry per cell made three
+#: gufuncs of one, a third more compile time for loops that take microseconds (measured,
+#: docs/performance.md, eighteenth session). The spans are the only work worth threads.
+PRANGE_ONLY: dict[str, bool] = {
+    "prange": True,
+    "numpy": False,
+    "comprehension": False,
+    "reduction": False,
+    "inplace_binop": False,
+    "setitem": False,
+    "stencil": False,
+    "fusion": False,
+}
 
 
 def spans_for(items: int) -> int | None:

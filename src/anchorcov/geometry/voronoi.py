@@ -59,7 +59,7 @@ from numba import njit, prange
 from numpy.typing import ArrayLike
 
 from ._checks import check_reach, integer, points_array
-from ._parallel import spans_for
+from ._parallel import PRANGE_ONLY, spans_for
 from .polygon import FloatArray, IntArray, _copy_rows, clip_into, unpack
 from .regions import ConvexPolygon
 
@@ -718,7 +718,7 @@ def cells_with_views(
     )  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=PRANGE_ONLY)
 def _walk_spans(
     points: FloatArray,
     bx: FloatArray,

@@ -9,7 +9,7 @@ from numba import njit, prange
 
 from ..agent.consensus import graph_diameter, is_connected
 from ..agent.messages import AgentMessage
-from ..geometry._parallel import spans_for
+from ..geometry._parallel import PRANGE_ONLY, spans_for
 from ..geometry.polygon import FloatArray
 
 __all__ = [
@@ -202,7 +202,7 @@ def _fill_rows(
                 k += ok
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=PRANGE_ONLY)
 def _count_rows_parallel(
     p: FloatArray, grid: tuple, cols: int, rows: int, reach2: float, count: np.ndarray,
     spans: int,
@@ -214,7 +214,7 @@ def _count_rows_parallel(
         _count_rows(p, grid, cols, rows, reach2, count, k * n // nspan, (k + 1) * n // nspan)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=PRANGE_ONLY)
 def _fill_rows_parallel(
     p: FloatArray, grid: tuple, cols: int, rows: int, reach2: float, indptr: np.ndarray,
     found: np.ndarray, spans: int,

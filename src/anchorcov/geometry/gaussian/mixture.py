@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .._parallel import spans_for
+from .._parallel import PRANGE_ONLY, spans_for
 from ._common import _D_UNDERFLOW, _EPS, _upper_tail
 from .accurate import _component, _scratch
 from .cubature import _small_component
@@ -299,7 +299,7 @@ def _mixture_core(
         )
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, error_model="numpy", parallel=PRANGE_ONLY)
 def _mixture_spans(
     flat: np.ndarray,
     offsets: np.ndarray,
