@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -28,7 +29,13 @@ from anchorcov.geometry import (
     wrap_angle,
 )
 
-UNIT = ConvexPolygon([[0, 0], [1, 0], [1, 1], [0, 1]])
+
+@functools.cache
+def unit() -> ConvexPolygon:
+    """The unit square, made on first use: a region computes its area by a kernel, which would
+    otherwise run while pytest collects this module."""
+    return ConvexPolygon([[0, 0], [1, 0], [1, 1], [0, 1]])
+
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 angles = st.floats(-10 * math.pi, 10 * math.pi, allow_nan=False)
@@ -92,9 +99,9 @@ def test_moments_about_far_point_are_exact_shift():
 
 
 def test_clip_halfplane():
-    out = clip_halfplane(UNIT.vertices, [1.0, 0.0], 0.25)
+    out = clip_halfplane(unit().vertices, [1.0, 0.0], 0.25)
     assert polygon_area(out) == pytest.approx(0.25, rel=1e-15)
-    assert clip_halfplane(UNIT.vertices, [1.0, 0.0], -1.0).shape == (0, 2)
+    assert clip_halfplane(unit().vertices, [1.0, 0.0], -1.0).shape == (0, 2)
 
 
 def test_convex_polygon_validation():
@@ -223,15 +230,15 @@ def test_single_cell_equals_all_cells():
     ],
 )
 def test_degenerate_configurations(points):
-    _check_partition(points, UNIT, np.random.default_rng(0))
-    m = cell_moments(voronoi_cells(points, UNIT), Uniform(), about=points)
+    _check_partition(points, unit(), np.random.default_rng(0))
+    m = cell_moments(voronoi_cells(points, unit()), Uniform(), about=points)
     assert np.isfinite(m.mass).all() and np.isfinite(m.centroid).all() and np.isfinite(m.cost).all()
 
 
 def test_coincident_rule_is_equal_sectors():
     # Two coincident points at the centre split the square into the lower and upper halves
     # (sectors [0, π) and [π, 2π) from the +x axis), lower index first.
-    cells = voronoi_cells(np.array([[0.5, 0.5], [0.5, 0.5]]), UNIT)
+    cells = voronoi_cells(np.array([[0.5, 0.5], [0.5, 0.5]]), unit())
     np.testing.assert_allclose(polygon_centroid(cells[0]), [0.5, 0.75], atol=1e-15)
     np.testing.assert_allclose(polygon_centroid(cells[1]), [0.5, 0.25], atol=1e-15)
 
@@ -301,7 +308,7 @@ def test_densities_in_any_frame(x, y, t):
     ],
 )
 def test_cvt_unit_square_oracles(start, optimum):
-    result = lloyd(start, UNIT, Uniform(), tol=1e-10, max_iter=50_000)
+    result = lloyd(start, unit(), Uniform(), tol=1e-10, max_iter=50_000)
     assert result.converged
     assert result.costs[-1] == pytest.approx(optimum, rel=1e-9)
 
@@ -351,9 +358,9 @@ def test_star_is_not_a_convex_polygon():
 
 
 def test_closest_point():
-    np.testing.assert_allclose(UNIT.closest_point([2.0, 0.5]), [1.0, 0.5])
-    np.testing.assert_allclose(UNIT.closest_point([-1.0, -2.0]), [0.0, 0.0])
-    np.testing.assert_allclose(UNIT.closest_point([0.3, 0.4]), [0.3, 0.4])
+    np.testing.assert_allclose(unit().closest_point([2.0, 0.5]), [1.0, 0.5])
+    np.testing.assert_allclose(unit().closest_point([-1.0, -2.0]), [0.0, 0.0])
+    np.testing.assert_allclose(unit().closest_point([0.3, 0.4]), [0.3, 0.4])
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 30, 80])

@@ -9,6 +9,7 @@ of a similar copy of a configuration are the similar copies of its cells.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -204,7 +205,15 @@ def test_generators_beyond_the_reach_limit_are_refused():
 
 # -- non-finite input ---------------------------------------------------------------------------
 P = np.array([[0.1, 0.2], [-0.5, 0.3], [0.4, -0.6]])
-CELLS = voronoi_cells(P, Square())
+
+
+@functools.cache
+def cells() -> list[np.ndarray]:
+    """The cells of ``P``, computed on first use: not while pytest collects this module (which
+    runs before any test, and in the Makefile's set-up beside the kernels' warm)."""
+    return voronoi_cells(P, Square())
+
+
 NAN_P = np.array([[0.1, np.nan], [0.2, 0.3]])
 INF_P = np.array([[0.1, np.inf], [0.2, 0.3]])
 EYE = np.eye(2)
@@ -216,9 +225,9 @@ NON_FINITE = [
     (lambda: voronoi_cell(NAN_P, 0, Square()), "voronoi_cell.points: must be finite"),
     (lambda: lloyd(NAN_P, Square()), "lloyd.points: must be finite"),
     (lambda: partition_cost(INF_P, Square(), Uniform()), "partition_cost.points: must be finite"),
-    (lambda: cell_moments(CELLS, Uniform(), P * np.nan), "cell_moments.about: must be finite"),
+    (lambda: cell_moments(cells(), Uniform(), P * np.nan), "cell_moments.about: must be finite"),
     (
-        lambda: cell_moments([CELLS[0] * np.inf, *CELLS[1:]], Uniform(), P),
+        lambda: cell_moments([cells()[0] * np.inf, *cells()[1:]], Uniform(), P),
         r"cell_moments.cells\[0\]: must be finite",
     ),
     (lambda: ConvexPolygon([[0, 0], [np.nan, 0], [0, 1]]), "ConvexPolygon.vertices: must be fin"),
@@ -239,8 +248,8 @@ NON_FINITE = [
     (lambda: lloyd(P, Square(), tol=np.nan), "lloyd.tol: must be finite"),
     (lambda: lloyd(P, Square(), tol=np.inf), "lloyd.tol: must be finite"),
     (lambda: polygon_area([[0, 0], [1, np.nan], [0, 1]]), "polygon: must be finite"),
-    (lambda: polygon_moments(CELLS[0], about=(np.nan, 0)), "polygon_moments.about: must be fin"),
-    (lambda: clip_halfplane(CELLS[0], (1.0, 0.0), np.nan), "clip_halfplane.offset: must be fin"),
+    (lambda: polygon_moments(cells()[0], about=(np.nan, 0)), "polygon_moments.about: must be fin"),
+    (lambda: clip_halfplane(cells()[0], (1.0, 0.0), np.nan), "clip_halfplane.offset: must be fin"),
     (lambda: Square().contains(P, tol=np.nan), "ConvexPolygon.contains.tol: must be finite"),
 ]
 
@@ -260,8 +269,8 @@ WRONG_TYPES = [
     (lambda: voronoi_cells([[None, 1]], Square()), "voronoi_cells.points: .* real numbers"),
     (lambda: voronoi_cell(P, 1.5, Square()), "voronoi_cell.index: must be an integer"),
     (lambda: voronoi_cell(P, 0, "square"), "voronoi_cell.region: must be a ConvexPolygon"),
-    (lambda: cell_moments(CELLS, density=None, about=P), "cell_moments.density: must be a Densi"),
-    (lambda: cell_moments(CELLS, Uniform(), about="P"), "cell_moments.about: must be an array"),
+    (lambda: cell_moments(cells(), density=None, about=P), "cell_moments.density: must be a Densi"),
+    (lambda: cell_moments(cells(), Uniform(), about="P"), "cell_moments.about: must be an array"),
     (lambda: cell_moments(5, Uniform(), about=P), "cell_moments.cells: must be a sequence"),
     (lambda: cell_moments(["ab"], Uniform(), about=P[:1]), r"cell_moments.cells\[0\]: must be"),
     (lambda: Square(half_width="1"), "Square.half_width: must be a real number"),
@@ -281,7 +290,7 @@ WRONG_TYPES = [
     (lambda: lloyd(P, Square(), record_costs="no"), "lloyd.record_costs: must be a bool"),
     (lambda: partition_cost(P, Square(), None), "partition_cost.density: must be a Density"),
     (lambda: polygon_area("abc"), "polygon: must be an array of real numbers"),
-    (lambda: clip_halfplane(CELLS[0], "n", 0.0), "clip_halfplane.normal: must be an array"),
+    (lambda: clip_halfplane(cells()[0], "n", 0.0), "clip_halfplane.normal: must be an array"),
 ]
 
 
@@ -329,7 +338,7 @@ LIMITS = [
         "cell_moments: the cost overflows float64",
     ),
     (
-        lambda: cell_moments(CELLS, Uniform(level=1e308), P * 1e10),
+        lambda: cell_moments(cells(), Uniform(level=1e308), P * 1e10),
         "cell_moments: the (mass|centroid|cost) overflows float64",
     ),
 ]
