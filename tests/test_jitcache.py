@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
+import numba
+import numpy as np
 import pytest
 
 from anchorcov import _jitcache
@@ -171,3 +175,100 @@ def test_numbas_blas_check_gives_its_answer_without_importing_scipy_linalg() -> 
     done = subprocess.run(child, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split() == ["True", "True", "True"]
+
+
+# numba's parallel transformations other than prange (numba.core.cpu.ParallelOptions).
+_TRANSFORMS = (
+    "comprehension",
+    "reduction",
+    "inplace_binop",
+    "setitem",
+    "numpy",
+    "stencil",
+    "fusion",
+)
+
+
+def _parallel_kernels() -> list[tuple[str, str, ast.expr]]:
+    """(module, kernel, the ``parallel=`` expression) of every kernel in the package's sources
+    that numba compiles with a ``parallel`` option."""
+    import anchorcov
+
+    root = Path(anchorcov.__file__).parent
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        module = ".".join(("anchorcov", *path.relative_to(root).with_suffix("").parts))
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, ast.FunctionDef):
+                continue
+            for deco in node.decorator_list:
+                if isinstance(deco, ast.Call):
+                    for kw in deco.keywords:
+                        if kw.arg == "parallel":
+                            found.append((module.removesuffix(".__init__"), node.name, kw.value))
+    return found
+
+
+def test_threaded_kernels_parallelise_their_prange_loop_only() -> None:
+    """Every threaded kernel has numba's ``parallel`` option set to ``PRANGE_ONLY`` (its
+    ``prange`` loop, no other transformation), and reading the option leaves it whole: numba
+    empties a dict given for it (see ``geometry._parallel``)."""
+    import importlib
+
+    from numba.core.cpu import ParallelOptions
+
+    from anchorcov.geometry._parallel import PRANGE_ONLY
+
+    kernels = _parallel_kernels()
+    names = {f"{m}.{k}" for m, k, _ in kernels}
+    assert names >= {
+        "anchorcov.geometry.voronoi._walk_spans",
+        "anchorcov.geometry.gaussian.mixture._mixture_spans",
+        "anchorcov.agent.gossip._merge_rows_parallel",
+        "anchorcov.agent.gossip._used_columns_parallel",
+        "anchorcov.sim.network._count_rows_parallel",
+        "anchorcov.sim.network._fill_rows_parallel",
+    }, names
+    for module, kernel, value in kernels:
+        assert isinstance(value, ast.Name) and value.id == "PRANGE_ONLY", (module, kernel)
+        dispatcher = getattr(importlib.import_module(module), kernel)
+        assert dispatcher.targetoptions["parallel"] is PRANGE_ONLY, (module, kernel)
+    for _ in range(2):  # as numba reads it at every compile
+        read = ParallelOptions(PRANGE_ONLY)
+        assert read.enabled and read.prange and not any(getattr(read, f) for f in _TRANSFORMS)
+
+
+def _double_beside_a_prange(x: np.ndarray) -> np.ndarray:
+    """Compiled by the test below (its globals, numba's prange among them, are module-level: a
+    closure's ``prange`` is not recognised as one)."""
+    out = np.zeros(x.shape[0])
+    for i in numba.prange(x.shape[0]):
+        out[i] = 2 * x[i]
+    return out + x
+
+
+def test_prange_only_compiles_one_parallel_loop_at_every_compile() -> None:
+    """A kernel with an allocation and an array expression beside its ``prange`` loop compiles
+    one parallel loop, for its first signature and its second, with ``PRANGE_ONLY``; with the
+    dict numba documents, only its first signature does (the control: the trap it avoids)."""
+    from anchorcov.geometry._parallel import PRANGE_ONLY
+
+    def loops(option: object) -> list[int]:
+        kernel = numba.njit(parallel=option)(_double_beside_a_prange)
+        counts = []
+        for x in (np.arange(4.0), np.arange(4)):  # two signatures
+            with warnings.catch_warnings():
+                # numba's note that the helpers it compiles for np.zeros and the sum, which
+                # inherit the option, have nothing to run in parallel.
+                warnings.simplefilter("ignore", numba.NumbaPerformanceWarning)
+                assert list(kernel(x)) == [0, 3, 6, 9]
+            diagnostics = kernel.overloads[kernel.signatures[-1]].metadata["parfor_diagnostics"]
+            counts.append(len(diagnostics.initial_parfors))
+        return counts
+
+    assert loops(PRANGE_ONLY) == [1, 1]
+    as_dict = {f: getattr(PRANGE_ONLY, f) for f in ("prange", *_TRANSFORMS)}
+    first, second = loops(as_dict)
+    if second == 1:
+        pytest.skip("this numba no longer empties a dict parallel option; a dict would now do")
+    assert first == 1 and second > 1

@@ -20,6 +20,8 @@ there), and a busy machine makes threads slower still.
 
 from __future__ import annotations
 
+from numba.core.cpu import ParallelOptions
+
 __all__ = ["MAX_SPANS", "PRANGE_ONLY", "THREADS_FROM", "spans_for"]
 
 #: Work items (cells, queries, rows) from which a kernel runs threads. Measured (2 threads,
@@ -38,16 +40,24 @@ MAX_SPANS = 16
 #: a gufunc of its own: in the threaded walk two ``np.zeros`` of one entry per cell made three
 #: gufuncs of one, a third more compile time for loops that take microseconds (measured,
 #: docs/performance.md, eighteenth session). The spans are the only work worth threads.
-PRANGE_ONLY: dict[str, bool] = {
-    "prange": True,
-    "numpy": False,
-    "comprehension": False,
-    "reduction": False,
-    "inplace_binop": False,
-    "setitem": False,
-    "stencil": False,
-    "fusion": False,
-}
+#: numba's ``ParallelOptions`` rather than the dict numba documents for the option: numba pops
+#: the keys of that dict as it reads them, so a dict shared by several kernels (or read again
+#: for a kernel's second signature) is empty from its second use on, which means every
+#: transformation on (measured: 1 parallel loop at the first compile, 2 and 4 afterwards).
+#: The option is compiled into the kernels given it (``@njit(parallel=PRANGE_ONLY)``), so this
+#: file is one of the sources the kernel cache is keyed by (``_jitcache.source_digest``).
+PRANGE_ONLY = ParallelOptions(
+    {
+        "prange": True,
+        "numpy": False,
+        "comprehension": False,
+        "reduction": False,
+        "inplace_binop": False,
+        "setitem": False,
+        "stencil": False,
+        "fusion": False,
+    }
+)
 
 
 def spans_for(items: int) -> int | None:
