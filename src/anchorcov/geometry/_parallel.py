@@ -38,8 +38,9 @@ MAX_SPANS = 16
 #: and nothing else. ``parallel=True`` also turns each NumPy allocation, array expression and
 #: slice assignment of the kernel into a parallel loop of its own, each outlined and compiled as
 #: a gufunc of its own: in the threaded walk two ``np.zeros`` of one entry per cell made three
-#: gufuncs of one, a third more compile time for loops that take microseconds (measured,
-#: docs/performance.md, eighteenth session). The spans are the only work worth threads.
+#: gufuncs of one, and a third of its compile time, for loops that take microseconds
+#: (measured: docs/performance.md, eighteenth session). The spans are the only work worth
+#: threads.
 #: numba's ``ParallelOptions`` rather than the dict numba documents for the option: numba pops
 #: the keys of that dict as it reads them, so a dict shared by several kernels (or read again
 #: for a kernel's second signature) is empty from its second use on, which means every
