@@ -20,6 +20,7 @@ there), and a busy machine makes threads slower still.
 
 from __future__ import annotations
 
+import numba
 from numba.core.cpu import ParallelOptions
 
 __all__ = ["MAX_SPANS", "PRANGE_ONLY", "THREADS_FROM", "spans_for"]
@@ -67,6 +68,4 @@ def spans_for(items: int) -> int | None:
     as the pool workers do), else :data:`MAX_SPANS`."""
     if items < THREADS_FROM:
         return None
-    import numba
-
     return MAX_SPANS if numba.get_num_threads() > 1 else None
