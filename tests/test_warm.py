@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from anchorcov import _jitcache, _terminal, cli, warm
+from anchorcov import _compile_lock, _jitcache, _terminal, cli, warm
 from anchorcov.experiments.config import list_scenarios, loading
 
 _SCENARIOS = Path(loading.__file__).resolve().parents[1] / "scenarios"
@@ -410,21 +410,31 @@ def _load(name: str):
     return load_scenario(name)
 
 
-def test_ahead_is_worth_it_for_a_mixture_whose_kernels_are_not_cached(tmp_path, monkeypatch):
-    """A helper only for a Gaussian mixture (moving or not), only while its kernels are not in
-    this version's cache (nor numba's fallback beside the sources), only with a second core."""
+def test_ahead_jobs_are_a_mixtures_uncached_kernels_and_a_cold_caches_steps(tmp_path, monkeypatch):
+    """A helper only with a second core; its ``density`` job only for a Gaussian mixture
+    (moving or not) whose kernels are not in this version's cache (nor numba's fallback beside
+    the sources); its ``steps`` job only while the cache is cold and compiles are locked."""
     cache = tmp_path / "cache"
     cache.mkdir()
     monkeypatch.setattr(_jitcache, "cache_dir", lambda package=None: cache)
     monkeypatch.setattr(_jitcache, "__file__", str(tmp_path / "pkg" / "_jitcache.py"))
     swap, moving, small = _load("swap"), _load("dynamic-density"), _load("small")
-    assert warm.ahead_worth_it(swap, cores=2) and warm.ahead_worth_it(moving, cores=2)
-    assert not warm.ahead_worth_it(small, cores=2)  # uniform: nothing worth a process
-    assert not warm.ahead_worth_it(swap, cores=1)
+    assert warm.ahead_jobs(swap, cores=2) == warm.ahead_jobs(moving, cores=2) == warm.AHEAD_JOBS
+    assert warm.ahead_jobs(small, cores=2) == ("steps",)  # uniform: no density kernels
+    assert warm.ahead_jobs(swap, cores=1) == ()
     folder = cache / "gaussian_58e51d"  # numba nests its files in a folder per source folder
     folder.mkdir()
     (folder / "mixture._mixture_core-269.py311.nbi").write_bytes(b"")
-    assert not warm.ahead_worth_it(swap, cores=2)
+    assert warm.ahead_jobs(swap, cores=2) == ("steps",)
+    for k in range(5):  # a warm cache: the steps are there (or compile in the run as before)
+        (folder / f"other-{k}.py311.nbi").write_bytes(b"")
+    assert warm.ahead_jobs(swap, cores=2) == () == warm.ahead_jobs(small, cores=2)
+    (folder / "mixture._mixture_core-269.py311.nbi").unlink()
+    assert warm.ahead_jobs(swap, cores=2) == ("density",)
+    monkeypatch.setattr(_compile_lock, "available", lambda: False)
+    for k in range(5):
+        (folder / f"other-{k}.py311.nbi").unlink()
+    assert warm.ahead_jobs(small, cores=2) == ()  # unlocked, the helper would duplicate
 
 
 def test_the_helper_compiles_beside_the_block_and_is_gone_after_it(monkeypatch, capfd):
@@ -432,9 +442,9 @@ def test_the_helper_compiles_beside_the_block_and_is_gone_after_it(monkeypatch, 
     process of its own while the block runs, which compiles (or, on the suite's full cache,
     loads) the density's kernels and exits 0, silently; ended and reaped when the block ends
     first, normally or by an exception; none when it is not worth it."""
-    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: True)
+    monkeypatch.setattr(warm, "ahead_jobs", lambda s, cores=None: warm.AHEAD_JOBS)
     s = _load("swap")
-    with warm.compiling_ahead(s) as helper:
+    with warm.compiling_ahead(s, ["aoc"]) as helper:
         assert helper is not None and helper.pid != os.getpid()
         assert helper.wait(timeout=600) == 0  # its workload ran to the end
     with warm.compiling_ahead(s) as early:
@@ -445,7 +455,7 @@ def test_the_helper_compiles_beside_the_block_and_is_gone_after_it(monkeypatch, 
     assert failed is not None and failed.returncode is not None
     out, err = capfd.readouterr()
     assert out == "" and err == ""
-    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: False)
+    monkeypatch.setattr(warm, "ahead_jobs", lambda s, cores=None: ())
     with warm.compiling_ahead(s) as none:
         assert none is None
 
@@ -473,21 +483,23 @@ def test_the_helper_ends_itself_once_the_process_it_helps_is_gone() -> None:
 @pytest.mark.parametrize("name", ["swap", "dynamic-density"])
 def test_the_helper_s_scenario_survives_the_trip_and_its_workload_runs(name) -> None:
     """What the helper does, here, with nothing suppressed: the scenario from its JSON, then
-    the density workload (a failure there would only be an exit status in the helper)."""
+    the density workload and the team's first steps (a failure there would only be an exit
+    status in the helper)."""
     from anchorcov.experiments.config import scenario_from_dict, scenario_to_dict
 
     s = _load(name)
     again = scenario_from_dict(json.loads(json.dumps(scenario_to_dict(s))))
     assert again == s
     warm._density_moments(again)
+    warm._team_steps(again, ["cvt", "aoc"])
 
 
 def test_ahead_is_not_worth_it_for_a_cache_nobody_may_write(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(_jitcache, "cache_dir", lambda package=None: tmp_path / "a" / "b")
     monkeypatch.setattr(_jitcache, "__file__", str(tmp_path / "pkg" / "_jitcache.py"))
-    assert warm.ahead_worth_it(_load("swap"), cores=2)  # tmp_path, the nearest existing one
+    assert warm.ahead_jobs(_load("swap"), cores=2)  # tmp_path, the nearest existing one
     monkeypatch.setattr(warm.os, "access", lambda path, mode: False)
-    assert not warm.ahead_worth_it(_load("swap"), cores=2)
+    assert warm.ahead_jobs(_load("swap"), cores=2) == ()
 
 
 def test_stages_keep_duplicates_and_a_workload_that_does_not_load() -> None:
@@ -505,15 +517,15 @@ def test_run_compiles_a_mixture_ahead_and_its_results_do_not_depend_on_it(monkey
     seen: list[str] = []
     real = warm.compiling_ahead
 
-    def spy(s):
+    def spy(s, methods=()):
         seen.append(s.name)
-        return real(s)
+        return real(s, methods)
 
     monkeypatch.setattr(warm, "compiling_ahead", spy)
     args = ("run", "swap", "--method", "aoc", "--trials", "1", "--set", "steps=3", "--json")
-    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: True)
+    monkeypatch.setattr(warm, "ahead_jobs", lambda s, cores=None: warm.AHEAD_JOBS)
     helped = cli_here(*args)
-    monkeypatch.setattr(warm, "ahead_worth_it", lambda s, cores=None: False)
+    monkeypatch.setattr(warm, "ahead_jobs", lambda s, cores=None: ())
     alone = cli_here(*args)
     assert helped.returncode == alone.returncode == 0, helped.stderr + alone.stderr
     assert seen == ["swap", "swap"]

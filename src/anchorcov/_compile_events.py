@@ -10,17 +10,27 @@ the exclusive seconds of a recording add up to the time spent compiling.
 Used by ``tools/compile_profile.py`` (one command in this process) and by ``anchorcov warm
 --profile`` (each worker records its own). Importing this module loads no numba; the first
 recording does.
+
+Across processes (a run and its helper, a sweep's pool workers, robot processes): with
+``ANCHORCOV_COMPILE_LOG`` set to a directory, every process that prepares anchorcov's kernel
+cache appends a JSON line per compiled signature to ``<directory>/<pid>.jsonl`` as the compile
+ends (:func:`log_from_environment`), so a process that is ended early keeps what it logged.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Compile", "kernel_name", "recording"]
+__all__ = ["LOG_ENV", "Compile", "kernel_name", "log_from_environment", "recording"]
+
+#: The environment variable naming the directory of :func:`log_from_environment`'s logs.
+LOG_ENV = "ANCHORCOV_COMPILE_LOG"
 
 
 @dataclass
@@ -101,3 +111,53 @@ def recording() -> Iterator[list[Compile]]:
         yield done
     finally:
         event.unregister("numba:compile", listener)
+
+
+def log_from_environment() -> str | None:
+    """Where :data:`LOG_ENV` names a directory, log this process's compiles there: one JSON line
+    ``{"module", "qualname", "signature", "parallel", "start", "seconds"}`` per compiled
+    signature (``start`` on the wall clock, ``seconds`` inclusive of the callees it compiled),
+    appended to ``<directory>/<pid>.jsonl`` and flushed when the compile ends. Returns the log's
+    path, or None when the variable is unset or the file cannot be opened (nothing is logged;
+    the process runs as it would). Called once per process, by
+    :func:`anchorcov._jitcache.prepare`."""
+    directory = os.environ.get(LOG_ENV)
+    if not directory:
+        return None
+    path = os.path.join(directory, f"{os.getpid()}.jsonl")
+    try:
+        # Open for the process's life, line-buffered: each line is out when its compile ends.
+        out = open(path, "a", encoding="utf-8", buffering=1)
+    except OSError:
+        return None
+    from numba.core import event
+
+    started: list[tuple[float, float]] = []
+
+    class Logger(event.Listener):
+        def on_start(self, ev: event.Event) -> None:
+            started.append((time.time(), time.perf_counter()))
+
+        def on_end(self, ev: event.Event) -> None:
+            if not started:
+                return
+            wall, t0 = started.pop()
+            data = ev.data or {}
+            disp = data.get("dispatcher")
+            py = getattr(disp, "py_func", None)
+            options = getattr(disp, "targetoptions", {}) or {}
+            line = {
+                "module": getattr(py, "__module__", None),
+                "qualname": getattr(py, "__qualname__", repr(disp)),
+                "signature": ", ".join(str(a) for a in data.get("args", ())),
+                "parallel": bool(options.get("parallel")),
+                "start": wall,
+                "seconds": time.perf_counter() - t0,
+            }
+            try:
+                out.write(json.dumps(line) + "\n")
+            except (OSError, ValueError):  # a full disk, a closed file: the run goes on
+                pass
+
+    event.register("numba:compile", Logger())
+    return path

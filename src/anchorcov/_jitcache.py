@@ -78,7 +78,8 @@ def start_threads_after_fork() -> None:
 
 
 def prepare() -> Path | None:
-    """Configure the cache for this package and start the threading layer, once per process.
+    """Configure the cache for this package, put the cross-process compile lock in place
+    (:mod:`anchorcov._compile_lock`) and start the threading layer, once per process.
 
     Called by the subpackages that define compiled kernels (``geometry``, ``sim``; ``agent``'s
     kernel modules import ``geometry`` first) before their first kernel, rather than by ``import
@@ -86,6 +87,11 @@ def prepare() -> Path | None:
     imported (about half a second)."""
     if not _PREPARED:
         _PREPARED.append(configure(Path(__file__).parent))
+        # Before the first kernel: numba gives each kernel its cache when it is defined.
+        from . import _compile_events, _compile_lock
+
+        _compile_lock.install()
+        _compile_events.log_from_environment()
         defer_scipy_linalg()
         if not _THREADS_IN_CHILDREN:
             start_parallel_runtime()

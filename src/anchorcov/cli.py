@@ -343,9 +343,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .warm import compiling_ahead
 
     # The bar goes when the run ends (the table follows); a JSON line meant for this same
-    # terminal is written with the bar off the screen, not through it. A first run's density
-    # kernels compile in a helper meanwhile (warm.compiling_ahead).
-    with compiling_ahead(scenario), progress_bar("steps", args.quiet, transient=True) as bar:
+    # terminal is written with the bar off the screen, not through it. A first run's later
+    # kernels (a density's, the team's step) compile in a helper meanwhile (warm.compiling_ahead).
+    with (
+        compiling_ahead(scenario, methods),
+        progress_bar("steps", args.quiet, transient=True) as bar,
+    ):
         paused = bar.paused if bar is not None and _stdout_is_terminal() else None
         for i, (method, seed) in enumerate(runs):
             hook = None

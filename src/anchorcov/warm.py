@@ -35,8 +35,9 @@ workload of the density kernels, which call nothing the first run compiles and r
 then the rest on every worker. Each records what it compiled (:mod:`anchorcov._compile_events`),
 which ``--profile FILE`` writes out.
 
-:func:`compiling_ahead` uses the density workload on its own: a first ``run`` of a mixture has a
-helper process compile the density's kernels while the run compiles the rest.
+:func:`compiling_ahead` uses parts of the same: a first ``run`` has a helper process compile what
+the run needs later (a mixture's density kernels; on a cold cache, the team's first steps) while
+the run compiles the Voronoi walk and the optimum H* it needs first.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ from . import _jitcache, _signals
 from ._terminal import PAPER_METHODS as METHODS
 
 __all__ = [
+    "AHEAD_JOBS",
     "AHEAD_KINDS",
     "CUT",
     "PATHS",
@@ -71,7 +73,7 @@ __all__ = [
     "WarmFailed",
     "WarmReport",
     "Workload",
-    "ahead_worth_it",
+    "ahead_jobs",
     "bench_workloads",
     "cache_bytes",
     "compiling_ahead",
@@ -198,45 +200,67 @@ def _density_moments(s: Any) -> None:
 AHEAD_KINDS = ("gaussian_mixture", "moving_gaussian")
 # A cached mixture kernel's index file: numba names it <module>.<function>-<line>.py<ver>.nbi.
 _MIXTURE_INDEX = "mixture._mixture_core-*.nbi"
+#: What a helper can compile ahead of a run: ``density``, the density's kernels
+#: (:func:`_density_moments`); ``steps``, the team's first steps without the metrics
+#: (:func:`_team_steps`).
+AHEAD_JOBS = ("density", "steps")
 
 
-def ahead_worth_it(s: Any, cores: int | None = None) -> bool:
-    """Whether :func:`compiling_ahead` starts its helper for scenario ``s``: a mixture density
-    whose kernels are not in the cache yet (this version's, or numba's fallback beside the
-    sources), a cache the helper can write to, and a second usable core to compile on."""
+def ahead_jobs(s: Any, cores: int | None = None) -> tuple[str, ...]:
+    """What :func:`compiling_ahead`'s helper compiles for scenario ``s`` (:data:`AHEAD_JOBS`;
+    empty: no helper). Only with a second usable core to compile on and a cache the helper can
+    write to (what it compiles must outlast it); then ``density`` for a mixture density whose
+    kernels are not in the cache yet (this version's, or numba's fallback beside the sources),
+    and ``steps`` on a cold cache (:func:`anchorcov._jitcache.is_cold`: nothing compiled for
+    these sources yet) where processes lock their compiles (:mod:`anchorcov._compile_lock`):
+    the team's step shares the Voronoi walk with the run's first work, which without the lock
+    both processes would compile."""
+    from . import _compile_lock
     from .experiments.tasks import default_jobs
 
-    if s.density.kind not in AHEAD_KINDS or (cores or default_jobs()) < 2:
-        return False
+    if (cores or default_jobs()) < 2:
+        return ()
     target = _jitcache.cache_dir()
-    places = (target, Path(_jitcache.__file__).parent)
-    if any(_jitcache.index_files(place, _MIXTURE_INDEX) for place in places):
-        return False
-    # What the helper compiles must outlast it: not for a cache nobody may write.
     existing = next((p for p in (target, *target.parents) if p.exists()), None)
-    return existing is not None and os.access(existing, os.W_OK)
+    if existing is None or not os.access(existing, os.W_OK):
+        return ()
+    jobs: list[str] = []
+    if s.density.kind in AHEAD_KINDS:
+        places = (target, Path(_jitcache.__file__).parent)
+        if not any(_jitcache.index_files(place, _MIXTURE_INDEX) for place in places):
+            jobs.append("density")
+    if _compile_lock.available() and _jitcache.is_cold():
+        jobs.append("steps")
+    return tuple(jobs)
 
 
 @contextlib.contextmanager
-def compiling_ahead(s: Any) -> Iterator[subprocess.Popen[bytes] | None]:
-    """While the block runs, compile scenario ``s``'s density kernels in a helper process, when
-    :func:`ahead_worth_it`: the run's own process compiles the Voronoi walk and the steps'
-    trunk, which those kernels never call, and finds them in the cache when it needs them.
-    Yields the helper (None when there is none). When the block ends the helper is ended if it
-    has not finished (what it compiled is in the cache; a kernel it was compiling is compiled by
-    the run, or by the next one). Only compiling moves to the helper: the run's path and
-    results do not depend on what is compiled.
+def compiling_ahead(
+    s: Any, methods: Sequence[str] = ()
+) -> Iterator[subprocess.Popen[bytes] | None]:
+    """While the block runs, compile in a helper process what scenario ``s``'s run of
+    ``methods`` needs later than first (:func:`ahead_jobs`): the density's kernels, which the
+    Voronoi walk never calls, and the team's step (:func:`_team_steps`), which a run reaches
+    only after the optimum H* (the Lloyd iteration over the walk) that it computes first. The
+    run's process compiles the walk and H*, and finds the rest in the cache when it gets there,
+    or waits for the helper's compile of a kernel it needs (:mod:`anchorcov._compile_lock`)
+    rather than compiling it too. Yields the helper (None when there is none). When the block
+    ends the helper is ended if it has not finished (what it compiled is in the cache; a kernel
+    it was compiling is compiled by the run, or by the next one). Only compiling moves to the
+    helper: the run's path and results do not depend on what is compiled.
 
     The helper is a new interpreter (not a multiprocessing child, which would import the
     caller's ``__main__`` again), with no output (its standard streams are the null device),
     ignoring Ctrl-C (the run decides) and ending itself once this process is gone, also when
     this one ends by ``os._exit``. A helper that cannot start is no helper: the run compiles
     everything itself, as it would on one core."""
-    if not ahead_worth_it(s):
+    jobs = ahead_jobs(s)
+    if not jobs:
         yield None
         return
     from .experiments.config import scenario_to_dict
 
+    task = {"scenario": scenario_to_dict(s), "jobs": list(jobs), "methods": list(methods)}
     helper: subprocess.Popen[bytes] | None = None
     try:
         # This interpreter and environment: it imports the anchorcov this process imported,
@@ -250,7 +274,7 @@ def compiling_ahead(s: Any) -> Iterator[subprocess.Popen[bytes] | None]:
                 stderr=subprocess.DEVNULL,
             )
             assert helper.stdin is not None
-            helper.stdin.write(json.dumps(scenario_to_dict(s)).encode())
+            helper.stdin.write(json.dumps(task).encode())
             helper.stdin.close()
         yield helper
     finally:
@@ -275,15 +299,54 @@ def _end(helper: subprocess.Popen[bytes]) -> None:
 
 
 def _ahead_main() -> None:
-    """The helper of :func:`compiling_ahead`: the scenario (JSON, on standard input) and its
-    density workload; exit status 0 once its kernels are compiled or loaded, 1 (a traceback to
-    the null device) if anything failed, which leaves the run to compile them."""
+    """The helper of :func:`compiling_ahead`: its task (JSON on standard input: the scenario,
+    the jobs, the run's methods), each job in :data:`AHEAD_JOBS`' order; exit status 0 once
+    their kernels are compiled or loaded, 1 (a traceback to the null device) if anything failed,
+    which leaves the run to compile them."""
     from .experiments.config import scenario_from_dict
     from .experiments.tasks import start_worker
 
     start_worker(int(sys.argv[1]))
     warnings.simplefilter("ignore")
-    _density_moments(scenario_from_dict(json.loads(sys.stdin.read())))
+    task = json.loads(sys.stdin.read())
+    s = scenario_from_dict(task["scenario"])
+    jobs = set(task["jobs"])
+    if "density" in jobs:
+        _density_moments(s)
+    if "steps" in jobs:
+        _team_steps(s, task["methods"])
+
+
+class _Unrecorded:
+    """What :func:`~anchorcov.sim.engine.drive` records into, for :func:`_team_steps`: nothing
+    (the metrics, H* among them, are the run's own first work)."""
+
+    converged_step = None
+
+    def step(self, step: int, report: Any) -> None:
+        pass
+
+    def snapshot(self) -> None:
+        pass
+
+
+def _team_steps(s: Any, methods: Sequence[str]) -> None:
+    """The first :data:`STEPS` steps of each of ``methods`` on scenario ``s`` (its seed), as a
+    run steps them (:func:`~anchorcov.sim.engine.drive` with the stepper a run picks), and no
+    metrics: the team's kernels (the fused step, the act, consensus and anchor kernels, the
+    cells), not the optimum H* a run computes before its first step."""
+    from dataclasses import replace
+    from typing import cast
+
+    from .experiments.runner import prepare
+    from .sim.engine import Recorder, drive, stepper_for
+    from .sim.network import InProcessBus
+
+    for method in methods:
+        t = prepare(s, method, s.seed)
+        spec = replace(t.spec, steps=min(t.spec.steps, STEPS))
+        stepper = stepper_for(t.world, t.agents, spec, InProcessBus(spec.drop, t.rngs["network"]))
+        drive(t.world, stepper, spec, cast(Recorder, _Unrecorded()))
 
 
 def _run_bench(case: str, method: str, sizes: tuple[int, ...]) -> None:
