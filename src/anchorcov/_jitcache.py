@@ -35,10 +35,11 @@ _STALE_S = 7 * 24 * 3600
 
 #: About how long a command takes to compile what it needs on an empty cache, in seconds: the
 #: "about N s" of the first-use notice. Measured by the bench's first-run cases (an empty cache
-#: in a child process; 2-core VM, issue 15): ``run small`` 19 s, ``run dynamic-density`` 25 s;
-#: a sweep of every scenario compiles about a minute of CPU over its workers. Keep it here
-#: only, and update it from there.
-FIRST_USE_S = 30
+#: in a child process; 2-core VM, issue 15): ``run small`` 14 s (with the helper that compiles
+#: its steps; 23 s alone), ``run dynamic-density`` 22-24 s (a slow hour of the VM: half as
+#: much again); a sweep of every scenario compiles about a minute of CPU over its workers.
+#: Keep it here only, and update it from there.
+FIRST_USE_S = 20
 
 # A cache with fewer index files than this is cold: numba writes one ``.nbi`` per cached
 # kernel (77 after ``anchorcov warm``; a single run of any scenario leaves dozens), so a handful
