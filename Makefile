@@ -18,9 +18,15 @@ STAMP := $(VENV)/.installed
 # tests start some 200) would compile its imports again; compileall writes it in parallel,
 # leaving out the packages' own test suites, which nothing imports (7 s against uv's
 # --compile-bytecode 14 s). Then the kernels are compiled ahead (`anchorcov warm`), so that the
-# first `make reproduce` or `make test` finds the kernel cache warm. Bytecode and kernels are
-# only optimisations: if a step fails, the commands compile what they need themselves (and the
-# tests say what is wrong).
+# first `make reproduce` or `make test` finds the kernel cache warm. warm leaves a core idle
+# for a while (its workers wait for the kernels they share): the packages its workers import
+# (WARM_IMPORTS, those of a warm workload's process) are compiled first, the rest of the venv
+# beside warm at the lowest priority (on 2 cores 43-49 s against 55-61 s one after the other).
+# Bytecode and kernels are only optimisations: if a step fails, the commands compile what they
+# need themselves (and the tests say what is wrong).
+SITE = $(VENV)/lib/python3*/site-packages
+WARM_IMPORTS = numpy numba llvmlite scipy pydantic pydantic_core annotated_types \
+  typing_inspection typing_extensions.py yaml
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv --without-pip $(VENV)
 	$(PYTHON) -m pip --python $(BIN)/python install --quiet uv 2>/dev/null || true
@@ -29,8 +35,9 @@ $(STAMP): pyproject.toml
 	  $(BIN)/python -m ensurepip --upgrade --default-pip >/dev/null && \
 	  $(BIN)/python -m pip install --quiet --upgrade pip && \
 	  $(BIN)/python -m pip install --quiet -e '.[test]'; fi
-	-$(BIN)/python -m compileall -qq -j 0 -x '/tests?/' $(VENV)/lib src
-	-$(BIN)/anchorcov warm --quiet
+	-$(BIN)/python -m compileall -qq -j 0 -x '/tests?/' src $(addprefix $(SITE)/,$(WARM_IMPORTS))
+	-nice -n 19 $(BIN)/python -m compileall -qq -j 0 -x '/tests?/' $(VENV)/lib & \
+	  $(BIN)/anchorcov warm --quiet; wait
 	touch $(STAMP)
 
 reproduce: $(STAMP)
