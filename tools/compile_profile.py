@@ -11,7 +11,9 @@ so point ``XDG_CACHE_HOME`` at a new folder to see what a fresh machine pays:
 
 ``--top N`` sets how many kernels are listed (default 15); ``--json FILE`` writes every compile
 event as ``{"kernel", "signature", "inclusive_s", "exclusive_s"}``. Commands that start worker
-processes (a sweep with ``--jobs``) compile there, out of this listener's sight.
+processes (a sweep with ``--jobs``, a first ``run``'s helper that compiles the team's steps
+beside it) compile there, out of this listener's sight: ``ANCHORCOV_COMPILE_LOG=DIR`` has every
+process log its own compiles to ``DIR/<pid>.jsonl``.
 """
 
 from __future__ import annotations

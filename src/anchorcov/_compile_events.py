@@ -117,15 +117,16 @@ def log_from_environment() -> str | None:
     """Where :data:`LOG_ENV` names a directory, log this process's compiles there: one JSON line
     ``{"module", "qualname", "signature", "parallel", "start", "seconds"}`` per compiled
     signature (``start`` on the wall clock, ``seconds`` inclusive of the callees it compiled),
-    appended to ``<directory>/<pid>.jsonl`` and flushed when the compile ends. Returns the log's
-    path, or None when the variable is unset or the file cannot be opened (nothing is logged;
-    the process runs as it would). Called once per process, by
+    appended to ``<directory>/<pid>.jsonl`` (the directory made if missing) and flushed when the
+    compile ends. Returns the log's path, or None when the variable is unset or the file cannot
+    be opened (nothing is logged; the process runs as it would). Called once per process, by
     :func:`anchorcov._jitcache.prepare`."""
     directory = os.environ.get(LOG_ENV)
     if not directory:
         return None
     path = os.path.join(directory, f"{os.getpid()}.jsonl")
     try:
+        os.makedirs(directory, exist_ok=True)
         # Open for the process's life, line-buffered: each line is out when its compile ends.
         out = open(path, "a", encoding="utf-8", buffering=1)
     except OSError:
