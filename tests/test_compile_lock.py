@@ -70,8 +70,8 @@ if role == "impatient":
         failed = None
     fd = os.open(kernels.broken._cache._lock_path, os.O_RDWR)
     fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # raises if anyone still held it
-    print("AFTER " + json.dumps({"failed": failed, "held": sorted(_compile_lock._held)}),
-          flush=True)
+    print("AFTER " + json.dumps({"failed": failed, "held": sorted(_compile_lock._held),
+          "waited_out": bool(_compile_lock._waited_out)}), flush=True)
 """
 
 
@@ -158,8 +158,9 @@ def test_a_process_waits_for_anothers_compile_and_loads_it(tmp_path: Path) -> No
 
 
 def test_the_wait_is_bounded_and_a_failed_compile_lets_go(tmp_path: Path) -> None:
-    """Past ``WAIT_S`` (0.3 s here) a process compiles on its own, as without the lock; and a
-    compile that fails (a typing error) releases the lock it took: no save follows it."""
+    """Past ``WAIT_S`` (0.3 s here) a process compiles on its own, as without the lock, and
+    waits for no other lock after; and a compile that fails (a typing error) releases the lock
+    it took: no save follows it."""
     child = _start(tmp_path, "impatient", tmp_path / "logs")
     fd = None
     try:
@@ -173,6 +174,7 @@ def test_the_wait_is_bounded_and_a_failed_compile_lets_go(tmp_path: Path) -> Non
         _finish(child)
         if fd is not None:
             os.close(fd)
-    assert after == {"failed": "TypingError", "held": []}
+    # After a wait ran out, the process waits for no lock again (the holder may be stopped).
+    assert after == {"failed": "TypingError", "held": [], "waited_out": True}
     # plus_one itself, once the wait ran out; then the broken one (a compile, which failed)
     assert _compiled(tmp_path / "logs") == ["plus_one", "broken"]

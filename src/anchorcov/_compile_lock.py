@@ -43,8 +43,8 @@ __all__ = ["WAIT_S", "available", "install", "installed"]
 
 #: The longest a process waits for another's compile of one kernel before compiling it itself.
 #: Above the longest compile measured (a threaded large-team kernel, about 40 s on the 2-core
-#: VM) with room for a loaded machine; a process stopped while it holds a lock (Ctrl-Z) costs
-#: the others this much at most.
+#: VM) with room for a loaded machine. A process stopped while it holds locks (Ctrl-Z) costs
+#: another this much once: after one wait has run out, a process no longer waits for any.
 WAIT_S = 180.0
 # How often a waiting process tries the lock again: a wait is for a compile of seconds.
 _POLL_S = 0.02
@@ -53,6 +53,7 @@ _POLL_S = 0.02
 # second signature of itself (or of a kernel it holds) inside its own compile.
 _held: dict[str, list[int]] = {}
 _installed: list[bool] = []
+_waited_out: list[bool] = []  # a wait ran out in this process: take free locks, wait for none
 
 
 def available() -> bool:
@@ -66,8 +67,9 @@ def installed() -> bool:
 
 
 def _acquire(path: str) -> bool:
-    """Hold ``path``'s lock, waiting up to :data:`WAIT_S` for another process; False when it
-    cannot be had (no file, no ``flock``, the wait ran out)."""
+    """Hold ``path``'s lock, waiting up to :data:`WAIT_S` for another process (not at all once a
+    wait has run out in this process); False when it cannot be had (no file, no ``flock``, the
+    wait ran out)."""
     if path in _held:
         _held[path][1] += 1
         return True
@@ -75,12 +77,13 @@ def _acquire(path: str) -> bool:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
     except OSError:
         return False
-    deadline = time.monotonic() + WAIT_S
+    deadline = time.monotonic() + (0.0 if _waited_out else WAIT_S)
     while True:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             if time.monotonic() >= deadline:
+                _waited_out.append(True)
                 break
             time.sleep(_POLL_S)
             continue
