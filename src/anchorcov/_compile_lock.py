@@ -96,6 +96,7 @@ def _acquire(path: str) -> bool:
 
 
 def _release(path: str) -> None:
+    """One hold of ``path``'s lock less; the lock goes with the last."""
     entry = _held.get(path)
     if entry is None:
         return
