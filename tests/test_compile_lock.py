@@ -12,6 +12,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -178,3 +179,26 @@ def test_the_wait_is_bounded_and_a_failed_compile_lets_go(tmp_path: Path) -> Non
     assert after == {"failed": "TypingError", "held": [], "waited_out": True}
     # plus_one itself, once the wait ran out; then the broken one (a compile, which failed)
     assert _compiled(tmp_path / "logs") == ["plus_one", "broken"]
+
+
+def test_a_wait_ends_at_ctrl_c(tmp_path: Path) -> None:
+    """A process waiting for another's compile is interruptible: Ctrl-C ends it at once, not
+    after ``WAIT_S``."""
+    child = _start(tmp_path, "waiter", tmp_path / "logs")
+    fd = None
+    try:
+        lock = json.loads(_line(child, "READY "))["lock"]
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        _say(child)
+        time.sleep(1.0)
+        assert child.poll() is None, "the child did not wait for the lock"
+        child.send_signal(signal.SIGINT)
+        _, err = child.communicate(timeout=10)  # WAIT_S is 180 s
+    finally:
+        child.kill()
+        child.wait()
+        if fd is not None:
+            os.close(fd)
+    assert child.returncode != 0 and "KeyboardInterrupt" in err, err[-2000:]
+    assert _compiled(tmp_path / "logs") == []
