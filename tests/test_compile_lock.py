@@ -40,8 +40,10 @@ def broken(x):
 # role "waiter": compile (or load) plus_one. role "impatient": the same with a wait of 0.3 s,
 # then compile the broken kernel, and say what locks it holds afterwards.
 _CHILD = """
-import fcntl, json, os, sys
+import fcntl, json, os, signal, sys
 from anchorcov import _compile_lock, _jitcache
+
+signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C raises, however started
 
 _jitcache.prepare()
 import kernels
@@ -115,7 +117,7 @@ def _finish(child: subprocess.Popen[str]) -> None:
     finally:
         child.kill()
         child.wait()
-    assert child.returncode == 0, err[-2000:]
+    assert child.returncode == 0, (err or "")[-2000:]
 
 
 def _compiled(logs: Path) -> list[str]:

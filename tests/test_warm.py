@@ -431,7 +431,7 @@ def test_ahead_jobs_are_a_mixtures_uncached_kernels_and_a_cold_caches_steps(tmp_
     assert warm.ahead_jobs(swap, cores=2) == () == warm.ahead_jobs(small, cores=2)
     (folder / "mixture._mixture_core-269.py311.nbi").unlink()
     assert warm.ahead_jobs(swap, cores=2) == ("density",)
-    monkeypatch.setattr(_compile_lock, "available", lambda: False)
+    monkeypatch.setattr(_compile_lock, "install", lambda: False)
     for k in range(5):
         (folder / f"other-{k}.py311.nbi").unlink()
     assert warm.ahead_jobs(small, cores=2) == ()  # unlocked, the helper would duplicate

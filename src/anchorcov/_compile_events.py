@@ -117,18 +117,22 @@ def log_from_environment() -> str | None:
     """Where :data:`LOG_ENV` names a directory, log this process's compiles there: one JSON line
     ``{"module", "qualname", "signature", "parallel", "start", "seconds"}`` per compiled
     signature (``start`` on the wall clock, ``seconds`` inclusive of the callees it compiled),
-    appended to ``<directory>/<pid>.jsonl`` (the directory made if missing) and flushed when the
-    compile ends. Returns the log's path, or None when the variable is unset or the file cannot
-    be opened (nothing is logged; the process runs as it would). Called once per process, by
-    :func:`anchorcov._jitcache.prepare`."""
+    appended to ``<directory>/<pid>.jsonl`` (the directory made if missing; a forked child
+    writes its own) and flushed when the compile ends. Returns the log's path, or None when the
+    variable is unset or the file cannot be opened (nothing is logged; the process runs as it
+    would). Called once per process, by :func:`anchorcov._jitcache.prepare`."""
     directory = os.environ.get(LOG_ENV)
     if not directory:
         return None
-    path = os.path.join(directory, f"{os.getpid()}.jsonl")
-    try:
-        os.makedirs(directory, exist_ok=True)
+
+    def opened() -> Any:
         # Open for the process's life, line-buffered: each line is out when its compile ends.
-        out = open(path, "a", encoding="utf-8", buffering=1)
+        os.makedirs(directory, exist_ok=True)
+        path = os.path.join(directory, f"{os.getpid()}.jsonl")
+        return open(path, "a", encoding="utf-8", buffering=1)
+
+    try:
+        log = [opened(), os.getpid()]
     except OSError:
         return None
     from numba.core import event
@@ -156,9 +160,11 @@ def log_from_environment() -> str | None:
                 "seconds": time.perf_counter() - t0,
             }
             try:
-                out.write(json.dumps(line) + "\n")
+                if log[1] != os.getpid():  # a forked child (a fork server's): its own file
+                    log[:] = [opened(), os.getpid()]
+                log[0].write(json.dumps(line) + "\n")
             except (OSError, ValueError):  # a full disk, a closed file: the run goes on
                 pass
 
     event.register("numba:compile", Logger())
-    return path
+    return str(log[0].name)

@@ -78,21 +78,34 @@ def _acquire(path: str) -> bool:
     except OSError:
         return False
     deadline = time.monotonic() + (0.0 if _waited_out else WAIT_S)
-    while True:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            if time.monotonic() >= deadline:
-                _waited_out.append(True)
+    try:
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    _waited_out.append(True)
+                    break
+                time.sleep(_POLL_S)  # Ctrl-C here ends the wait (and the process)
+                continue
+            except OSError:  # a file system without locks
                 break
-            time.sleep(_POLL_S)
-            continue
-        except OSError:  # a file system without locks
-            break
-        _held[path] = [fd, 1]
-        return True
+            _held[path] = [fd, 1]
+            return True
+    except BaseException:
+        os.close(fd)
+        raise
     os.close(fd)
     return False
+
+
+def _forget_after_fork() -> None:
+    """In a forked child: the parent's locks are the parent's. Closing the child's copies of
+    their descriptors leaves them held by the parent (an flock goes with its last descriptor)."""
+    for fd, _ in _held.values():
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    _held.clear()
 
 
 def _release(path: str) -> None:
@@ -129,7 +142,11 @@ def _locking_cache_class() -> type:
             if not _acquire(self._lock_path):
                 return None
             # Another process may have saved it while this one waited (or since it looked).
-            found = super().load_overload(sig, target_context)
+            try:
+                found = super().load_overload(sig, target_context)
+            except BaseException:
+                _release(self._lock_path)
+                raise
             if found is not None:
                 _release(self._lock_path)
                 return found
@@ -191,5 +208,6 @@ def install() -> bool:
     # FunctionCache of numba's dispatcher module.
     dispatcher.FunctionCache = cache_class
     event.register("numba:compile", Ended())
+    os.register_at_fork(after_in_child=_forget_after_fork)
     _installed.append(True)
     return True

@@ -212,7 +212,7 @@ def ahead_jobs(s: Any, cores: int | None = None) -> tuple[str, ...]:
     write to (what it compiles must outlast it); then ``density`` for a mixture density whose
     kernels are not in the cache yet (this version's, or numba's fallback beside the sources),
     and ``steps`` on a cold cache (:func:`anchorcov._jitcache.is_cold`: nothing compiled for
-    these sources yet) where processes lock their compiles (:mod:`anchorcov._compile_lock`):
+    these sources yet) where compiles are locked (:mod:`anchorcov._compile_lock` installed):
     the team's step shares the Voronoi walk with the run's first work, which without the lock
     both processes would compile."""
     from . import _compile_lock
@@ -229,7 +229,9 @@ def ahead_jobs(s: Any, cores: int | None = None) -> tuple[str, ...]:
         places = (target, Path(_jitcache.__file__).parent)
         if not any(_jitcache.index_files(place, _MIXTURE_INDEX) for place in places):
             jobs.append("density")
-    if _compile_lock.available() and _jitcache.is_cold():
+    # Whether this process has the lock (install(), as prepare() calls it: no where numba's
+    # internals are not the ones it knows); the helper, an anchorcov process too, has it then.
+    if _compile_lock.install() and _jitcache.is_cold():
         jobs.append("steps")
     return tuple(jobs)
 
