@@ -39,7 +39,7 @@ try:  # POSIX; elsewhere no lock, and every process compiles what it misses, as 
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["WAIT_S", "available", "install", "installed"]
+__all__ = ["WAIT_S", "install", "installed"]
 
 #: The longest a process waits for another's compile of one kernel before compiling it itself.
 #: Above the longest compile measured (a threaded large-team kernel, about 40 s on the 2-core
@@ -54,11 +54,6 @@ _POLL_S = 0.02
 _held: dict[str, list[int]] = {}
 _installed: list[bool] = []
 _waited_out: list[bool] = []  # a wait ran out in this process: take free locks, wait for none
-
-
-def available() -> bool:
-    """Whether this platform has the lock (``fcntl.flock``); asks nothing of numba."""
-    return fcntl is not None
 
 
 def installed() -> bool:
