@@ -21,6 +21,7 @@ that crashes cached kernels calling parallel ones (see its docstring).
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import shutil
@@ -169,7 +170,15 @@ def cache_dir(package: Path | None = None) -> Path:
     chosen = os.environ.get("NUMBA_CACHE_DIR")
     if chosen:
         return Path(chosen)
-    return _user_base() / source_digest(package or Path(__file__).parent)
+    return _user_base() / (_own_digest() if package is None else source_digest(package))
+
+
+@functools.cache
+def _own_digest() -> str:
+    """anchorcov's own :func:`source_digest`, hashed once per process (about 8 ms of reading
+    and hashing; a ``run`` asks for its cache directory four times: the first-use notice, the
+    helper's checks, :func:`configure`). The sources a process runs do not change under it."""
+    return source_digest(Path(__file__).parent)
 
 
 def index_files(directory: Path, pattern: str = "*.nbi") -> int:
@@ -202,7 +211,8 @@ def configure(package: Path) -> Path | None:
     if os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR:
         return None
     base = _user_base()
-    target = base / source_digest(package)
+    own = package == Path(__file__).parent
+    target = base / (_own_digest() if own else source_digest(package))
     try:
         target.mkdir(parents=True, exist_ok=True)
         probe = target / ".writable"
