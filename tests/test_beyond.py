@@ -29,6 +29,10 @@ from anchorcov.reports.figures.beyond import (
 )
 from test_reports import _write_manifest, _write_scenario
 
+# One xdist worker runs this file: its module fixture (three sweeps and their report, some 3 s
+# of CPU) is then made once, not in each worker that draws one of its tests.
+pytestmark = pytest.mark.xdist_group("beyond")
+
 SIGMAS = (0.0, 0.3, 0.6)
 DRIFTS = (0.0, 2.0)
 

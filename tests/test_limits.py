@@ -84,6 +84,7 @@ def high_water():
 
 s = load_scenario("small", sys.argv[1:])
 simulate(load_scenario("small", ["steps=2", *sys.argv[2:]]), "aoc", 0)  # kernels loaded
+import pyarrow.parquet  # loaded where a table is first written: a library, not the run's data
 before = high_water()
 table = parquet_bytes(steps_table(step_columns(simulate(s, "aoc", 0))))
 print(high_water() - before, run_memory_bytes(s))

@@ -84,8 +84,11 @@ _HEAVY = ("numba", "scipy.spatial", "pyarrow")
         ("from anchorcov.cli import main\nmain(['show', 'dynamic-density'])", _HEAVY),
         # A robot process needs the kernels, never truth's k-d tree or the results' files.
         ("import anchorcov.runtime.robot, anchorcov.runtime.cli", ("scipy.spatial", "pyarrow")),
+        # A run that keeps no results (no --out) writes no table.
+        ("from anchorcov.cli import main\n"
+         "main(['run', 'small', '--set', 'steps=2', '--trials', '1', '--quiet'])", ("pyarrow",)),
     ],
-    ids=["load-every-scenario", "version", "help", "show", "robot-process"],
+    ids=["load-every-scenario", "version", "help", "show", "robot-process", "run"],
 )  # fmt: skip
 def test_what_a_command_does_not_need_it_does_not_import(code: str, absent: tuple) -> None:
     check = (

@@ -24,6 +24,10 @@ from anchorcov.cli import main
 from anchorcov.reports import load_results
 from anchorcov.reports.figures import plot_frames, plot_orientation
 
+# One xdist worker runs this file: its module fixture (the sweep of the file) is made once, not
+# in each worker that draws one of its tests.
+pytestmark = pytest.mark.xdist_group("user-scenario")
+
 NAME = "hotspots"
 ROBOTS = 7
 STEPS = 30

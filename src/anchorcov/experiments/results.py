@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -48,11 +49,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from .. import __version__
 from .._files import read_regular
@@ -60,6 +59,9 @@ from ..errors import ResultsError
 from ..sim.engine import RunResult
 from ..sim.result_views import state_columns
 from .config import Scenario, scenario_hash, scenario_to_dict
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 __all__ = [
     "FORMAT",
@@ -69,7 +71,7 @@ __all__ = [
     "MARKER_KEYS",
     "METHOD_ORDER",
     "SCALAR_COLUMNS",
-    "STEP_SCHEMA",
+    "STEP_SCHEMA",  # noqa: F822 (module __getattr__: built on first use)
     "PointInfo",
     "ResultsDir",
     "ResultsError",
@@ -129,10 +131,28 @@ SCALAR_COLUMNS = (
 )
 LIST_COLUMNS = ("x", "y", "radius", "angle", "heading", "centre_x", "centre_y")
 _INT_COLUMNS = ("step", "rounds", "contacts")
-STEP_SCHEMA = pa.schema(
-    [(name, pa.int64() if name in _INT_COLUMNS else pa.float64()) for name in SCALAR_COLUMNS]
-    + [(name, pa.list_(pa.float64())) for name in LIST_COLUMNS]
-)
+
+
+# pyarrow is imported where a table is built, written or read, not with this module: a run
+# that keeps no results (`anchorcov run` without --out, a robot, a world) would otherwise pay
+# its import, about 0.1 s of CPU, at every start.
+@functools.cache
+def _step_schema() -> pa.Schema:
+    import pyarrow as pa
+
+    return pa.schema(
+        [(name, pa.int64() if name in _INT_COLUMNS else pa.float64()) for name in SCALAR_COLUMNS]
+        + [(name, pa.list_(pa.float64())) for name in LIST_COLUMNS]
+    )
+
+
+def __getattr__(name: str) -> object:
+    """``STEP_SCHEMA``, the Arrow schema of a task's per-step table, built on first use."""
+    if name == "STEP_SCHEMA":
+        return _step_schema()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 # Fixed writer settings: the same table always gives the same bytes (pyarrow stores no timestamp).
 _PARQUET_OPTIONS: dict[str, Any] = {
     "compression": "zstd",
@@ -361,8 +381,11 @@ def step_columns(result: RunResult) -> dict[str, np.ndarray]:
 
 def steps_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
     """Arrow table of :data:`STEP_SCHEMA` from :func:`step_columns` output."""
+    import pyarrow as pa
+
+    schema = _step_schema()
     arrays = []
-    for f in STEP_SCHEMA:
+    for f in schema:
         values = np.asarray(columns[f.name])
         if f.name in LIST_COLUMNS:
             rows, width = values.shape
@@ -371,11 +394,14 @@ def steps_table(columns: Mapping[str, np.ndarray]) -> pa.Table:
             arrays.append(pa.ListArray.from_arrays(offsets, flat, type=f.type))
         else:
             arrays.append(pa.array(values, type=f.type))
-    return pa.Table.from_arrays(arrays, schema=STEP_SCHEMA)
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 def parquet_bytes(table: pa.Table) -> bytes:
     """The table as a Parquet file, written with fixed settings (deterministic bytes)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, **_PARQUET_OPTIONS)
     return sink.getvalue().to_pybytes()
@@ -383,6 +409,8 @@ def parquet_bytes(table: pa.Table) -> bytes:
 
 def read_steps(path: Path) -> pa.Table:
     """Read one task's per-step table."""
+    import pyarrow.parquet as pq
+
     return pq.read_table(path)
 
 
