@@ -87,8 +87,22 @@ _HEAVY = ("numba", "scipy.spatial", "pyarrow")
         # A run that keeps no results (no --out) writes no table.
         ("from anchorcov.cli import main\n"
          "main(['run', 'small', '--set', 'steps=2', '--trials', '1', '--quiet'])", ("pyarrow",)),
+        # A refusal of a command that simulates comes before its simulator is imported; a
+        # launcher's key file is read without the message codecs (the geometry, numba).
+        ("from anchorcov.cli import main\n"
+         "for argv in (['run', 'small', '--set', 'steps=-1'], ['robot', '--scenario', 'small',\n"
+         "             '--id', '4'], ['node', '--scenario', 'small', '--id', '4'],\n"
+         "             ['world', '--scenario', 'small', '--set', 'steps=-1'],\n"
+         "             ['launch', 'small', '--key-file', '/dev/null'],\n"
+         "             ['fleet', 'small', '--key-file', '/dev/null']):\n"
+         "    try:\n"
+         "        main(argv)\n"
+         "    except SystemExit as exc:\n"
+         "        assert exc.code == 2, argv\n"
+         "    else:\n"
+         "        raise AssertionError(argv)", _HEAVY),
     ],
-    ids=["load-every-scenario", "version", "help", "show", "robot-process", "run"],
+    ids=["load-every-scenario", "version", "help", "show", "robot-process", "run", "refusals"],
 )  # fmt: skip
 def test_what_a_command_does_not_need_it_does_not_import(code: str, absent: tuple) -> None:
     check = (

@@ -328,12 +328,15 @@ def _add_sweep_options(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .experiments import load_scenario, preflight, simulate
-    from .experiments.runner import PAPER_METHODS
+    from .experiments import load_scenario
 
     check_int("--trials", args.trials, 1, MAX_TRIALS)
     check_int("--seed", args.seed, 0, MAX_SEED)
     scenario = load_scenario(args.scenario, args.overrides)
+    # The simulator after the scenario: a refusal waits for no kernels (a second of imports).
+    from .experiments import preflight, simulate
+    from .experiments.runner import PAPER_METHODS
+
     methods = list(PAPER_METHODS) if args.method == "all" else [args.method]
     seeds = _run_seeds(scenario.seed, scenario.trials, args.seed, args.trials)
     preflight(scenario, methods, seeds)

@@ -262,7 +262,10 @@ def add_parsers(sub: Any) -> None:
 def _runtime_key(args: argparse.Namespace) -> tuple[bytes | None, str | None]:
     """The team key of ``--key-file`` (or a one-line refusal) and, if the file is readable by
     others, the warning to log."""
-    from .wire import WireError, key_file_too_open, load_key
+    # From the modules that define them, not .wire, whose codecs import the geometry (numba):
+    # a launcher, and any refusal of a bad key file, need none of it.
+    from .auth import key_file_too_open, load_key
+    from .fields import WireError
 
     if args.key_file is None:
         return None, None
@@ -289,7 +292,7 @@ def _runtime_scenario(args: argparse.Namespace) -> Any:
 
 def _run_id(args: argparse.Namespace) -> str:
     """``--run-id`` checked ("" without it: the tags then bind no run, see docs/runtime.md)."""
-    from .wire import check_run_id
+    from .auth import check_run_id  # not .wire (see _runtime_key)
 
     if args.run_id is None:
         return ""
@@ -344,13 +347,14 @@ def _crash(ending: Ending, node: Any) -> None:
 def robot_command(args: argparse.Namespace) -> int:
     """One robot until the world is gone, no observation comes, or a signal: its report on
     stdout in every case, then the process ends (:mod:`.ending`)."""
-    from .robot import RobotNode, RobotOptions
-
     scenario = _runtime_scenario(args)
     n = scenario.robots.count
     if not 0 <= args.robot_id < n:
         fail(f"--id: must be in [0, {n - 1}] (robots.count = {n}); got {args.robot_id}")
     options, warning = _node_options(args, scenario)
+    # After the checks: a refusal waits for no kernels (the robot's imports are a second).
+    from .robot import RobotNode, RobotOptions
+
     opts = RobotOptions(
         robot_id=args.robot_id,
         drop=args.drop,
@@ -385,12 +389,12 @@ def world_command(args: argparse.Namespace) -> int:
     """The world until its last step or a signal, then its summary and the end of the process
     (:mod:`.ending`). It logs ``world: step K`` at each step; if stderr is gone (its launcher
     is), it stops there and exits 141."""
-    from ..sim import SimulationError
+    scenario = _runtime_scenario(args)
+    options, warning = _node_options(args, scenario)
+    from ..sim import SimulationError  # after the checks, as a robot's (robot_command)
     from .wire import WireError
     from .world import WorldNode, WorldOptions
 
-    scenario = _runtime_scenario(args)
-    options, warning = _node_options(args, scenario)
     timing = {"silence_timeout": args.silence_timeout, "step_period": args.step_period}
     node = _start_node(WorldNode, WorldOptions(**timing, **options))
     ending = Ending()

@@ -274,10 +274,10 @@ def _scenario_and_options(args: argparse.Namespace) -> tuple[Any, dict[str, Any]
 
 def node_command(args: argparse.Namespace) -> int:
     """``anchorcov node``: one robot until SIGINT / SIGTERM (:mod:`.node`)."""
-    from .cli import _start_node, serve
+    _, options, warning = _scenario_and_options(args)
+    from .cli import _start_node, serve  # after the checks, as a robot's (cli.robot_command)
     from .node import CoverageNode, CoverageNodeOptions
 
-    _, options, warning = _scenario_and_options(args)
     opts = CoverageNodeOptions(
         **options,
         drop=args.drop,
@@ -295,10 +295,10 @@ def node_command(args: argparse.Namespace) -> int:
 
 def sim_robot_command(args: argparse.Namespace) -> int:
     """``anchorcov sim-robot``: one simulated driver until SIGINT / SIGTERM (:mod:`.simrobot`)."""
-    from .cli import _start_node, serve
+    _, options, warning = _scenario_and_options(args)
+    from .cli import _start_node, serve  # after the checks, as a robot's (cli.robot_command)
     from .simrobot import SimRobot, SimRobotOptions
 
-    _, options, warning = _scenario_and_options(args)
     options.pop("key")  # a driver's topics are the robot's own stack: not team-signed
     opts = SimRobotOptions(**options, cmd_timeout=args.cmd_timeout)
     serve(_start_node(SimRobot, opts), warning)
