@@ -534,3 +534,12 @@ def test_run_compiles_a_mixture_ahead_and_its_results_do_not_depend_on_it(monkey
     for row in strip + again:
         row.pop("wall_s", None)
     assert strip == again
+
+
+def test_the_summary_counts_distinct_signatures_and_names_its_workers() -> None:
+    from anchorcov.warm import WarmReport
+
+    twice = [{"kernel": "k", "signature": "(int64,)"}] * 2 + [{"kernel": "k", "signature": "()"}]
+    one = WarmReport(1.25, 2.5, 1, twice).summary()
+    assert one.startswith("compiled 2 kernels in 1.2 s (2.5 s of CPU, 1 worker); cache: "), one
+    assert "(0.0 s of CPU, 2 workers)" in WarmReport(0.0, 0.0, 2).summary()

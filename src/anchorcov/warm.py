@@ -515,9 +515,10 @@ class WarmReport:
         size = ""
         if self.cache is not None:
             where, size = str(self.cache), f", {_size_text(cache_bytes(self.cache))}"
+        workers = "1 worker" if self.jobs == 1 else f"{self.jobs} workers"
         return (
             f"compiled {self.compiled} kernels in {self.wall_s:.1f} s ({self.cpu_s:.1f} s of CPU, "
-            f"{self.jobs} workers); cache: {where}{size}"
+            f"{workers}); cache: {where}{size}"
         )
 
 
