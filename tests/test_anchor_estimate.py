@@ -19,11 +19,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from statistics import NormalDist
 
 import numpy as np
 import pytest
-import scipy.linalg
-import scipy.stats
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -43,7 +42,16 @@ from anchorcov.geometry import SE2, Uniform
 # Two-sided false-alarm rate of each statistical check: with a few hundred checks over the
 # hypothesis examples, a correct estimator fails one about once in 10⁴ runs of the suite.
 ALARM = 1e-6
-Z = scipy.stats.norm.isf(ALARM / 2)  # ≈ 4.9
+Z = -NormalDist().inv_cdf(ALARM / 2)  # ≈ 4.9
+
+
+def _chi2_interval(dof: int) -> tuple[float, float]:
+    """χ²'s two-sided ``ALARM`` interval for ``dof`` degrees of freedom (SciPy's stats imported
+    here, not with the file: most of a second of every worker's collection)."""
+    from scipy.stats import chi2
+
+    lo, hi = chi2.ppf([ALARM / 2, 1 - ALARM / 2], dof)
+    return float(lo), float(hi)
 
 
 def _run(params: np.ndarray, detections: np.ndarray, sigma: float, dt: float) -> np.ndarray:
@@ -82,7 +90,7 @@ def test_the_mean_is_unbiased_with_variance_sigma2_over_t(seed: int, sigma: floa
     assert np.all(np.abs(err.mean(axis=0)) <= Z * math.sqrt(var / m))
     # Variance σ²/t: Σ e² / (σ²/t) over both axes of M robots ~ χ²(2M).
     stat = float(np.sum(err**2) / var)
-    lo, hi = scipy.stats.chi2.ppf([ALARM / 2, 1 - ALARM / 2], 2 * m)
+    lo, hi = _chi2_interval(2 * m)
     assert lo <= stat <= hi
 
 
@@ -99,6 +107,8 @@ def test_none_is_the_detection_and_its_variance():
 def _steady_state(f: np.ndarray, q: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
     """The posterior covariance and gain of the steady-state Kalman filter with transition
     ``f``, process noise ``q``, position measurement of variance ``r``, from scipy's DARE."""
+    import scipy.linalg  # here, as stats (_chi2_interval)
+
     h = np.array([[1.0, 0.0]])
     prior = scipy.linalg.solve_discrete_are(f.T, h.T, q, np.array([[r]]))
     gain = prior @ h.T / (h @ prior @ h.T + r)
@@ -117,6 +127,8 @@ def test_the_kalman_tracks_a_constant_velocity_anchor_without_steady_state_lag()
     f = np.array([[1.0, dt], [0.0, 1.0]])
     q = qa * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
     posterior, gain = _steady_state(f, q, sigma**2)
+    import scipy.linalg
+
     closed = (np.eye(2) - np.outer(gain, [1.0, 0.0])) @ f
     error = scipy.linalg.solve_discrete_lyapunov(closed, sigma**2 * np.outer(gain, gain))
     assert error[0, 0] < posterior[0, 0]
@@ -135,7 +147,7 @@ def test_the_kalman_tracks_a_constant_velocity_anchor_without_steady_state_lag()
     err = out[-1] - truth[-1]
     p = error[0, 0]
     assert np.all(np.abs(err.mean(axis=0)) <= Z * math.sqrt(p / m))
-    lo, hi = scipy.stats.chi2.ppf([ALARM / 2, 1 - ALARM / 2], 2 * m)
+    lo, hi = _chi2_interval(2 * m)
     assert lo <= float(np.sum(err**2) / p) <= hi
     # And the mean error over all robots stays within the same bound all along the steady state.
     lag = np.abs((out[burn:] - truth[burn:, None, :]).mean(axis=1))

@@ -17,7 +17,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from scipy import stats
 
 from anchorcov.experiments.reading import FinishedTask, PointSpec, ScenarioResults, load_results
 from anchorcov.reports import draw_figures, write_report
@@ -35,6 +34,14 @@ pytestmark = pytest.mark.xdist_group("beyond")
 
 SIGMAS = (0.0, 0.3, 0.6)
 DRIFTS = (0.0, 2.0)
+
+
+def _paired_greater_p(a: np.ndarray, b: np.ndarray) -> float:
+    """SciPy's one-sided paired t-test that ``a`` is above ``b`` (the section computes it its own
+    way, from the differences); SciPy's stats imported here, not at collection."""
+    from scipy import stats
+
+    return float(stats.ttest_rel(a, b, alternative="greater").pvalue)
 
 
 @pytest.fixture(scope="module")
@@ -194,7 +201,7 @@ def test_the_centre_lag_is_each_robots_workspace_centre_behind_the_true_anchor(b
         found[method] = {k: np.array(v) for k, v in rows.items()}
     for key, what in (("lag", "lag"), ("distance", "centre distance")):
         kf, aoc = found["aoc-kf"][key], found["aoc"][key]
-        p = stats.ttest_rel(kf, aoc, alternative="greater").pvalue
+        p = _paired_greater_p(kf, aoc)
         assert f"mean {what} {kf.mean():.3g} m against {aoc.mean():.3g} m" in part
         verdict = "not met" if p < 0.05 else "met"
         assert (
@@ -213,7 +220,7 @@ def test_the_drift_sweep_says_where_filtering_stops_helping(beyond: tuple[Path, 
             np.array([t.summary["final_regret"] for t in data.tasks_for(m, k)])
             for m in ("aoc", "aoc-kf")
         )
-        p = stats.ttest_rel(a, b, alternative="greater").pvalue
+        p = _paired_greater_p(a, b)
         row = next(s for s in part.splitlines() if s.startswith(f"| {drift:g} |"))
         assert row.split("|")[5].strip() == f"{p:.2g}"
         if stops is None and p >= 0.05:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import ast
 import math
 import pathlib
+from statistics import NormalDist
 
 import numpy as np
 import pytest
-import scipy.stats
 
 from anchorcov.experiments import simulate
 from anchorcov.experiments.config import load_scenario
@@ -72,7 +72,16 @@ def test_theorem1_aoc_equals_cvt_with_exact_anchor(seed, extra):
 
 # Two-sided false-alarm rate of a statistical check (test_anchor_estimate's).
 ALARM = 1e-6
-Z = scipy.stats.norm.isf(ALARM / 2)
+Z = -NormalDist().inv_cdf(ALARM / 2)
+
+
+def _chi2_interval(dof: int) -> tuple[float, float]:
+    """χ²'s two-sided ``ALARM`` interval for ``dof`` degrees of freedom (SciPy's stats imported
+    here, not with the file: most of a second of every worker's collection)."""
+    from scipy.stats import chi2
+
+    lo, hi = chi2.ppf([ALARM / 2, 1 - ALARM / 2], dof)
+    return float(lo), float(hi)
 
 
 def test_the_workspace_centres_are_the_detections_placed_in_the_world():
@@ -87,7 +96,7 @@ def test_the_workspace_centres_are_the_detections_placed_in_the_world():
     drifting = simulate(drift, "aoc", 3)
     z = (drifting.centres - drifting.anchor[:-1, None, :]) / sigma
     assert np.all(np.abs(z.mean(axis=(0, 1))) <= Z / math.sqrt(z[..., 0].size))
-    lo, hi = scipy.stats.chi2.ppf([ALARM / 2, 1 - ALARM / 2], z.size)
+    lo, hi = _chi2_interval(z.size)
     assert lo <= float(np.sum(z**2)) <= hi
     exact = load_scenario("small", [f"steps={steps}"])
     aoc, kf = simulate(exact, "aoc", 3), simulate(exact, "aoc-kf", 3)
@@ -96,7 +105,7 @@ def test_the_workspace_centres_are_the_detections_placed_in_the_world():
     np.testing.assert_allclose(kf.centres, running, rtol=0, atol=1e-12)
     # The last step's errors over the robots: ‖e‖² T/σ² summed ~ χ²(2N).
     last = kf.centres[-1] - kf.anchor[steps - 1]
-    lo, hi = scipy.stats.chi2.ppf([ALARM / 2, 1 - ALARM / 2], last.size)
+    lo, hi = _chi2_interval(last.size)
     assert lo <= float(np.sum(last**2)) * steps / sigma**2 <= hi
     assert kf.summary()["mean_centre_error"] < 0.5 * aoc.summary()["mean_centre_error"]
     gap = kf.centres - kf.anchor[:-1, None, :]

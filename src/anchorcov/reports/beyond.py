@@ -23,7 +23,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import stats
 
 from ..experiments.reading import Results, ScenarioResults
 from ._numbers import pm, values
@@ -78,6 +77,8 @@ def _greater_p(diff: np.ndarray) -> float:
         return math.nan
     if np.ptp(diff) == 0:
         return 0.0 if diff[0] > 0 else 1.0
+    from scipy import stats  # here, not at import: most of a second that plot and animate skip
+
     return float(stats.ttest_1samp(diff, 0.0, alternative="greater").pvalue)
 
 

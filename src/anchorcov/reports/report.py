@@ -32,7 +32,6 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from ..experiments.reading import FinishedTask, PointSpec, Results, ScenarioResults, load_results
 from ._numbers import pm as _pm
@@ -243,6 +242,8 @@ def _claim_noise(ctx: _Context) -> str:
             means.append(f"σ_AP = {point.anchor_sigma:.3g} m: {_pm(values)}")
     if len(set(sigma)) < 2:
         return f"{head} not run (needs finished trials at two or more σ_AP)."
+    from scipy import stats  # here, not at import: most of a second that plot and animate skip
+
     rho, p = stats.spearmanr(sigma, regret)
     rho, p = float(rho), float(p)
     holds = math.isfinite(rho) and rho > 0 and p < SIGNIFICANCE
