@@ -170,7 +170,14 @@ def cache_dir(package: Path | None = None) -> Path:
     chosen = os.environ.get("NUMBA_CACHE_DIR")
     if chosen:
         return Path(chosen)
-    return _user_base() / (_own_digest() if package is None else source_digest(package))
+    return _user_base() / _digest_of(package)
+
+
+def _digest_of(package: Path | None) -> str:
+    """:func:`source_digest` of ``package``; anchorcov's own (None, or its directory) hashed
+    once per process (:func:`_own_digest`), any other package afresh."""
+    own = package is None or package == Path(__file__).parent
+    return _own_digest() if own else source_digest(package)
 
 
 @functools.cache
@@ -211,8 +218,7 @@ def configure(package: Path) -> Path | None:
     if os.environ.get("NUMBA_CACHE_DIR") or numba.config.CACHE_DIR:
         return None
     base = _user_base()
-    own = package == Path(__file__).parent
-    target = base / (_own_digest() if own else source_digest(package))
+    target = base / _digest_of(package)
     try:
         target.mkdir(parents=True, exist_ok=True)
         probe = target / ".writable"

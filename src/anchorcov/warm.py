@@ -229,7 +229,7 @@ def ahead_jobs(s: Any, cores: int | None = None) -> tuple[str, ...]:
         places = (target, Path(_jitcache.__file__).parent)
         if not any(_jitcache.index_files(place, _MIXTURE_INDEX) for place in places):
             jobs.append("density")
-    # Whether this process has the lock (install(), as prepare() calls it: no where numba's
+    # Whether this process has the lock (install(), as prepare() calls it: False where numba's
     # internals are not the ones it knows); the helper, an anchorcov process too, has it then.
     if _compile_lock.install() and _jitcache.is_cold():
         jobs.append("steps")
