@@ -121,14 +121,14 @@ def test_the_kalman_tracks_a_constant_velocity_anchor_without_steady_state_lag()
     an anchor that does not accelerate: ``E = A E Aᵀ + K σ² Kᵀ``, ``A = (I − K H) F`` (scipy's
     Lyapunov solver), below the filter's own (the DARE's) posterior, which allows for
     acceleration."""
+    import scipy.linalg  # here, as stats (_chi2_interval)
+
     dt, sigma, speed, tau = 1.0, 0.1, 0.0142, 10.0
     qa = speed**2 / tau
     est = AnchorEstimator("kalman", acceleration=qa, drift=0.0, velocity=speed)
     f = np.array([[1.0, dt], [0.0, 1.0]])
     q = qa * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
     posterior, gain = _steady_state(f, q, sigma**2)
-    import scipy.linalg
-
     closed = (np.eye(2) - np.outer(gain, [1.0, 0.0])) @ f
     error = scipy.linalg.solve_discrete_lyapunov(closed, sigma**2 * np.outer(gain, gain))
     assert error[0, 0] < posterior[0, 0]

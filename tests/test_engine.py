@@ -5,7 +5,6 @@ from __future__ import annotations
 import ast
 import math
 import pathlib
-from statistics import NormalDist
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from anchorcov.sim.engine import (
     stepper_for,
 )
 from anchorcov.sim.network import InProcessBus
+from test_anchor_estimate import Z, _chi2_interval  # its statistical checks, at its ALARM rate
 
 EXACT = [
     "sensors.anchor_sigma=0",
@@ -68,20 +68,6 @@ def test_theorem1_aoc_equals_cvt_with_exact_anchor(seed, extra):
     np.testing.assert_allclose(aoc.centres, anchor, rtol=0, atol=1e-12 * scale)
     np.testing.assert_array_equal(cvt.centres, anchor)
     assert cvt.summary()["mean_centre_error"] == 0.0
-
-
-# Two-sided false-alarm rate of a statistical check (test_anchor_estimate's).
-ALARM = 1e-6
-Z = -NormalDist().inv_cdf(ALARM / 2)
-
-
-def _chi2_interval(dof: int) -> tuple[float, float]:
-    """χ²'s two-sided ``ALARM`` interval for ``dof`` degrees of freedom (SciPy's stats imported
-    here, not with the file: most of a second of every worker's collection)."""
-    from scipy.stats import chi2
-
-    lo, hi = chi2.ppf([ALARM / 2, 1 - ALARM / 2], dof)
-    return float(lo), float(hi)
 
 
 def test_the_workspace_centres_are_the_detections_placed_in_the_world():
