@@ -65,9 +65,7 @@ class ControlLaw:
 
     def __post_init__(self) -> None:
         if self.dynamics not in DYNAMICS:
-            raise ValueError(
-                f"dynamics: unknown {self.dynamics!r}; allowed: {', '.join(DYNAMICS)}"
-            )
+            raise ValueError(f"dynamics: unknown {self.dynamics!r}; allowed: {', '.join(DYNAMICS)}")
 
     def packed(self) -> FloatArray:
         """The parameters as one float array, in field order (``dynamics``: 1.0 for a

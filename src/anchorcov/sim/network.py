@@ -223,9 +223,7 @@ def _fill_rows_parallel(
     n = p.shape[0]
     nspan = min(max(n // _ROWS_MIN, 1), spans)
     for k in prange(nspan):
-        _fill_rows(
-            p, grid, cols, rows, reach2, indptr, found, k * n // nspan, (k + 1) * n // nspan
-        )
+        _fill_rows(p, grid, cols, rows, reach2, indptr, found, k * n // nspan, (k + 1) * n // nspan)
 
 
 class InProcessBus:

@@ -165,10 +165,7 @@ def _coverage_panels(data: ScenarioResults, point: PointSpec) -> tuple[Figure, s
     # 1e-200 (below what a Square takes) would be an invisible dot, a huge one off the axes.
     floor = 1e-9 * r_truth
     own = [
-        Square(p.anchor, min(r, cap), a).vertices
-        for p in panels
-        for r, a in p.own
-        if r >= floor
+        Square(p.anchor, min(r, cap), a).vertices for p in panels for r, a in p.own if r >= floor
     ]
     box = np.vstack(
         [q.vertices for q in regions]
