@@ -67,9 +67,15 @@ repetitions):
     a frame, for a few seconds: the median interval of the page's own frame timer
     (``requestAnimationFrame``-driven draws; target ≤ 1/30 s, ≥ 30 frames per second).
 
-Every case is in the default set, the slow first-use ones (10–12, minutes on an empty cache) last:
-the first-use targets are measured by ``anchorcov bench`` as the issue-4 ones are, and a default
-run that skipped them would report them as never measured; ``--only`` picks a subset. A case run
+15. ``fresh-reproduce`` and ``fresh-test``: ``make reproduce`` and ``make test`` in a new clone
+    of this checkout with an empty ``XDG_CACHE_HOME``, venv included (targets 150 s and 4 min),
+    with each run's CPU seconds, speed references and steal (:mod:`anchorcov.bench_clone`).
+    Opt-in (``--only``, :data:`OPT_IN_CASES`): each run takes minutes and the package index.
+
+Every case but 15 is in the default set, the slow first-use ones (10–12, minutes on an empty
+cache) last: the first-use targets are measured by ``anchorcov bench`` as the issue-4 ones are,
+and a default run that skipped them would report them as never measured; ``--only`` picks a
+subset. A case run
 in a child process that fails (or a missing ``anchorcov warm``) becomes a record with ``"error"``
 (the command and its last line of stderr) and the other cases go on.
 
@@ -101,7 +107,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CASES", "TARGETS", "machine_info", "peak_rss_mb", "run_bench"]
+__all__ = ["CASES", "OPT_IN_CASES", "TARGETS", "machine_info", "peak_rss_mb", "run_bench"]
 
 CASES = (
     "cells",
@@ -121,6 +127,10 @@ CASES = (
     "first-run-gauss",
     "compile-all",
 )
+#: Cases ``--only`` runs and the default set leaves out: ``make reproduce`` and ``make test`` in a
+#: fresh clone (:mod:`anchorcov.bench_clone`), minutes each, the package index and a git
+#: checkout needed.
+OPT_IN_CASES = ("fresh-reproduce", "fresh-test")
 CELL_SIZES = (4, 50, 200, 1000)
 #: Random point sets per size of the ``cells`` case, one after another (:class:`_CellsCall`).
 CELL_POINT_SETS = 8
@@ -148,6 +158,8 @@ TARGETS: dict[tuple[str, int | None, str | None], float] = {
     ("first-run", None, None): 20.0,
     ("first-run-gauss", None, None): 30.0,
     ("compile-all", None, None): 60.0,
+    ("fresh-reproduce", None, None): 150.0,
+    ("fresh-test", None, None): 240.0,
     ("view-export", VIEW_ROBOTS, "gaussian_mixture"): 5.0,
     ("view-fps", VIEW_ROBOTS, "gaussian_mixture"): 1.0 / 30.0,
 }
@@ -1282,8 +1294,13 @@ def run_bench(plan: BenchPlan, progress: Callable[[str], None] = lambda _: None)
             cases += _or_error(case, partial(bench_first_run, case, plan.first_runs))
         elif case == "compile-all":
             cases += _or_error(case, bench_compile_all)
+        elif case in OPT_IN_CASES:
+            from .bench_clone import bench_fresh_clone
+
+            cases += _or_error(case, partial(bench_fresh_clone, case, plan.first_runs))
         else:
-            raise ValueError(f"bench: unknown case {case!r}; allowed: {', '.join(CASES)}")
+            allowed = ", ".join((*CASES, *OPT_IN_CASES))
+            raise ValueError(f"bench: unknown case {case!r}; allowed: {allowed}")
     machine = machine_info() | {"speed_reference_s": [before, speed_reference()]}
     return {"machine": machine, "cases": cases, "slopes": slopes(cases)}
 
@@ -1348,6 +1365,8 @@ def table_rows(report: dict) -> list[list[str]]:
             target += f", {c['size_mb']:.1f} MB ≤ {c['target_mb']:g} MB"
         if "fps" in c:
             target += f" ({c['fps']:.0f} frames/s, ≥ 30)"
+        if "median_cpu_s" in c:  # a fresh clone's make: the machine's work beside its wall time
+            target = f"CPU {_seconds(c['median_cpu_s'])}, " + target
         if "met" in c:
             target += " ✓" if c["met"] else " ✗"
         case = f"{c['case']} {c['of']}" if "of" in c else c["case"]

@@ -266,7 +266,8 @@ def _build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=None,
         metavar="CASE",
-        help="only these cases (default: every case)",
+        help="only these cases (default: every case but fresh-reproduce and fresh-test, "
+        "make in a fresh clone, minutes each)",
     )
     warm = sub.add_parser(
         "warm", help="compile the kernels ahead of need (an empty cache costs minutes on first use)"
@@ -843,12 +844,13 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import CASES, BenchPlan, run_bench, table_rows, write
+    from .bench import CASES, OPT_IN_CASES, BenchPlan, run_bench, table_rows, write
 
     only = args.only or []
-    unknown = [c for c in only if c not in CASES]
+    unknown = [c for c in only if c not in (*CASES, *OPT_IN_CASES)]
     if unknown:
-        fail(f"--only: unknown case {unknown[0]!r}; allowed: {', '.join(CASES)}")
+        allowed = ", ".join((*CASES, *OPT_IN_CASES))
+        fail(f"--only: unknown case {unknown[0]!r}; allowed: {allowed}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         fail(f"--out: {out} exists and is not a directory")
