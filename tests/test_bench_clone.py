@@ -127,13 +127,18 @@ def test_the_clone_is_the_committed_head(checkout: Path) -> None:
 
 def test_a_failed_make_is_one_line_with_what_failed(checkout: Path, monkeypatch) -> None:
     """make's own last line (``*** [Makefile:…] Error 1``) names the target, not what failed:
-    the error carries the line before it, pytest's summary."""
+    the error carries the line before it, pytest's summary, and names a copy of the output."""
     monkeypatch.setitem(FRESH_CLONE, "fresh-test", "failing")
     with pytest.raises(BenchError) as info:
         bench_fresh_clone("fresh-test", 1, source=checkout)
     message = str(info.value)
     assert "\n" not in message and "`make failing` in a fresh clone of" in message
-    assert "failed (exit 2)" in message and message.endswith("1 failed, 6 passed in 0.2s ====")
+    assert "failed (exit 2): ==== 1 failed, 6 passed in 0.2s ==== (its output: " in message
+    kept = Path(message.rsplit("(its output: ", 1)[1].rstrip(")"))
+    try:  # the whole output kept, the failed test's line included
+        assert "tests/test_x.py::test_y FAILED" in kept.read_text()
+    finally:
+        kept.unlink()
 
 
 def _gone_within(pid: int, seconds: float) -> bool:
@@ -154,8 +159,9 @@ def _gone_within(pid: int, seconds: float) -> bool:
 @pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
 def test_a_make_past_its_time_is_killed_with_its_children(checkout: Path, monkeypatch) -> None:
     monkeypatch.setitem(FRESH_CLONE, "fresh-test", "slow")
-    with pytest.raises(BenchError, match="did not finish in time"):
+    with pytest.raises(BenchError, match="did not finish in time") as info:
         bench_fresh_clone("fresh-test", 1, source=checkout, timeout=0.5)
+    Path(str(info.value).rsplit("(its output: ", 1)[1].rstrip(")")).unlink()
     pid = int((checkout.parent / "where.pid").read_text())
     assert _gone_within(pid, 5.0)
 

@@ -198,6 +198,18 @@ def _last_line(log: Path) -> str:
     return "(no output)"
 
 
+def _keep_log(log: Path, target: str) -> str | None:
+    """A failed run's output, copied out of the directory about to be removed (which test
+    failed is in it, not in the one line of the error); None where it cannot be."""
+    try:
+        fd, kept = tempfile.mkstemp(prefix=f"anchorcov-fresh-{target}-", suffix=".log")
+        os.close(fd)
+        shutil.copyfile(log, kept)
+    except OSError:
+        return None
+    return kept
+
+
 def _timed_make(
     target: str, clone: Path, env: Mapping[str, str], log: Path, timeout: float
 ) -> tuple[float, float, int | None]:
@@ -272,8 +284,10 @@ def bench_fresh_clone(
             }
             if status != 0:
                 what = "did not finish in time" if status is None else f"failed (exit {status})"
+                kept = _keep_log(log, target)
                 raise BenchError(
                     f"`make {target}` in a fresh clone of {commit[:7]} {what}: {_last_line(log)}"
+                    + (f" (its output: {kept})" if kept else "")
                 )
             run: dict[str, Any] = {"wall_s": wall, "cpu_s": cpu, **refs, **shares}
             if case == "fresh-test":  # what the suite ran
