@@ -158,12 +158,16 @@ def _gone_within(pid: int, seconds: float) -> bool:
 
 @pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
 def test_a_make_past_its_time_is_killed_with_its_children(checkout: Path, monkeypatch) -> None:
+    """The recipe records its pid, then sleeps for a minute: past the limit, make and the sleep
+    are killed. The limit leaves a machine that runs the whole suite beside this test time to
+    start the recipe."""
     monkeypatch.setitem(FRESH_CLONE, "fresh-test", "slow")
     with pytest.raises(BenchError, match="did not finish in time") as info:
-        bench_fresh_clone("fresh-test", 1, source=checkout, timeout=0.5)
+        bench_fresh_clone("fresh-test", 1, source=checkout, timeout=3.0)
     Path(str(info.value).rsplit("(its output: ", 1)[1].rstrip(")")).unlink()
-    pid = int((checkout.parent / "where.pid").read_text())
-    assert _gone_within(pid, 5.0)
+    recorded = (checkout.parent / "where.pid").read_text().strip()
+    assert recorded, "the recipe did not start within the limit"
+    assert _gone_within(int(recorded), 5.0)
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
