@@ -75,9 +75,8 @@ repetitions):
 Every case but 15 is in the default set, the slow first-use ones (10–12, minutes on an empty
 cache) last: the first-use targets are measured by ``anchorcov bench`` as the issue-4 ones are,
 and a default run that skipped them would report them as never measured; ``--only`` picks a
-subset. A case run
-in a child process that fails (or a missing ``anchorcov warm``) becomes a record with ``"error"``
-(the command and its last line of stderr) and the other cases go on.
+subset. A case run in a child process that fails (or a missing ``anchorcov warm``) becomes a
+record with ``"error"`` (the command and its last line of stderr) and the other cases go on.
 
 Timings are wall-clock medians (min and max beside them) of ``time.perf_counter``; a benchmark
 never runs inside the test suite and a test never asserts a time. The table, ``bench.json`` and
@@ -1245,7 +1244,7 @@ class BenchPlan:
     reproduce_trials: int
     runtime_steps: int = 60
     budget_s: float = TIME_BUDGET_S
-    first_runs: int = 3  # empty-cache repetitions of each first-run case
+    first_runs: int = 3  # empty-cache repetitions of each first-run and fresh-clone case
 
     @classmethod
     def make(cls, quick: bool, only: Sequence[str] = ()) -> BenchPlan:
