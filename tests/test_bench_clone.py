@@ -78,7 +78,9 @@ def checkout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (repo / "pyproject.toml").write_text("[project]\nname = 'x'\n")
     _git("init", "--quiet", cwd=repo)
     _git("add", "Makefile", "pyproject.toml", cwd=repo)
-    _git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "--quiet", "-m", "x", cwd=repo)
+    # A user's git configuration may sign commits or lack an identity: neither is the point.
+    identity = ("-c", "user.name=t", "-c", "user.email=t@t", "-c", "commit.gpgsign=false")
+    _git(*identity, "commit", "--quiet", "-m", "x", cwd=repo)
     monkeypatch.setattr(bench_clone, "speed_reference", lambda: 0.25)
     monkeypatch.setattr(bench_clone, "speed_reference_all_cores", lambda: 0.5)
     monkeypatch.setenv("PYTHONPATH", "/somewhere/src")
