@@ -1168,15 +1168,16 @@ def bench_under_load(runs: int, budget_s: float = 0.0, busy: int | None = None) 
 SPEED_REFERENCE_N = 5_000_000
 
 
-def speed_reference(repeats: int = 3) -> float:
-    """Seconds for a fixed pure-Python loop (:data:`SPEED_REFERENCE_N` squares summed), the
-    best of ``repeats``: how fast this machine is *now*. A shared VM's speed moves by half
-    within minutes (the 2-core VM: 0.30 s fast, 0.45–0.50 s slow), so a bench's figures carry
-    it, taken before and after, and figures are compared only where it agrees."""
+def speed_reference(repeats: int = 3, n: int | None = None) -> float:
+    """Seconds for a fixed pure-Python loop (``n``, default :data:`SPEED_REFERENCE_N`, squares
+    summed), the best of ``repeats``: how fast this machine is *now*. A shared VM's speed
+    moves by half within minutes (the 2-core VM: 0.30 s fast, 0.45–0.50 s slow), so a bench's
+    figures carry it, taken before and after, and figures are compared only where it agrees."""
+    count = SPEED_REFERENCE_N if n is None else n
     best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        sum(i * i for i in range(SPEED_REFERENCE_N))
+        sum(i * i for i in range(count))
         best = min(best, time.perf_counter() - t0)
     return best
 

@@ -102,19 +102,14 @@ def clean_env(cache_home: str | os.PathLike[str], base: Mapping[str, str] | None
     return env
 
 
-_ALL_CORES_CODE = """
-import sys, time
-n, best = int(sys.argv[1]), float("inf")
-for _ in range(3):
-    t0 = time.perf_counter()
-    sum(i * i for i in range(n))
-    best = min(best, time.perf_counter() - t0)
-print(best)
-"""
+# Each child runs the bench's own loop (its import comes before the loop, not in the time).
+_ALL_CORES_CODE = (
+    "import sys; from anchorcov.bench import speed_reference as r; print(r(n=int(sys.argv[1])))"
+)
 
 
 def speed_reference_all_cores(cores: int | None = None, n: int = SPEED_REFERENCE_N) -> float:
-    """:func:`anchorcov.bench.speed_reference`'s loop in one process per core at once, the
+    """:func:`anchorcov.bench.speed_reference` in one process per core at once, the
     slowest of them (seconds): how fast the machine is *now* for work that fills every core, as
     ``make test`` does. On a shared VM it can differ from the one-core figure: a host may give
     one core its speed and not two."""
