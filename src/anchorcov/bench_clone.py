@@ -58,12 +58,12 @@ FRESH_CLONE: dict[str, str] = {"fresh-reproduce": "reproduce", "fresh-test": "te
 #: whole suite in 6 min 12 s before issue 15's work; three times that).
 FRESH_TIMEOUT_S = 1800.0
 #: Variables a new user's shell would not have: they would point the clone's commands at this
-#: checkout's sources or venv, at a warm cache, or at this process's ``make``.
+#: checkout's sources or venv, or at this process's ``make`` (``NUMBA_CACHE_DIR``, a warm
+#: cache, goes in :func:`anchorcov.bench.empty_cache_env`).
 _NOT_A_NEW_USERS = (
     "PYTHONPATH",
     "PYTHONHOME",
     "VIRTUAL_ENV",
-    "NUMBA_CACHE_DIR",
     "MAKEFLAGS",
     "MFLAGS",
     "MAKELEVEL",
@@ -273,17 +273,17 @@ def bench_fresh_clone(
             one, every, ticks = speed_reference(), speed_reference_all_cores(), cpu_times()
             wall, cpu, status = _timed_make(target, clone, env, log, timeout)
             shares = _shares(ticks, cpu_times())
-            refs = {
-                "speed_reference_s": [one, speed_reference()],
-                "all_cores_reference_s": [every, speed_reference_all_cores()],
-            }
-            if status != 0:
+            if status != 0:  # the run's figures are not reported: no references after it
                 what = "did not finish in time" if status is None else f"failed (exit {status})"
                 kept = _keep_log(log, target)
                 raise BenchError(
                     f"`make {target}` in a fresh clone of {commit[:7]} {what}: {_last_line(log)}"
                     + (f" (its output: {kept})" if kept else "")
                 )
+            refs = {
+                "speed_reference_s": [one, speed_reference()],
+                "all_cores_reference_s": [every, speed_reference_all_cores()],
+            }
             run: dict[str, Any] = {"wall_s": wall, "cpu_s": cpu, **refs, **shares}
             if case == "fresh-test":  # what the suite ran
                 found = _PASSED.findall(log.read_text(errors="replace")[-4000:])
